@@ -1,0 +1,93 @@
+"""Orbax checkpoints of a whole train state, verified on restore.
+
+Orbax writes each step atomically, so a run killed mid-save leaves no half-visible step. On top
+of that, every finished step gets a SHA-256 manifest of its files; a step whose files no longer
+match it (truncated, edited, bit rot) is refused with :class:`CheckpointError` rather than
+silently restored, and a step without a manifest (a save cut short) is ignored.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that is missing, corrupt, or does not fit the state it should restore."""
+
+
+def _digest(step_dir: Path) -> str:
+    sha = hashlib.sha256()
+    for path in sorted(p for p in step_dir.rglob("*") if p.is_file()):
+        sha.update(str(path.relative_to(step_dir)).encode())
+        sha.update(path.read_bytes())
+    return sha.hexdigest()
+
+
+class Checkpointer:
+    """Saves and restores train-state pytrees under ``directory/<step>``.
+
+    Args:
+        directory: where the steps live (created if missing).
+        max_to_keep: how many of the newest steps to keep.
+    """
+
+    def __init__(self, directory: str | os.PathLike, *, max_to_keep: int = 2):
+        self.directory = Path(directory).absolute()
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self._manager = ocp.CheckpointManager(
+            self.directory, options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep)
+        )
+
+    def _manifest(self, step: int) -> Path:
+        return self.directory / f"{step}.sha256"
+
+    def save(self, step: int, state: Any) -> None:
+        """Writes ``state`` as ``step`` and blocks until it is on disk with its manifest."""
+        self._manager.save(step, args=ocp.args.StandardSave(state), force=True)
+        self._manager.wait_until_finished()
+        self._manifest(step).write_text(_digest(self.directory / str(step)))
+        kept = {str(s) for s in self._manager.all_steps()}
+        for manifest in self.directory.glob("*.sha256"):
+            if manifest.stem not in kept:
+                manifest.unlink()
+
+    def latest_step(self) -> int | None:
+        """The newest step that finished saving, or None if there is none."""
+        steps = [s for s in self._manager.all_steps() if self._manifest(s).exists()]
+        return max(steps) if steps else None
+
+    def restore(self, step: int, like: Any) -> Any:
+        """Restores ``step`` into the structure, shapes and dtypes of ``like``.
+
+        Raises:
+            CheckpointError: if the step is missing, its files changed since they were written,
+                or it holds a different structure.
+        """
+        step_dir = self.directory / str(step)
+        manifest = self._manifest(step)
+        if not step_dir.is_dir() or not manifest.exists():
+            raise CheckpointError(f"checkpoint {step_dir}: missing or never finished saving")
+        if _digest(step_dir) != manifest.read_text().strip():
+            raise CheckpointError(
+                f"checkpoint {step_dir}: its files do not match the checksum written with them "
+                "(corrupt or truncated); delete it or start the run afresh"
+            )
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        try:
+            restored = self._manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        except Exception as err:  # orbax raises many types; all mean "does not fit"
+            raise CheckpointError(f"checkpoint {step_dir}: cannot be restored: {err}") from err
+        shapes_saved = jax.tree.map(lambda x: (x.shape, x.dtype), restored)
+        shapes_wanted = jax.tree.map(lambda x: (x.shape, x.dtype), abstract)
+        if shapes_saved != shapes_wanted:
+            raise CheckpointError(f"checkpoint {step_dir}: holds a differently shaped state")
+        return restored
+
+    def close(self) -> None:
+        self._manager.close()

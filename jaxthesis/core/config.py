@@ -1,0 +1,187 @@
+"""One typed config mechanism for every study.
+
+A study's config is a frozen dataclass whose fields are declared with :func:`param`: a default,
+a one-line help text (it becomes ``--help``), and the allowed values (``choices``, or a numeric
+range). :func:`validate` checks every field and names the bad one with what is allowed, before
+any work starts; a config class may add cross-field rules in a ``check(self)`` method that raises
+:class:`ConfigError`.
+
+Fields whose default is a tuple are lists on the command line (``--C 1 16 64``): those are the
+sweep axes, and each element is checked against the field's rule.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import types
+import typing
+from collections.abc import Sequence
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A config value outside what its field allows. The message names the field."""
+
+
+def param(
+    default: Any,
+    help: str,
+    *,
+    choices: Sequence[Any] | None = None,
+    low: float | None = None,
+    high: float | None = None,
+    low_inclusive: bool = True,
+    high_inclusive: bool = True,
+) -> Any:
+    """Declares a config field with its help text and its allowed values.
+
+    Args:
+        default: the default value (a tuple for list-valued sweep fields).
+        help: one line for ``--help``.
+        choices: the allowed values, if the field is an enumeration.
+        low, high: the allowed numeric range; ``None`` leaves that side open.
+        low_inclusive, high_inclusive: whether the range includes its ends.
+    """
+    meta = {
+        "help": help,
+        "choices": tuple(choices) if choices is not None else None,
+        "low": low,
+        "high": high,
+        "low_inclusive": low_inclusive,
+        "high_inclusive": high_inclusive,
+    }
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _allowed_text(meta: dict) -> str:
+    if meta["choices"] is not None:
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    parts = []
+    if meta["low"] is not None:
+        parts.append((">= " if meta["low_inclusive"] else "> ") + str(meta["low"]))
+    if meta["high"] is not None:
+        parts.append(("<= " if meta["high_inclusive"] else "< ") + str(meta["high"]))
+    return " and ".join(parts) if parts else "any value"
+
+
+def _element_type(field_type: Any) -> tuple[type, bool]:
+    """Returns (element type, is_list) for a field annotation such as ``tuple[int, ...]``."""
+    origin = typing.get_origin(field_type)
+    if origin is tuple:
+        return typing.get_args(field_type)[0], True
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(field_type) if a is not type(None)]
+        return _element_type(args[0])
+    return field_type, False
+
+
+def _check_value(name: str, value: Any, elem_type: type, meta: dict) -> None:
+    if elem_type is bool:
+        ok_type = isinstance(value, bool)
+    elif elem_type is int:
+        ok_type = isinstance(value, int) and not isinstance(value, bool)
+    elif elem_type is float:
+        ok_type = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok_type = ok_type and math.isfinite(value)
+    else:
+        ok_type = isinstance(value, elem_type)
+    if not ok_type:
+        raise ConfigError(f"{name}: {value!r} is not a valid {elem_type.__name__}")
+    if meta["choices"] is not None and value not in meta["choices"]:
+        raise ConfigError(f"{name}: {value!r} is not allowed; expected {_allowed_text(meta)}")
+    low, high = meta["low"], meta["high"]
+    too_low = low is not None and (value < low if meta["low_inclusive"] else value <= low)
+    too_high = high is not None and (value > high if meta["high_inclusive"] else value >= high)
+    if too_low or too_high:
+        raise ConfigError(f"{name}: {value!r} is out of range; expected {_allowed_text(meta)}")
+
+
+def validate(config: Any) -> Any:
+    """Checks every field of ``config`` and its cross-field rules; returns it unchanged.
+
+    Raises:
+        ConfigError: naming the first bad field and what it allows.
+    """
+    hints = typing.get_type_hints(type(config))
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        elem_type, is_list = _element_type(hints[field.name])
+        if value is None:
+            continue
+        if is_list:
+            if not isinstance(value, tuple) or len(value) == 0:
+                raise ConfigError(f"{field.name}: expected a non-empty list, got {value!r}")
+            for v in value:
+                _check_value(field.name, v, elem_type, field.metadata)
+        else:
+            _check_value(field.name, value, elem_type, field.metadata)
+    check = getattr(config, "check", None)
+    if check is not None:
+        check()
+    return config
+
+
+def add_arguments(parser: argparse.ArgumentParser, config_cls: type) -> None:
+    """Adds one ``--option`` per field of ``config_cls``, documented by the field's help."""
+    hints = typing.get_type_hints(config_cls)
+    for field in dataclasses.fields(config_cls):
+        elem_type, is_list = _element_type(hints[field.name])
+        flag = "--" + field.name.replace("_", "-")
+        meta = field.metadata
+        text = f"{meta['help']} (default: {_format_default(field.default)}"
+        allowed = _allowed_text(meta)
+        text += f"; {allowed})" if allowed != "any value" else ")"
+        kwargs: dict[str, Any] = {"dest": field.name, "default": None, "help": text}
+        if elem_type is bool:
+            kwargs["action"] = argparse.BooleanOptionalAction
+        else:
+            kwargs["type"] = elem_type
+            kwargs["metavar"] = field.name.upper() if len(field.name) == 1 else None
+            if is_list:
+                kwargs["nargs"] = "+"
+        parser.add_argument(flag, **kwargs)
+
+
+def _format_default(value: Any) -> str:
+    if isinstance(value, tuple):
+        return " ".join(str(v) for v in value)
+    return str(value)
+
+
+def from_args(config_cls: type, args: argparse.Namespace, base: Any = None) -> Any:
+    """Builds a validated config from parsed arguments; unset options keep ``base``'s values."""
+    base = base if base is not None else config_cls()
+    overrides = {}
+    for field in dataclasses.fields(config_cls):
+        value = getattr(args, field.name, None)
+        if value is not None:
+            overrides[field.name] = tuple(value) if isinstance(value, list) else value
+    return validate(dataclasses.replace(base, **overrides))
+
+
+def to_dict(config: Any) -> dict:
+    """A JSON-ready dict of the config (tuples become lists)."""
+    items = dataclasses.asdict(config).items()
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in items}
+
+
+def from_dict(config_cls: type, data: dict) -> Any:
+    """Rebuilds and validates a config from :func:`to_dict`'s output.
+
+    Raises:
+        ConfigError: on an unknown field or a bad value.
+    """
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        allowed = ", ".join(sorted(names))
+        raise ConfigError(f"{unknown[0]}: unknown field; expected one of {allowed}")
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+    return validate(config_cls(**values))
+
+
+def dumps(config: Any) -> str:
+    return json.dumps(to_dict(config), indent=2, sort_keys=True)

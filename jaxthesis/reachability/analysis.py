@@ -1,0 +1,117 @@
+"""Inference with the learned similarity: d_r, subgoals, t-SNE and planning (sections 3.5-3.7).
+
+All functions take the similarity matrix ``sim[y, x] = s(phi(y), psi(x))`` over the free cells
+(numpy, [F, F]) and work on the host: they run once per trained member.
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numpy as np
+from sklearn.cluster import DBSCAN
+from sklearn.manifold import TSNE
+
+
+def reference_distance(sim: np.ndarray, reference: int) -> np.ndarray:
+    """d_r(u, v) of eq. (3.15)-(3.16) for all pairs, [F, F], symmetric with a zero diagonal.
+
+    The state closer to r (higher s(phi(r), psi(.))) is the start of the pair: if u is, then
+    d_r(u, v) = 1 - s(phi(u), psi(v)), else 1 - s(phi(v), psi(u)). Ties go to the lower cell
+    index, so that d_r is exactly symmetric (the equations alone would give d_r(u, v) =
+    1 - s(u, v) but d_r(v, u) = 1 - s(v, u) on a tie).
+    """
+    closeness = sim[reference]
+    num = len(sim)
+    index = np.arange(num)
+    u_first = (closeness[:, None] > closeness[None, :]) | (
+        (closeness[:, None] == closeness[None, :]) & (index[:, None] <= index[None, :]))
+    distance = np.where(u_first, 1.0 - sim, 1.0 - sim.T)
+    np.fill_diagonal(distance, 0.0)
+    return np.maximum(distance, 0.0)
+
+
+def dbscan_eps(distance: np.ndarray, *, min_samples: int, mads: float) -> float:
+    """The eps rule: a robust outlier cut on every cell's distance to its ``min_samples``-th
+    nearest neighbour (itself counted, as DBSCAN counts it),
+
+        eps = median(k-NN distance) + mads * 1.4826 * MAD(k-NN distance).
+
+    Cells inside rooms have tight neighbourhoods under d_r and make up most of the map; a cell
+    whose neighbourhood is wider than that by more than ``mads`` robust standard deviations is
+    in a low-density region, fails to be a core point, and becomes noise (a subgoal) unless a
+    dense cluster reaches it. Unlike a fixed quantile, the rule does not presume how many
+    bottleneck cells a map has.
+    """
+    kth = np.sort(distance, axis=1)[:, min_samples - 1]
+    median = np.median(kth)
+    return float(median + mads * 1.4826 * np.median(np.abs(kth - median)))
+
+
+def find_subgoals(
+    distance: np.ndarray, *, min_samples: int, mads: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """DBSCAN under d_r (section 3.7): returns (labels [F], subgoal cell indices).
+
+    Labels are cluster ids, -1 for noise; the noise points are the subgoals.
+    """
+    eps = dbscan_eps(distance, min_samples=min_samples, mads=mads)
+    labels = DBSCAN(eps=max(eps, 1e-9), min_samples=min_samples,
+                    metric="precomputed").fit_predict(distance)
+    return labels, np.flatnonzero(labels == -1)
+
+
+def tsne(distance: np.ndarray, *, seed: int = 0) -> np.ndarray:
+    """[F, 2] t-SNE of the cells under a precomputed distance (figure 3.2)."""
+    perplexity = min(30.0, (len(distance) - 1) / 3)
+    return TSNE(n_components=2, metric="precomputed", init="random", perplexity=perplexity,
+                random_state=seed).fit_transform(distance)
+
+
+def spread_cells(cells: np.ndarray, first: int, count: int) -> np.ndarray:
+    """``count`` cell indices spread over the map: farthest-point sampling from ``first``."""
+    chosen = [first]
+    gap = np.linalg.norm(cells - cells[first], axis=1)
+    while len(chosen) < count:
+        nxt = int(np.argmax(gap))
+        chosen.append(nxt)
+        gap = np.minimum(gap, np.linalg.norm(cells - cells[nxt], axis=1))
+    return np.array(chosen)
+
+
+def plan(sim: np.ndarray, logits: np.ndarray, start: int, goal: int) -> list[int] | None:
+    """A shortest path in the graph built from the learned similarity (section 3.5).
+
+    The planner knows the states but not the walls: an edge u -> v exists where the learned
+    classifier says v is reachable from u within C steps (score f(v, u) > 0, the Bayes
+    threshold of eq. 3.7), weighted by the learned distance 1 - s(phi(u), psi(v)). Dijkstra
+    returns the waypoints from ``start`` to ``goal``, or None if the goal is cut off.
+
+    Args:
+        sim: [F, F] cosine similarity, indexed [y, x].
+        logits: [F, F] learned scores f(x, y) = sim / tau, indexed [y, x].
+    """
+    num = len(sim)
+    weight = np.maximum(1.0 - sim, 1e-6)
+    edges = logits > 0
+    best = np.full(num, np.inf)
+    parent = np.full(num, -1)
+    best[start] = 0.0
+    queue = [(0.0, start)]
+    while queue:
+        cost, u = heapq.heappop(queue)
+        if u == goal:
+            break
+        if cost > best[u]:
+            continue
+        for v in np.flatnonzero(edges[u]):
+            candidate = cost + weight[u, v]
+            if v != u and candidate < best[v]:
+                best[v], parent[v] = candidate, u
+                heapq.heappush(queue, (candidate, int(v)))
+    if not np.isfinite(best[goal]):
+        return None
+    path = [goal]
+    while path[-1] != start:
+        path.append(int(parent[path[-1]]))
+    return path[::-1]

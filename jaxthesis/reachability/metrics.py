@@ -1,0 +1,103 @@
+"""Scores of the learned embeddings against the exact ground truth (``metrics.json``).
+
+Matrices are indexed [y, x] as in :mod:`jaxthesis.reachability.exact`.
+"""
+
+from __future__ import annotations
+
+import networkx as nx
+import numpy as np
+import scipy.stats
+
+from jaxthesis.reachability import analysis, gridworld
+
+
+def spearman(learned: np.ndarray, target: np.ndarray, mask: np.ndarray) -> float:
+    """Spearman correlation of learned f(x, y) and the exact target over ``mask`` (P > 0)."""
+    return float(scipy.stats.spearmanr(learned[mask], target[mask]).statistic)
+
+
+def asymmetry_sign_agreement(
+    learned: np.ndarray, target: np.ndarray, *, threshold: float = 1.0
+) -> tuple[float, int]:
+    """Share of clearly asymmetric pairs whose learned asymmetry has the true sign.
+
+    A pair {u, v} is clearly asymmetric when its true asymmetry target[u, v] - target[v, u]
+    (a log-ratio, -inf where a direction is impossible) is at least ``threshold`` nats in size;
+    pairs unreachable both ways are skipped. Returns (agreement, number of such pairs).
+    """
+    upper = np.triu(np.ones_like(target, bool), k=1)
+    forward, backward = target, target.T
+    both_impossible = ~np.isfinite(forward) & ~np.isfinite(backward)
+    with np.errstate(invalid="ignore"):
+        gap = forward - backward
+    clear = upper & ~both_impossible & (np.abs(gap) >= threshold)
+    if not clear.any():
+        return float("nan"), 0
+    learned_gap = learned - learned.T
+    agree = np.sign(learned_gap[clear]) == np.sign(gap[clear])
+    return float(agree.mean()), int(clear.sum())
+
+
+def subgoal_scores(
+    predicted: np.ndarray, annotated: np.ndarray, *, tolerance: int = 1
+) -> dict[str, float]:
+    """Precision, recall and F1 of predicted subgoal cells against annotated ones.
+
+    A predicted cell is right if an annotated cell lies within ``tolerance`` cells of it
+    (Chebyshev distance); an annotated cell is found if a predicted one lies that close.
+
+    Args:
+        predicted: [P, 2] (row, col) cells; annotated: [A, 2].
+    """
+    predicted = np.asarray(predicted).reshape(-1, 2)
+    annotated = np.asarray(annotated).reshape(-1, 2)
+    if len(predicted) == 0 or len(annotated) == 0:
+        return {"precision": 0.0, "recall": 0.0, "f1": 0.0, "count": len(predicted)}
+    gap = np.abs(predicted[:, None, :] - annotated[None, :, :]).max(-1) <= tolerance
+    precision = float(gap.any(1).mean())
+    recall = float(gap.any(0).mean())
+    f1 = 0.0 if precision + recall == 0 else 2 * precision * recall / (precision + recall)
+    return {"precision": precision, "recall": recall, "f1": f1, "count": len(predicted)}
+
+
+def betweenness_subgoals(layout: gridworld.Layout, count: int) -> np.ndarray:
+    """The baseline: the ``count`` cells of highest betweenness centrality on the true directed
+    transition graph, as [count, 2] (row, col). It is told how many bottlenecks to find."""
+    table = gridworld.next_cell_table(layout)
+    graph = nx.DiGraph()
+    graph.add_nodes_from(range(len(table)))
+    graph.add_edges_from((i, int(j)) for i in range(len(table)) for j in table[i] if j != i)
+    centrality = nx.betweenness_centrality(graph)
+    order = sorted(centrality, key=lambda n: (-centrality[n], n))[:count]
+    return layout.cells[order]
+
+
+def planning_scores(
+    sim: np.ndarray, logits: np.ndarray, shortest: np.ndarray, start: int, goals: np.ndarray,
+    C: int,
+) -> dict[str, float]:
+    """Plans from ``start`` to each goal with :func:`analysis.plan` and checks every hop.
+
+    A hop u -> v is feasible if the true shortest path from u to v takes at most C moves (what
+    C-step reachability can promise). A plan succeeds if it reaches the goal by feasible hops;
+    its length is the sum of its hops' true shortest lengths, compared with the true shortest
+    path from start to goal.
+
+    Returns:
+        success (share of goals), length_ratio (mean over successful plans; >= 1, nan if none).
+    """
+    ratios, successes = [], 0
+    for goal in goals:
+        if goal == start or not np.isfinite(shortest[start, goal]):
+            continue
+        path = analysis.plan(sim, logits, start, int(goal))
+        if path is None:
+            continue
+        hops = shortest[path[:-1], path[1:]]
+        if np.all(hops <= C):
+            successes += 1
+            ratios.append(hops.sum() / shortest[start, goal])
+    attempted = sum(1 for g in goals if g != start and np.isfinite(shortest[start, g]))
+    return {"success": successes / max(attempted, 1),
+            "length_ratio": float(np.mean(ratios)) if ratios else float("nan")}

@@ -1,0 +1,203 @@
+"""``jaxthesis reachability``: train a sweep, evaluate it, write the run directory.
+
+Besides DESIGN.md's run files, the directory holds ``cells.npy`` (the free cells as (row, col),
+in the order used everywhere), ``embeddings.npz`` (phi and psi of every cell for every member),
+``subgoals.json`` (for each reference cell, its subgoal cells) and the figures 3.2-3.6.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
+from jaxthesis.reachability import analysis, exact, figures, gridworld
+from jaxthesis.reachability.config import ReachabilityConfig
+from jaxthesis.reachability.evaluate import Evaluation, evaluate_member, ground_truth
+from jaxthesis.reachability.train import (
+    Member,
+    embed,
+    make_task,
+    make_train,
+    stack_hypers,
+    sweep_members,
+)
+
+
+def _cell(cell: np.ndarray) -> str:
+    return f"({int(cell[0])}, {int(cell[1])})"
+
+
+def layout_of(config: ReachabilityConfig) -> gridworld.Layout:
+    layout = gridworld.get_layout(config.layout)
+    if config.start is not None:
+        layout = layout.with_start((config.start[0], config.start[1]))
+    return layout
+
+
+def train_sweep(config: ReachabilityConfig, run: RunDir, *, resume: bool, after_chunk=None):
+    """Trains every member as one vmapped program, chunk by chunk. Returns the final state.
+
+    ``after_chunk(index, state)``, if given, is called after each chunk (live plots, tests).
+    """
+    layout = layout_of(config)
+    members = sweep_members(config)
+    keys, hyper = stack_hypers(members)
+    task = make_task(layout)
+    tasks = jax.tree.map(lambda x: jnp.broadcast_to(x, (len(members), *x.shape)), task)
+    trainer = make_train(config)
+    state = jax.jit(jax.vmap(trainer.init))(keys, tasks, hyper)
+    chunk = jax.jit(jax.vmap(trainer.chunk))
+    return run_chunks(state=state, chunk=chunk, num_chunks=trainer.num_chunks, run=run,
+                      resume=resume, summarize=lambda m: m, desc=f"reachability {layout.name}",
+                      after_chunk=after_chunk)
+
+
+def _flat(scores: dict) -> dict:
+    out = {}
+    for key, value in scores.items():
+        if isinstance(value, dict):
+            out.update({f"{key}.{k}": v for k, v in value.items()})
+        else:
+            out[key] = value
+    return out
+
+
+def aggregate(members: list[Member], scores: list[dict]) -> dict:
+    """Mean and std over seeds of every score, per setting (C, negative, K, tau)."""
+    groups: dict[str, list[dict]] = {}
+    for member, score in zip(members, scores):
+        key = member.label.rsplit(",seed=", 1)[0]
+        groups.setdefault(key, []).append(_flat(score))
+    out = {}
+    for key, rows in groups.items():
+        out[key] = {}
+        for name in rows[0]:
+            values = np.array([r[name] for r in rows], np.float64)
+            out[key][name] = {"mean": float(np.mean(values)), "std": float(np.std(values)),
+                              "seeds": len(values)}
+    return out
+
+
+def _figures(config, layout, members, evaluations, run: RunDir, chain_cache, sim) -> None:
+    """Draws every figure; ``sim`` is the headline member's [F, F] cosine similarity."""
+    cells = layout.cells
+    colors = figures.position_colors(cells)
+    first = members[0]
+    evaluation = evaluations[0]
+    points = [analysis.tsne(d) for d in evaluation.distances[:2]]
+    refs = evaluation.references[:2]
+    figures.grid_and_embedding(
+        run.figures / "fig3_2_tsne.png", layout,
+        [{"points": p, "colors": colors, "reference": int(r), "title": f"r = {_cell(cells[r])}"}
+         for p, r in zip(points, refs)],
+        title=f"{layout.name}: t-SNE under d_r ({first.label})")
+    figures.grid_and_embedding(
+        run.figures / "fig3_3_subgoals.png", layout,
+        [{"points": p, "colors": figures.label_colors(lab), "reference": int(r),
+          "title": f"r = {_cell(cells[r])}: {int((lab == -1).sum())} subgoals (grey)"}
+         for p, r, lab in zip(points, refs, evaluation.labels[:2])],
+        title=f"{layout.name}: DBSCAN clusters and subgoals under d_r")
+
+    def matching(**fixed):
+        return [i for i, m in enumerate(members)
+                if m.seed == first.seed and m.K == first.K
+                and all(getattr(m, k) == v for k, v in fixed.items())]
+
+    by_c = matching(negative=first.negative, temperature=first.temperature)
+    if len(by_c) > 1:
+        figures.grid_and_embedding(
+            run.figures / "fig3_4_C.png", layout,
+            [{"points": analysis.tsne(evaluations[i].distances[0]), "colors": colors,
+              "reference": int(evaluations[i].references[0]), "title": f"C = {members[i].C}"}
+             for i in by_c], title=f"{layout.name}: the effect of C (T = {config.T})",
+            columns=len(by_c))
+    for C, name in ((16, "fig3_5_negatives_C16.png"), (1, "fig3_6_negatives_C1.png")):
+        by_neg = matching(C=C, temperature=first.temperature)
+        if len(by_neg) > 1:
+            figures.grid_and_embedding(
+                run.figures / name, layout,
+                [{"points": analysis.tsne(evaluations[i].distances[0]), "colors": colors,
+                  "reference": int(evaluations[i].references[0]),
+                  "title": f"P_n = {members[i].negative}"} for i in by_neg],
+                title=f"{layout.name}: negative distributions, C = {C}, T = {config.T}",
+                columns=len(by_neg))
+    curves = [json.loads(line) for line in run.curves.read_text().splitlines() if line.strip()]
+    figures.training_curves(run.figures / "curves.png", curves, [m.label for m in members])
+    chain = chain_cache[first.C]
+    target = exact.optimal_score(chain, exact.negative_distribution(chain, first.negative),
+                                 first.K)
+    reachable = chain.conditional > 0
+    figures.score_fit(run.figures / "score_fit.png",
+                      sim[reachable] / evaluation.scores["temperature"],
+                      target[reachable], title=f"{first.label}: spearman "
+                      f"{evaluation.scores['spearman']:.3f}")
+
+
+def run_study(config: ReachabilityConfig, *, out: str | None = None, resume: bool = False,
+              make_figures: bool = True, after_chunk=None) -> RunDir:
+    """Trains, evaluates and writes the run directory; returns it."""
+    layout = layout_of(config)
+    run = prepare_run_dir(out, "reachability", config, resume=resume)
+    state = train_sweep(config, run, resume=resume, after_chunk=after_chunk)
+    members = sweep_members(config)
+    task = make_task(layout)
+    temperatures = np.exp(-np.asarray(state.params["log_scale"]))
+    chain_cache = {C: ground_truth(config, layout, C) for C in config.C}
+    shortest = gridworld.shortest_path_lengths(layout)
+    evaluations: list[Evaluation] = []
+    phis, psis = [], []
+    for i, member in enumerate(members):
+        params = jax.tree.map(lambda x, i=i: x[i], state.params)
+        phi, psi = embed(config, params, task)
+        phis.append(phi)
+        psis.append(psi)
+        evaluation = evaluate_member(config, layout, member, phi, psi, float(temperatures[i]),
+                                     chain=chain_cache[member.C], shortest=shortest)
+        evaluations.append(evaluation)
+    cells = layout.cells
+    np.save(run.path / "cells.npy", cells)
+    np.savez(run.path / "embeddings.npz", phi=np.stack(phis), psi=np.stack(psis),
+             members=np.array([m.label for m in members]))
+    subgoals = {m.label: {f"{cells[r][0]},{cells[r][1]}": cells[found].tolist()
+                          for r, found in zip(e.references, e.subgoals)}
+                for m, e in zip(members, evaluations)}
+    write_json(run.path / "subgoals.json", {"headline": members[0].label, "by_member": subgoals})
+    if make_figures:
+        _figures(config, layout, members, evaluations, run, chain_cache, phis[0] @ psis[0].T)
+    scores = [e.scores for e in evaluations]
+    write_json(run.metrics, {
+        "layout": layout.name,
+        "headline": {"member": members[0].label, **scores[0]},
+        "members": {m.label: s for m, s in zip(members, scores)},
+        "aggregate": aggregate(members, scores),
+    })
+    return run
+
+
+def summary_lines(run: RunDir) -> list[str]:
+    """A few human lines about a finished run, for the CLI."""
+    data = json.loads(run.metrics.read_text())
+    head = data["headline"]
+    lines = [f"headline member {head['member']}:",
+             f"  spearman {head['spearman']:.3f} over {head['spearman_pairs']} reachable pairs"]
+    if head.get("asymmetry_sign_agreement") is not None:
+        lines.append(f"  asymmetry sign agreement {head['asymmetry_sign_agreement']:.3f} "
+                     f"over {head['asymmetric_pairs']} clearly asymmetric pairs")
+    sub, base = head["subgoals"], head["betweenness_baseline"]
+    lines.append(f"  subgoals F1 {sub['f1']:.2f} (P {sub['precision']:.2f}, R {sub['recall']:.2f})"
+                 f"; betweenness baseline F1 {base['f1']:.2f}")
+    plan = head["planning"]
+    lines.append(f"  planning success {plan['success']:.2f}, length ratio "
+                 f"{plan['length_ratio']:.3f}")
+    for member, score in itertools.islice(data["members"].items(), 1, None):
+        lines.append(f"  {member}: spearman {score['spearman']:.3f}, subgoal F1 "
+                     f"{score['subgoals']['f1']:.2f}")
+    figures_dir = Path(run.figures)
+    lines.append(f"figures: {figures_dir.resolve()}")
+    return lines

@@ -1,0 +1,186 @@
+"""Training the encoders by conditional binary NCE: ``make_train(config) -> train``.
+
+``train(key, task, hyper)`` is pure: it samples the walks from ``key``, then runs ``steps``
+Adam steps on pairs drawn on the fly. The layout (``Task``) and the swept hyperparameters
+(``Hyper``: C, the negative distribution, K, tau) are arrays, so ``jax.vmap`` over stacked
+keys, tasks and hypers trains a whole sweep -- seeds x C x negatives x K x tau, and layouts
+padded to a common size -- as one compiled program.
+
+Because the states are the cells of a small grid, each step embeds every cell once ([F, 2] ->
+[F, 64]) and gathers the sampled pairs' rows, rather than running the encoders per pair: the
+gradient is the same, and the cost no longer grows with the batch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from jaxthesis.core.trainer import Trainer, scan_steps
+from jaxthesis.reachability import gridworld
+from jaxthesis.reachability.config import ReachabilityConfig
+from jaxthesis.reachability.losses import binary_nce_loss, classifier_accuracy
+from jaxthesis.reachability.model import ReachabilityEncoders
+from jaxthesis.reachability.walks import (
+    NEGATIVE_INDEX,
+    sample_negatives,
+    sample_pairs,
+    sample_walks,
+)
+
+
+@struct.dataclass
+class Task:
+    """A layout as arrays, padded to ``F`` cells when layouts are stacked.
+
+    Attributes:
+        table: [F, A] int32 next-cell index per action (padding cells loop on themselves).
+        coords: [F, 2] float32 (row, col) scaled to [-1, 1]: the encoders' input.
+        start: int32 scalar, the start cell s_0.
+        num_free: int32 scalar, the real (unpadded) number of free cells.
+    """
+
+    table: jax.Array
+    coords: jax.Array
+    start: jax.Array
+    num_free: jax.Array
+
+
+@struct.dataclass
+class Hyper:
+    """The swept hyperparameters of one member, as arrays."""
+
+    C: jax.Array  # int32, look-ahead
+    negative: jax.Array  # int32, index into NEGATIVE_DISTRIBUTIONS
+    K: jax.Array  # float32, negative ratio
+    temperature: jax.Array  # float32, tau (the initial value when learned)
+
+
+@struct.dataclass
+class TrainState:
+    params: dict
+    opt_state: optax.OptState
+    step: jax.Array
+    key: jax.Array
+    walks: jax.Array  # [N, T + 1] int32
+    task: Task
+    hyper: Hyper
+
+
+def make_task(layout: gridworld.Layout, *, num_cells: int | None = None) -> Task:
+    """The arrays of ``layout``, padded to ``num_cells`` cells if given."""
+    table = gridworld.next_cell_table(layout)
+    cells = layout.cells.astype(np.float32)
+    height, width = layout.shape
+    coords = 2 * cells / np.array([height - 1, width - 1], np.float32) - 1
+    free = len(cells)
+    num_cells = num_cells or free
+    pad = num_cells - free
+    table = np.concatenate([table, np.repeat(np.arange(free, num_cells)[:, None],
+                                             gridworld.NUM_ACTIONS, 1)]).astype(np.int32)
+    coords = np.concatenate([coords, np.zeros((pad, 2), np.float32)])
+    return Task(table=jnp.asarray(table), coords=jnp.asarray(coords),
+                start=jnp.int32(gridworld.cell_index(layout, layout.start)),
+                num_free=jnp.int32(free))
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    """One sweep member's settings, for labels and analysis."""
+
+    seed: int
+    C: int
+    negative: str
+    K: float
+    temperature: float
+
+    @property
+    def label(self) -> str:
+        return (f"C={self.C},neg={self.negative},K={self.K:g},tau={self.temperature:g},"
+                f"seed={self.seed}")
+
+
+def sweep_members(config: ReachabilityConfig) -> list[Member]:
+    """The product of the config's sweep axes; the first member is the headline one."""
+    return [Member(seed, C, neg, K, tau) for C, neg, K, tau, seed in itertools.product(
+        config.C, config.negatives, config.K, config.temperature, config.seeds)]
+
+
+def stack_hypers(members: list[Member]) -> tuple[jax.Array, Hyper]:
+    """Stacked PRNG keys [M, 2] and ``Hyper`` arrays [M] for ``members``."""
+    keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in members])
+    hyper = Hyper(
+        C=jnp.array([m.C for m in members], jnp.int32),
+        negative=jnp.array([NEGATIVE_INDEX[m.negative] for m in members], jnp.int32),
+        K=jnp.array([m.K for m in members], jnp.float32),
+        temperature=jnp.array([m.temperature for m in members], jnp.float32),
+    )
+    return keys, hyper
+
+
+def make_train(config: ReachabilityConfig) -> Trainer:
+    """Builds the trainer; ``trainer(key, task, hyper) -> (state, metrics)`` is the whole run."""
+    model = ReachabilityEncoders(hidden=config.hidden, layers=config.layers,
+                                 features=config.features, symmetric=config.symmetric)
+    optimizer = optax.adam(config.learning_rate)
+
+    def init(key: jax.Array, task: Task, hyper: Hyper) -> TrainState:
+        # The walks depend on the seed alone, so members that share a seed share their data.
+        key_walks, key_params, key_train = jax.random.split(key, 3)
+        walks = sample_walks(key_walks, task.table, task.start, num_walks=config.N,
+                             length=config.T)
+        params = {
+            "encoders": model.init(key_params, task.coords),
+            "log_scale": -jnp.log(hyper.temperature),
+        }
+        return TrainState(params=params, opt_state=optimizer.init(params), step=jnp.int32(0),
+                          key=key_train, walks=walks, task=task, hyper=hyper)
+
+    def loss_fn(params, task, hyper, y, x_pos, x_neg):
+        phi, psi = model.apply(params["encoders"], task.coords)
+        scale = jnp.exp(params["log_scale"])
+        if not config.learn_temperature:
+            scale = jax.lax.stop_gradient(scale)
+        f_pos = scale * jnp.sum(phi[y] * psi[x_pos], axis=-1)  # [B]
+        f_neg = scale * jnp.einsum("bd,bmd->bm", phi[y], psi[x_neg])  # [B, M]
+        loss = binary_nce_loss(f_pos, f_neg, hyper.K)
+        return loss, classifier_accuracy(f_pos, f_neg, hyper.K)
+
+    def step(state: TrainState) -> tuple[TrainState, dict]:
+        key, key_pos, key_neg = jax.random.split(state.key, 3)
+        hyper = state.hyper
+        y, x_pos = sample_pairs(key_pos, state.walks, hyper.C, config.batch_size,
+                                symmetric=config.symmetric)
+        x_neg = sample_negatives(key_neg, state.walks, hyper.C, hyper.negative,
+                                 state.task.num_free, (config.batch_size, config.num_negatives),
+                                 symmetric=config.symmetric)
+        (loss, accuracy), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+            state.params, state.task, hyper, y, x_pos, x_neg)
+        updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        state = state.replace(params=params, opt_state=opt_state, step=state.step + 1, key=key)
+        return state, {"loss": loss, "accuracy": accuracy,
+                       "temperature": jnp.exp(-params["log_scale"])}
+
+    chunk = scan_steps(step, config.steps_per_chunk)
+
+    def chunk_mean(state):
+        state, metrics = chunk(state)
+        return state, jax.tree.map(jnp.mean, metrics)
+
+    return Trainer(init=init, chunk=chunk_mean, num_chunks=config.steps // config.steps_per_chunk)
+
+
+def embed(config: ReachabilityConfig, params: dict, task: Task) -> tuple[np.ndarray, np.ndarray]:
+    """Unit-norm (phi, psi) of the task's real cells, [F, features] each, as numpy."""
+    model = ReachabilityEncoders(hidden=config.hidden, layers=config.layers,
+                                 features=config.features, symmetric=config.symmetric)
+    phi, psi = model.apply(params["encoders"], task.coords)
+    free = int(task.num_free)
+    return np.asarray(phi[:free], np.float64), np.asarray(psi[:free], np.float64)

@@ -1,0 +1,236 @@
+"""Policy and value networks and the two action distributions of PPO (appendix A.2.2).
+
+The dissertation's networks (appendix A.2.2): "The policy network and value network each
+consists of two fully-connected layers with 512 hidden units per layer and tanh activation,
+followed by a 512-unit linear output layer. The policy network and value network have no shared
+layers." That is RLlib's ``FullyConnectedNetwork`` with ``fcnet_hiddens=[512, 512]``,
+``fcnet_activation="tanh"`` and ``vf_share_layers=False``. A 512-unit *output* cannot be meant
+literally (the policy's output is one logit per action, the value's a scalar); we read it as
+the linear output layer on top of the 512-unit hidden layers: one unit per distribution input
+(the logits, or the Gaussian's means) and one unit for the value. We keep
+RLlib's initialisation too: ``normc`` with std 1.0 on hidden layers and 0.01 on both output
+layers, so the initial policy is nearly uniform and the initial values nearly 0.
+
+A distribution is described by a flat array of *distribution parameters* ``[..., P]`` (RLlib's
+``ACTION_DIST_INPUTS``): the logits for :class:`Categorical` (P = A), the means and log-stds
+for :class:`DiagGaussian` (P = 2A). The rollout stores those arrays, and the loss compares them
+with the current network's through the pure functions below: ``log_prob``, ``entropy``,
+``sample``, ``mode`` and ``kl(old, new)`` = KL(old || new).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+_LOG_2PI = math.log(2 * math.pi)
+
+
+def normc_init(std: float = 1.0) -> nn.initializers.Initializer:
+    """RLlib's ``normc_initializer``: N(0, 1) weights, each output unit's column scaled to norm
+    ``std``. For a Dense kernel [in, out] the columns are the out units."""
+
+    def init(key: jax.Array, shape: Sequence[int], dtype=jnp.float32) -> jax.Array:
+        w = jax.random.normal(key, shape, dtype)
+        return w * std / jnp.sqrt(jnp.sum(jnp.square(w), axis=0, keepdims=True))
+
+    return init
+
+
+class MLP(nn.Module):
+    """tanh hidden layers and a linear output layer.
+
+    Attributes:
+        hidden_sizes: width of each hidden layer ((512, 512) in appendix A.2.2).
+        out_size: width of the linear output layer.
+        out_std: normc scale of the output layer (RLlib: 0.01 for logits and values).
+    """
+
+    hidden_sizes: Sequence[int]
+    out_size: int
+    out_std: float = 0.01
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:  # [..., in] -> [..., out_size]
+        for width in self.hidden_sizes:
+            x = nn.tanh(nn.Dense(width, kernel_init=normc_init(1.0))(x))
+        return nn.Dense(self.out_size, kernel_init=normc_init(self.out_std))(x)
+
+
+class PolicyNetwork(nn.Module):
+    """obs -> distribution parameters.
+
+    Attributes:
+        hidden_sizes: hidden widths.
+        action_size: number of discrete actions, or the continuous action's length.
+        continuous: output a Gaussian's (mean, log_std) rather than logits.
+        init_log_std: the Gaussian's initial log-std (0: std 1).
+    """
+
+    hidden_sizes: Sequence[int]
+    action_size: int
+    continuous: bool = False
+    init_log_std: float = 0.0
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        """[..., obs_size] -> [..., A] logits, or [..., 2A] = (mean, log_std)."""
+        out = MLP(self.hidden_sizes, self.action_size, out_std=0.01, name="mlp")(obs)
+        if not self.continuous:
+            return out
+        # A state-independent log-std, one free parameter per action dimension (RLlib's
+        # ``free_log_std=True``), broadcast over the batch.
+        log_std = self.param("log_std", nn.initializers.constant(self.init_log_std),
+                             (self.action_size,))
+        return jnp.concatenate([out, jnp.broadcast_to(log_std, out.shape)], axis=-1)
+
+
+class ValueNetwork(nn.Module):
+    """obs -> V(obs), with no layers shared with the policy.
+
+    Attributes:
+        hidden_sizes: hidden widths.
+    """
+
+    hidden_sizes: Sequence[int]
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:  # [..., obs_size] -> [...]
+        return MLP(self.hidden_sizes, 1, out_std=0.01, name="mlp")(obs)[..., 0]
+
+
+@dataclasses.dataclass(frozen=True)
+class Categorical:
+    """A categorical distribution over ``num_actions`` actions, parametrised by logits [..., A]."""
+
+    num_actions: int
+
+    @property
+    def param_size(self) -> int:
+        return self.num_actions
+
+    def sample(self, key: jax.Array, logits: jax.Array) -> jax.Array:
+        """[..., A] -> [...] int32 actions."""
+        return jax.random.categorical(key, logits, axis=-1).astype(jnp.int32)
+
+    def mode(self, logits: jax.Array) -> jax.Array:
+        """[..., A] -> [...] int32, the most likely action."""
+        return jnp.argmax(logits, axis=-1).astype(jnp.int32)
+
+    def log_prob(self, logits: jax.Array, action: jax.Array) -> jax.Array:
+        """log pi(a): [..., A], [...] -> [...]."""
+        log_p = jax.nn.log_softmax(logits, axis=-1)
+        return jnp.take_along_axis(log_p, action[..., None].astype(jnp.int32), axis=-1)[..., 0]
+
+    def entropy(self, logits: jax.Array) -> jax.Array:
+        """-sum_a p log p: [..., A] -> [...]."""
+        log_p = jax.nn.log_softmax(logits, axis=-1)
+        return -jnp.sum(jnp.exp(log_p) * log_p, axis=-1)
+
+    def kl(self, old_logits: jax.Array, new_logits: jax.Array) -> jax.Array:
+        """KL(old || new) = sum_a p_old (log p_old - log p_new): [..., A] x 2 -> [...]."""
+        log_p_old = jax.nn.log_softmax(old_logits, axis=-1)
+        log_p_new = jax.nn.log_softmax(new_logits, axis=-1)
+        return jnp.sum(jnp.exp(log_p_old) * (log_p_old - log_p_new), axis=-1)
+
+
+@dataclasses.dataclass(frozen=True)
+class DiagGaussian:
+    """A diagonal Gaussian over [action_size] actions, parametrised by (mean, log_std) [..., 2A].
+
+    Samples are unbounded, as RLlib's: the env clips or rescales them to its action range.
+    """
+
+    action_size: int
+
+    @property
+    def param_size(self) -> int:
+        return 2 * self.action_size
+
+    def _split(self, params: jax.Array) -> tuple[jax.Array, jax.Array]:
+        return params[..., : self.action_size], params[..., self.action_size :]
+
+    def sample(self, key: jax.Array, params: jax.Array) -> jax.Array:
+        """[..., 2A] -> [..., A] float32 actions, mean + std * N(0, I)."""
+        mean, log_std = self._split(params)
+        return mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape, mean.dtype)
+
+    def mode(self, params: jax.Array) -> jax.Array:
+        """[..., 2A] -> [..., A], the mean."""
+        return self._split(params)[0]
+
+    def log_prob(self, params: jax.Array, action: jax.Array) -> jax.Array:
+        """log N(a; mean, diag(std^2)): [..., 2A], [..., A] -> [...]."""
+        mean, log_std = self._split(params)
+        z = (action - mean) * jnp.exp(-log_std)
+        return jnp.sum(-0.5 * jnp.square(z) - log_std - 0.5 * _LOG_2PI, axis=-1)
+
+    def entropy(self, params: jax.Array) -> jax.Array:
+        """sum_i (log std_i + 0.5 log(2 pi e)): [..., 2A] -> [...]."""
+        _, log_std = self._split(params)
+        return jnp.sum(log_std + 0.5 * (_LOG_2PI + 1.0), axis=-1)
+
+    def kl(self, old_params: jax.Array, new_params: jax.Array) -> jax.Array:
+        """KL(old || new) = sum_i log(s1/s0) + (s0^2 + (m0 - m1)^2) / (2 s1^2) - 1/2."""
+        mean0, log_std0 = self._split(old_params)
+        mean1, log_std1 = self._split(new_params)
+        var_ratio = jnp.exp(2 * (log_std0 - log_std1))
+        mean_term = jnp.square((mean0 - mean1) * jnp.exp(-log_std1))
+        return jnp.sum(log_std1 - log_std0 + 0.5 * (var_ratio + mean_term) - 0.5, axis=-1)
+
+
+Distribution = Categorical | DiagGaussian
+
+
+@dataclasses.dataclass(frozen=True)
+class PPONetworks:
+    """The static parts of PPO's model: two Flax modules and the action distribution.
+
+    Parameters live outside, as ``{"policy": ..., "value": ...}`` (see :meth:`init`).
+    """
+
+    policy: PolicyNetwork
+    value: ValueNetwork
+    dist: Distribution
+
+    def init(self, key: jax.Array, observation_size: int) -> dict:
+        """Fresh parameters ``{"policy", "value"}``, each network from its own key."""
+        key_policy, key_value = jax.random.split(key)
+        obs = jnp.zeros((1, observation_size), jnp.float32)
+        return {"policy": self.policy.init(key_policy, obs),
+                "value": self.value.init(key_value, obs)}
+
+    def dist_params(self, params: dict, obs: jax.Array) -> jax.Array:
+        """[..., obs_size] -> [..., P]."""
+        return self.policy.apply(params["policy"], obs)
+
+    def values(self, params: dict, obs: jax.Array) -> jax.Array:
+        """[..., obs_size] -> [...]."""
+        return self.value.apply(params["value"], obs)
+
+
+def make_networks(
+    action_size: int,
+    *,
+    discrete: bool,
+    hidden_sizes: Sequence[int] = (512, 512),
+    init_log_std: float = 0.0,
+) -> PPONetworks:
+    """The separate policy and value networks of appendix A.2.2 and the matching distribution.
+
+    Args:
+        action_size: number of discrete actions, or the continuous action's length.
+        discrete: categorical policy if True, diagonal Gaussian otherwise.
+        hidden_sizes: hidden widths of each network.
+        init_log_std: the Gaussian's initial log-std.
+    """
+    hidden = tuple(int(h) for h in hidden_sizes)
+    dist = Categorical(action_size) if discrete else DiagGaussian(action_size)
+    policy = PolicyNetwork(hidden, action_size, continuous=not discrete,
+                           init_log_std=init_log_std)
+    return PPONetworks(policy=policy, value=ValueNetwork(hidden), dist=dist)

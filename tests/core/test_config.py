@@ -1,0 +1,57 @@
+import argparse
+import dataclasses
+
+import pytest
+
+from jaxthesis.core import config as config_lib
+from jaxthesis.core.config import ConfigError, param
+
+
+@dataclasses.dataclass(frozen=True)
+class Toy:
+    name: str = param("a", "a name", choices=("a", "b"))
+    rate: float = param(0.5, "a rate", low=0, high=1, low_inclusive=False)
+    sizes: tuple[int, ...] = param((1, 2), "sizes", low=1)
+    flag: bool = param(False, "a flag")
+    pair: tuple[int, ...] | None = param(None, "optional pair")
+
+    def check(self):
+        if self.pair is not None and len(self.pair) != 2:
+            raise ConfigError("pair: expected two numbers")
+
+
+def test_defaults_are_valid():
+    assert config_lib.validate(Toy()) == Toy()
+
+
+@pytest.mark.parametrize("change, field, words", [
+    ({"name": "c"}, "name", "one of 'a', 'b'"),
+    ({"rate": 0.0}, "rate", "> 0"),
+    ({"rate": 1.5}, "rate", "<= 1"),
+    ({"rate": float("nan")}, "rate", "not a valid float"),
+    ({"sizes": (1, 0)}, "sizes", ">= 1"),
+    ({"sizes": ()}, "sizes", "non-empty list"),
+    ({"flag": 1}, "flag", "not a valid bool"),
+    ({"pair": (1, 2, 3)}, "pair", "two numbers"),
+])
+def test_bad_values_name_the_field(change, field, words):
+    with pytest.raises(ConfigError) as err:
+        config_lib.validate(dataclasses.replace(Toy(), **change))
+    assert str(err.value).startswith(f"{field}:")
+    assert words in str(err.value)
+
+
+def test_command_line_round_trip():
+    parser = argparse.ArgumentParser()
+    config_lib.add_arguments(parser, Toy)
+    args = parser.parse_args(["--name", "b", "--sizes", "3", "4", "--flag", "--rate", "0.25"])
+    cfg = config_lib.from_args(Toy, args)
+    assert cfg == Toy(name="b", rate=0.25, sizes=(3, 4), flag=True)
+    assert config_lib.from_dict(Toy, config_lib.to_dict(cfg)) == cfg
+    help_text = parser.format_help()
+    assert "a rate (default: 0.5; > 0 and <= 1)" in " ".join(help_text.split())
+
+
+def test_from_dict_rejects_unknown_fields():
+    with pytest.raises(ConfigError, match="^colour: unknown field"):
+        config_lib.from_dict(Toy, {"colour": 1})

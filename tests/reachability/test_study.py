@@ -1,0 +1,101 @@
+"""A tiny end-to-end run of ``jaxthesis reachability``, its resume, and its errors."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from jaxthesis import cli
+from jaxthesis.core.config import validate
+from jaxthesis.reachability.config import ReachabilityConfig
+from jaxthesis.reachability.study import run_study
+
+TINY = validate(ReachabilityConfig(
+    layout="one_way", T=4000, C=(8,), negatives=("px",), steps=900, steps_per_chunk=300,
+    temperature=(0.1,), batch_size=256, hidden=64, references=2, plan_goals=3))
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    return run_study(TINY, out=str(tmp_path_factory.mktemp("reach") / "run"))
+
+
+def test_run_directory_holds_everything(finished):
+    names = {p.name for p in finished.path.iterdir()}
+    assert {"config.json", "metrics.json", "metrics.jsonl", "figures", "checkpoints",
+            "cells.npy", "embeddings.npz", "subgoals.json"} <= names
+    figures = {p.name for p in finished.figures.iterdir()}
+    assert {"fig3_2_tsne.png", "fig3_3_subgoals.png", "curves.png", "score_fit.png"} <= figures
+    cells = np.load(finished.path / "cells.npy")
+    embeddings = np.load(finished.path / "embeddings.npz")
+    assert embeddings["phi"].shape == (1, len(cells), 64)
+    subgoals = json.loads((finished.path / "subgoals.json").read_text())
+    assert len(subgoals["by_member"][subgoals["headline"]]) == 2  # one entry per reference
+    assert len(finished.curves.read_text().splitlines()) == 3  # one line per chunk
+
+
+def test_tiny_run_learns_the_asymmetric_reachability(finished):
+    """Thresholds an untrained or broken learner fails (its Spearman is about 0)."""
+    head = json.loads(finished.metrics.read_text())["headline"]
+    assert head["spearman"] > 0.8
+    assert head["asymmetry_sign_agreement"] > 0.8
+    assert head["planning"]["success"] > 0.6
+
+
+def test_interrupted_run_resumes_to_the_same_parameters(finished, tmp_path):
+    class Killed(Exception):
+        pass
+
+    def kill(index, state):
+        if index == 1:
+            raise Killed
+
+    out = str(tmp_path / "run")
+    with pytest.raises(Killed):
+        run_study(TINY, out=out, make_figures=False, after_chunk=kill)
+    resumed = run_study(TINY, out=out, resume=True, make_figures=False)
+    for name in ("phi", "psi"):
+        np.testing.assert_array_equal(np.load(resumed.path / "embeddings.npz")[name],
+                                      np.load(finished.path / "embeddings.npz")[name])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--layout", "five_rooms"], "layout: 'five_rooms' is not allowed"),
+    (["--C", "16", "--T", "16"], "C: 16 must be smaller than T = 16"),
+    (["--C", "0"], "C: 0 is out of range"),
+    (["--start", "0", "0"], "start: (0, 0) is not a free cell of four_rooms"),
+    (["--negatives", "gaussian"], "negatives: 'gaussian' is not allowed"),
+])
+def test_bad_input_fails_before_any_work(argv, message, tmp_path, capsys):
+    out = tmp_path / "never"
+    assert cli.main(["reachability", *argv, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_corrupt_checkpoint_is_refused_on_resume(finished, tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(finished.path, out)
+    config = json.loads((out / "config.json").read_text())
+    step_dir = out / "checkpoints" / "3"
+    victim = max((p for p in step_dir.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    victim.write_bytes(victim.read_bytes()[: victim.stat().st_size // 2])  # truncated
+    argv = ["reachability", "--out", str(out), "--resume"]
+    for key, value in config.items():
+        if value is None or value is False:
+            continue
+        flag = "--" + key.replace("_", "-")
+        argv += [flag] if value is True else [flag, *map(str, np.atleast_1d(value))]
+    assert cli.main(argv) == 2
+    assert "corrupt or truncated" in capsys.readouterr().err
+
+
+def test_help_documents_every_option(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["reachability", "--help"])
+    text = capsys.readouterr().out
+    for field in dataclasses.fields(ReachabilityConfig):
+        assert "--" + field.name.replace("_", "-") in text

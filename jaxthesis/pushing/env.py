@@ -1,0 +1,503 @@
+"""Shared machinery of the two pushing tasks: the env state, task params, MJX stepping.
+
+The API follows Brax / MuJoCo Playground: ``reset(key) -> State``, ``step(state, action) ->
+State``, with ``State(data, obs, reward, done, metrics, info)``. Everything a task varies
+without changing shapes (floor friction, box masses, the mass task's configuration) is a
+:class:`PushParams` in ``state.info["params"]``: the model arrays are replaced from it at every
+step, so tasks that differ only in those numbers share one compiled program (vmap over
+params, or pass them to ``reset``).
+
+The running cost bounds of eq. (1.11) and (1.14) live in ``state.info["bounds"]``. They span
+every step the agent has taken in training: each env folds in its own costs, and when the
+envs are vmapped with ``axis_name=env.batch_axis`` (the ``batch_axis`` given to the
+constructor) the update is reduced over the whole batch with ``lax.pmin``/``pmax``, so every
+env holds the same bounds. They survive resets: ``reset(key, bounds=...)`` and
+:meth:`PushEnv.reset_done` carry them over, so a trainer that keeps its env states keeps the
+bounds for the whole run. Without ``batch_axis`` each env keeps its own bounds (right for a
+single env or an evaluation).
+
+Measured on the shared 2-core dev CPU (jax 0.10.2, MJX 3.3.7, 24 substeps of 1/240 s per
+action, no compilation cache), ``jax.jit(jax.vmap(env.step, axis_name=...))``:
+
+======== ===== ========= ============ ==================
+task     batch compile   one action   action steps / s
+======== ===== ========= ============ ==================
+friction 2     ~20 s     21 ms        95
+friction 16    ~22 s     151 ms       106
+mass     2     ~21 s     29 ms        68
+mass     16    ~40 s     284 ms       56
+======== ===== ========= ============ ==================
+
+(Timings vary by tens of percent with the other jobs on that machine; GPU figures belong in
+``benchmarks/``.)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from jaxthesis.core.config import ConfigError, param, validate
+from jaxthesis.pushing import cost as cost_lib
+from jaxthesis.pushing import rewards as rewards_lib
+from jaxthesis.pushing import scene as scene_lib
+
+# The discrete actions of section 1.5.2 as fractions of v, wheel order [right, left].
+ACTIONS = np.array([[1.0, 1.0], [0.5, -0.5], [-0.5, 0.5], [0.0, 0.0]], np.float32)
+ACTION_NAMES = ("forward", "turn_left", "turn_right", "stop")
+
+
+@struct.dataclass
+class State:
+    """One env's state (Playground's ``mjx_env.State``); batch dims lead under vmap.
+
+    Attributes:
+        data: the ``mjx.Data`` after the last action.
+        obs: [6 (K + 1)] position and Euler angles of the robot and each box.
+        reward: [] this step's reward.
+        done: [] 1.0 when the episode ended (success or the step limit).
+        metrics: named scalars of this step (reward terms under ``reward/<name>``).
+        info: ``step`` (actions taken), ``truncation`` (1.0 when the step limit, not success,
+            ended it), ``params`` (:class:`PushParams`), ``bounds``
+            (:class:`~jaxthesis.pushing.cost.RunningCosts`), episode accumulators and task
+            entries.
+    """
+
+    data: mjx.Data
+    obs: jax.Array
+    reward: jax.Array
+    done: jax.Array
+    metrics: dict[str, jax.Array]
+    info: dict[str, Any]
+
+
+@struct.dataclass
+class PushParams:
+    """Task numbers that vary without recompiling.
+
+    Attributes:
+        floor_mu: [n_bands] box-floor friction of each band (friction task: [y < 0, y > 0]).
+        box_mass: [K] mass of each box (kg).
+        configuration: [] int32, the mass task's 4-bit configuration (0 for friction).
+    """
+
+    floor_mu: jax.Array
+    box_mass: jax.Array
+    configuration: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class PushConfig:
+    """Fields shared by both tasks; each task's config adds its own."""
+
+    reward: str = param(
+        "basic", "reward variant (figures 1.3 and 1.5)", choices=rewards_lib.REWARD_VARIANTS
+    )
+    action_space: str = param(
+        "discrete",
+        "discrete: the 4 actions of section 1.5.2; continuous: 2 wheel velocities "
+        "in [-1, 1] x v (for Brax's PPO)",
+        choices=("discrete", "continuous"),
+    )
+    max_steps: int = param(
+        cost_lib.H_MAX, "actions per episode before truncation (table A.1)", low=1
+    )
+    physics_dt: float = param(
+        scene_lib.PHYSICS_DT, "physics step in s (table A.1: 1/240)", low=0, low_inclusive=False
+    )
+    action_dt: float = param(
+        scene_lib.ACTION_DT,
+        "time between actions in s (table A.1: 0.1)",
+        low=0,
+        low_inclusive=False,
+    )
+    solver_iterations: int = param(scene_lib.SOLVER_ITERATIONS, "Newton solver iterations", low=1)
+    ls_iterations: int = param(
+        scene_lib.SOLVER_LS_ITERATIONS, "solver line-search iterations", low=1
+    )
+    max_contact_points: int = param(
+        scene_lib.MAX_CONTACT_POINTS,
+        "contacts kept per physics step, deepest first (0 keeps every candidate pair's)",
+        low=0,
+    )
+    success_reward: float = param(10.0, "R, reward on success", low=0, low_inclusive=False)
+    collision_reward: float = param(-10.0, "r_n, reward when the robot touches a wall", high=0)
+
+    def check(self) -> None:
+        n = round(self.action_dt / self.physics_dt)
+        if n < 1 or abs(n * self.physics_dt - self.action_dt) > 1e-9:
+            raise ConfigError(
+                f"action_dt: {self.action_dt} must be a whole multiple of physics_dt "
+                f"= {self.physics_dt}"
+            )
+
+
+def quat_to_euler(quat: jax.Array) -> jax.Array:
+    """[..., 4] (w, x, y, z) unit quaternions to [..., 3] (roll, pitch, yaw), z-y-x order."""
+    w, x, y, z = jnp.moveaxis(quat, -1, 0)
+    roll = jnp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = jnp.arcsin(jnp.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return jnp.stack([roll, pitch, yaw], axis=-1)
+
+
+def yaw_to_quat(yaw: jax.Array) -> jax.Array:
+    """[...] yaw angles to [..., 4] (w, x, y, z) quaternions about +z."""
+    zero = jnp.zeros_like(yaw)
+    return jnp.stack([jnp.cos(yaw / 2), zero, zero, jnp.sin(yaw / 2)], axis=-1)
+
+
+class PushEnv:
+    """Base class of the pushing tasks; subclasses define the task hooks.
+
+    Hooks: ``_initial_poses(key, params)``, ``_box_mu(xy0, xy1, params)``,
+    ``_get_termination(box_xy)``, ``_get_reward(...)``, ``_task_info(...)`` and
+    ``_task_metrics(...)``.
+    """
+
+    def __init__(
+        self, config: PushConfig, scene: scene_lib.Scene, *, batch_axis: str | None = None
+    ):
+        self._config = validate(config)
+        self._scene = scene
+        self._batch_axis = batch_axis
+        mj = scene.mj_model
+        self._mjx_model = scene.mjx_model
+        self._data0 = mjx.make_data(scene.mjx_model)
+        self._qpos0 = np.asarray(mj.qpos0, np.float32)
+        self._nominal_mass = np.asarray(mj.body_mass[scene.box_body], np.float32)
+        self._nominal_inertia = np.asarray(mj.body_inertia[scene.box_body], np.float32)
+        self._nominal_invweight = np.asarray(mj.body_invweight0[scene.box_body], np.float32)
+        box_dofs = (scene.box_qvel[:, None] + np.arange(6)).reshape(-1)
+        self._box_dofs = box_dofs
+        self._nominal_dof_invweight = np.asarray(mj.dof_invweight0[box_dofs], np.float32)
+        is_wall = np.zeros(mj.ngeom, bool)
+        is_wall[scene.wall_geom] = True
+        is_box = np.zeros(mj.ngeom, bool)
+        is_box[scene.box_geom] = True
+        is_chassis = np.zeros(mj.ngeom, bool)
+        is_chassis[scene.chassis_geom] = True
+
+        def pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return (a[:, None] & b[None, :]) | (b[:, None] & a[None, :])
+
+        self._wall_pair = pair(is_chassis, is_wall)  # [ngeom, ngeom]: "collides"
+        self._box_pair = pair(is_chassis, is_box)  # "pushes"
+        self._v_max = scene_lib.WHEEL_RADIUS * scene_lib.MAX_WHEEL_SPEED  # m/s
+
+    # --- properties -------------------------------------------------------------------
+    @property
+    def config(self) -> PushConfig:
+        return self._config
+
+    @property
+    def scene(self) -> scene_lib.Scene:
+        return self._scene
+
+    @property
+    def mj_model(self):
+        return self._scene.mj_model
+
+    @property
+    def mjx_model(self) -> mjx.Model:
+        return self._mjx_model
+
+    @property
+    def batch_axis(self) -> str | None:
+        """The vmap axis name to step this env under (``jax.vmap(env.step, axis_name=...)``)."""
+        return self._batch_axis
+
+    @property
+    def num_boxes(self) -> int:
+        return len(self._scene.box_body)
+
+    @property
+    def observation_size(self) -> int:
+        return 6 * (self.num_boxes + 1)
+
+    @property
+    def discrete(self) -> bool:
+        return self._config.action_space == "discrete"
+
+    @property
+    def action_size(self) -> int:
+        """Policy output size: 4 logits (discrete) or 2 wheel velocities (continuous)."""
+        return len(ACTIONS) if self.discrete else 2
+
+    @property
+    def dt(self) -> float:
+        return self._config.action_dt
+
+    @property
+    def n_substeps(self) -> int:
+        return self._scene.n_substeps
+
+    def reward_scales(self) -> dict[str, float]:
+        raise NotImplementedError
+
+    def default_params(self) -> PushParams:
+        raise NotImplementedError
+
+    # --- reset / step -----------------------------------------------------------------
+    def reset(
+        self,
+        key: jax.Array,
+        *,
+        params: PushParams | None = None,
+        bounds: cost_lib.RunningCosts | None = None,
+    ) -> State:
+        """A fresh episode drawn with ``key``.
+
+        Args:
+            key: PRNG key for the initial state.
+            params: task numbers (default: :meth:`default_params`); vmap over them to run
+                several tasks in one program.
+            bounds: running cost bounds to carry over (default: empty).
+        """
+        params = self.default_params() if params is None else params
+        bounds = cost_lib.RunningCosts.empty() if bounds is None else bounds
+        robot_xy, robot_yaw, box_xy, box_yaw, task_info = self._initial_poses(key, params)
+        sc = self._scene
+        qpos = jnp.asarray(self._qpos0)
+        qpos = qpos.at[sc.robot_qpos : sc.robot_qpos + 2].set(robot_xy)
+        qpos = qpos.at[sc.robot_qpos + 2].set(0.0)
+        qpos = qpos.at[sc.robot_qpos + 3 : sc.robot_qpos + 7].set(yaw_to_quat(robot_yaw))
+        idx = sc.box_qpos[:, None] + np.arange(7)
+        box_z = jnp.asarray(sc.box_size[:, 2] / 2, jnp.float32)
+        box_q = jnp.concatenate([box_xy, box_z[:, None], yaw_to_quat(box_yaw)], axis=-1)
+        qpos = qpos.at[idx].set(box_q)
+        data = self._data0.replace(
+            qpos=qpos,
+            qvel=jnp.zeros_like(self._data0.qvel),
+            ctrl=jnp.zeros_like(self._data0.ctrl),
+        )
+        info = {
+            "step": jnp.zeros((), jnp.int32),
+            "truncation": jnp.zeros(()),
+            "params": params,
+            "bounds": bounds,
+            "episode_cost": jnp.zeros(()),
+            "episode_energy": jnp.zeros(()),
+            **task_info,
+        }
+        metrics = {k: jnp.zeros(()) for k in self._metric_names()}
+        return State(
+            data=data,
+            obs=self._get_obs(data),
+            reward=jnp.zeros(()),
+            done=jnp.zeros(()),
+            metrics=metrics,
+            info=info,
+        )
+
+    def reset_done(self, state: State, key: jax.Array) -> State:
+        """Auto-reset: where ``state.done``, a fresh episode (new randomness from ``key``)
+        with the same params and the carried bounds; reward, done and metrics of the final
+        step are kept, as in Brax's AutoResetWrapper. Per env: vmap it as ``step``."""
+        fresh = self.reset(key, params=state.info["params"], bounds=state.info["bounds"])
+        done = state.done.astype(bool)
+
+        def pick(a: jax.Array, b: jax.Array) -> jax.Array:
+            d = jnp.reshape(done, done.shape + (1,) * (a.ndim - done.ndim))
+            return jnp.where(d, a, b)
+
+        return state.replace(
+            data=jax.tree.map(pick, fresh.data, state.data),
+            obs=pick(fresh.obs, state.obs),
+            info=jax.tree.map(pick, fresh.info, state.info),
+        )
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """Applies one action for ``action_dt`` (n_substeps physics steps).
+
+        Args:
+            state: the current state.
+            action: [] int index into :data:`ACTIONS` (discrete) or [2] normalised
+                [right, left] wheel velocities in [-1, 1] (continuous).
+        """
+        cfg, sc = self._config, self._scene
+        params = state.info["params"]
+        model = self._model(params)
+        data = state.data.replace(ctrl=self._ctrl(action))
+        wall_pair = jnp.asarray(self._wall_pair)
+        box_pair = jnp.asarray(self._box_pair)
+        wheels = jnp.asarray(sc.wheel_qvel)
+
+        def substep(carry, _):
+            d, collides, pushes, energy = carry
+            omega = d.qvel[wheels]
+            d = mjx.step(model, d)
+            contact = d._impl.contact
+            touching = contact.dist < 0
+            collides |= jnp.any(touching & wall_pair[contact.geom1, contact.geom2])
+            pushes |= jnp.any(touching & box_pair[contact.geom1, contact.geom2])
+            # eq. (1.21): the actuator force is computed from the pre-step velocity
+            energy += cost_lib.robot_energy(omega, d.actuator_force, cfg.physics_dt)
+            return (d, collides, pushes, energy), None
+
+        init = (data, jnp.zeros((), bool), jnp.zeros((), bool), jnp.zeros(()))
+        (data, collides, pushes, energy), _ = jax.lax.scan(
+            substep, init, None, length=sc.n_substeps
+        )
+
+        xy0, yaw0 = self._box_xy_yaw(state.data.qpos)
+        xy1, yaw1 = self._box_xy_yaw(data.qpos)
+        mu = self._box_mu(xy0, xy1, params)
+        box_costs = cost_lib.step_cost(
+            xy0,
+            xy1,
+            yaw0,
+            yaw1,
+            mass=params.box_mass,
+            mu=mu,
+            size_x=jnp.asarray(sc.box_size[:, 0], jnp.float32),
+            size_y=jnp.asarray(sc.box_size[:, 1], jnp.float32),
+        )
+        step_cost = jnp.sum(box_costs)  # E(t), eq. (1.5) summed over boxes
+        success = self._get_termination(xy1)
+
+        info = state.info
+        n_steps = info["step"] + 1
+        episode_cost = info["episode_cost"] + step_cost  # eq. (1.13)
+        episode_energy = info["episode_energy"] + energy
+        robot = cfg.reward == "robot-energy"
+        signal = energy if robot else step_cost
+        episode_signal = episode_energy if robot else episode_cost
+        bounds = info["bounds"]
+        bounds = cost_lib.RunningCosts(
+            step=bounds.step.update(signal, axis_name=self._batch_axis),
+            episode=bounds.episode.update(
+                episode_signal, where=success, axis_name=self._batch_axis
+            ),
+        )
+        if cfg.reward == "physics-fixed-bound":
+            c_step = cost_lib.normalize_fixed(step_cost, self._fixed_step_bound())
+            c_episode = cost_lib.normalize_fixed(episode_cost, self._fixed_episode_bound())
+        else:
+            c_step = bounds.step.normalize(signal)  # eq. (1.10)
+            c_episode = bounds.episode.normalize(episode_signal)  # eq. (1.12)
+
+        terms = self._get_reward(
+            success=success, collides=collides, pushes=pushes, c_step=c_step, c_episode=c_episode
+        )
+        scales = self.reward_scales()
+        reward = rewards_lib.total(terms, scales)
+
+        at_limit = n_steps >= cfg.max_steps
+        done = success | at_limit
+        new_info = {
+            **info,
+            "step": n_steps,
+            "truncation": (at_limit & ~success).astype(jnp.float32),
+            "bounds": bounds,
+            "episode_cost": episode_cost,
+            "episode_energy": episode_energy,
+            **self._task_info(info, xy0, xy1),
+        }
+        f32 = jnp.float32
+        metrics = {
+            "success": success.astype(f32),
+            "collision": collides.astype(f32),
+            "push": pushes.astype(f32),
+            "cost": step_cost,
+            "cost_normalized": c_step,
+            "robot_energy": energy,
+            # successful-episode figures, 0 on other steps (average them over successes)
+            "episode_cost": jnp.where(success, episode_cost, 0.0),
+            "episode_cost_normalized": jnp.where(success, c_episode, 0.0),
+            **rewards_lib.scaled(terms, scales),
+            **self._task_metrics(new_info, xy1, success, done),
+        }
+        return State(
+            data=data,
+            obs=self._get_obs(data),
+            reward=reward,
+            done=done.astype(f32),
+            metrics=metrics,
+            info=new_info,
+        )
+
+    # --- helpers ----------------------------------------------------------------------
+    def _model(self, params: PushParams) -> mjx.Model:
+        """The MJX model with this task's friction and masses (traced arrays)."""
+        m, sc = self._mjx_model, self._scene
+        ratio = params.box_mass / self._nominal_mass  # [K]
+        inertia = jnp.asarray(self._nominal_inertia) * ratio[:, None]
+        # invweight0 (the solver's regularisation scale) is what mj_setConst would compute
+        # for the new mass: a free box's inverse weights scale with 1 / mass.
+        invweight = jnp.asarray(self._nominal_invweight) / ratio[:, None]
+        dof_invweight = jnp.asarray(self._nominal_dof_invweight) / jnp.repeat(ratio, 6)
+        return m.replace(
+            geom_friction=m.geom_friction.at[sc.band_geom, 0].set(params.floor_mu),
+            body_mass=m.body_mass.at[sc.box_body].set(params.box_mass),
+            body_inertia=m.body_inertia.at[sc.box_body].set(inertia),
+            body_invweight0=m.body_invweight0.at[sc.box_body].set(invweight),
+            dof_invweight0=m.dof_invweight0.at[self._box_dofs].set(dof_invweight),
+        )
+
+    def _ctrl(self, action: jax.Array) -> jax.Array:
+        v = scene_lib.MAX_WHEEL_SPEED
+        if self.discrete:
+            return jnp.asarray(ACTIONS)[action] * v
+        return jnp.clip(action, -1.0, 1.0) * v
+
+    def _box_xy_yaw(self, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """[K, 2] box-centre x-y and [K] yaw from qpos."""
+        idx = self._scene.box_qpos[:, None] + np.arange(7)
+        q = qpos[idx]
+        return q[:, :2], quat_to_euler(q[:, 3:])[:, 2]
+
+    def _get_obs(self, data: mjx.Data) -> jax.Array:
+        """[6 (K + 1)]: robot x, y, z, roll, pitch, yaw, then the same for each box."""
+        sc = self._scene
+        idx = np.concatenate([[sc.robot_qpos], sc.box_qpos])[:, None] + np.arange(7)
+        q = data.qpos[idx]  # [K + 1, 7]
+        return jnp.concatenate([q[:, :3], quat_to_euler(q[:, 3:])], axis=-1).reshape(-1)
+
+    def _metric_names(self) -> list[str]:
+        base = [
+            "success",
+            "collision",
+            "push",
+            "cost",
+            "cost_normalized",
+            "robot_energy",
+            "episode_cost",
+            "episode_cost_normalized",
+        ]
+        return base + [f"reward/{k}" for k in self.reward_scales()] + self._task_metric_names()
+
+    def _fixed_step_bound(self) -> float:
+        raise NotImplementedError
+
+    def _fixed_episode_bound(self) -> float:
+        # E_max H_max of section 1.6.3, with H_max the episode's step limit (400)
+        return self._fixed_step_bound() * self._config.max_steps
+
+    # task hooks
+    def _initial_poses(self, key, params):
+        raise NotImplementedError
+
+    def _box_mu(self, xy0, xy1, params):
+        raise NotImplementedError
+
+    def _get_termination(self, box_xy):
+        raise NotImplementedError
+
+    def _get_reward(self, *, success, collides, pushes, c_step, c_episode):
+        raise NotImplementedError
+
+    def _task_info(self, info, xy0, xy1) -> dict[str, jax.Array]:
+        return {}
+
+    def _task_metrics(self, info, xy1, success, done) -> dict[str, jax.Array]:
+        return {}
+
+    def _task_metric_names(self) -> list[str]:
+        return []

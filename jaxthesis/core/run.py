@@ -130,6 +130,8 @@ def run_chunks(
     summarize: Callable[[Any], dict] | None = None,
     desc: str = "train",
     after_chunk: Callable[[int, Any], None] | None = None,
+    to_saved: Callable[[Any], Any] = lambda state: state,
+    from_saved: Callable[[Any], Any] = lambda state: state,
 ) -> Any:
     """Runs ``chunk`` ``num_chunks`` times from ``state``, with progress, curves and checkpoints.
 
@@ -143,6 +145,9 @@ def run_chunks(
         summarize: turns a chunk's metrics into a flat dict for ``metrics.jsonl``.
         desc: the progress bar's label.
         after_chunk: called as ``after_chunk(chunk_index, state)`` after each chunk (hooks).
+        to_saved, from_saved: map the running state to what a checkpoint holds and back, e.g.
+            to drop the padding of a sharded sweep so that checkpoints restore on any number
+            of devices (:mod:`jaxthesis.core.sharding`).
 
     Returns:
         The final state.
@@ -152,7 +157,7 @@ def run_chunks(
     if resume:
         latest = checkpointer.latest_step()
         if latest is not None:
-            state = checkpointer.restore(latest, state)
+            state = from_saved(checkpointer.restore(latest, to_saved(state)))
             start = latest
     _truncate_curves(run.curves, start)
     bar = tqdm(total=num_chunks, initial=start, desc=desc, unit="chunk", file=sys.stderr,
@@ -168,7 +173,7 @@ def run_chunks(
                 curves.flush()
                 done = index + 1
                 if done % checkpoint_every == 0 or done == num_chunks:
-                    checkpointer.save(done, state)
+                    checkpointer.save(done, to_saved(state))
                 bar.update(1)
                 if after_chunk is not None:
                     after_chunk(index, state)

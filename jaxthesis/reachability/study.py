@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
 from jaxthesis.reachability import analysis, exact, figures, gridworld
 from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.evaluate import Evaluation, evaluate_member, ground_truth
@@ -51,11 +52,19 @@ def train_sweep(config: ReachabilityConfig, run: RunDir, *, resume: bool, after_
     task = make_task(layout)
     tasks = jax.tree.map(lambda x: jnp.broadcast_to(x, (len(members), *x.shape)), task)
     trainer = make_train(config)
+    # Members are sharded over every visible device (padded to a multiple of their count).
+    mesh = member_mesh()
+    count = len(members)
+    keys, tasks, hyper = shard_members((keys, tasks, hyper), mesh)
     state = jax.jit(jax.vmap(trainer.init))(keys, tasks, hyper)
     chunk = jax.jit(jax.vmap(trainer.chunk))
-    return run_chunks(state=state, chunk=chunk, num_chunks=trainer.num_chunks, run=run,
-                      resume=resume, summarize=lambda m: m, desc=f"reachability {layout.name}",
-                      after_chunk=after_chunk)
+    state = run_chunks(
+        state=state, chunk=chunk, num_chunks=trainer.num_chunks, run=run, resume=resume,
+        summarize=lambda m: jax.tree.map(lambda x: x[:count], m),
+        desc=f"reachability {layout.name}", after_chunk=after_chunk,
+        to_saved=lambda s: unshard_members(s, count),
+        from_saved=lambda s: shard_members(s, mesh))
+    return unshard_members(state, count)
 
 
 def _flat(scores: dict) -> dict:

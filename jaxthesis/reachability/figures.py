@@ -105,3 +105,20 @@ def score_fit(path: Path, learned: np.ndarray, target: np.ndarray, *, title: str
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def layouts(path: Path, maps: list[Layout]) -> None:
+    """Figure 3.1: every layout, walls dark, the start starred, bottlenecks outlined."""
+    fig, axes = plt.subplots(1, len(maps), figsize=(2.6 * len(maps), 2.8), squeeze=False)
+    for ax, layout in zip(axes[0], maps):
+        draw_grid(ax, layout, np.ones((len(layout.cells), 3)) * 0.95)
+        r, c = layout.start
+        ax.plot(c, r, marker="*", color="gold", markersize=12, markeredgecolor="k")
+        for (row, col) in layout.bottlenecks:
+            arrow = layout.rows[row][col]
+            if arrow in "<>^v":
+                ax.text(col, row, arrow, ha="center", va="center", fontsize=9)
+        ax.set_title(layout.name, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

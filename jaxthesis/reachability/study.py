@@ -96,6 +96,8 @@ def aggregate(members: list[Member], scores: list[dict]) -> dict:
 def _figures(config, layout, members, evaluations, run: RunDir, chain_cache, sim) -> None:
     """Draws every figure; ``sim`` is the headline member's [F, F] cosine similarity."""
     cells = layout.cells
+    figures.layouts(run.figures / "fig3_1_layouts.png",
+                    [gridworld.get_layout(name) for name in gridworld.LAYOUT_NAMES])
     colors = figures.position_colors(cells)
     first = members[0]
     evaluation = evaluations[0]

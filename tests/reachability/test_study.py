@@ -26,7 +26,8 @@ def test_run_directory_holds_everything(finished):
     assert {"config.json", "metrics.json", "metrics.jsonl", "figures", "checkpoints",
             "cells.npy", "embeddings.npz", "subgoals.json"} <= names
     figures = {p.name for p in finished.figures.iterdir()}
-    assert {"fig3_2_tsne.png", "fig3_3_subgoals.png", "curves.png", "score_fit.png"} <= figures
+    assert {"fig3_1_layouts.png", "fig3_2_tsne.png", "fig3_3_subgoals.png", "curves.png",
+            "score_fit.png"} <= figures
     cells = np.load(finished.path / "cells.npy")
     embeddings = np.load(finished.path / "embeddings.npz")
     assert embeddings["phi"].shape == (1, len(cells), 64)

@@ -1,6 +1,11 @@
 """The ``jaxthesis`` command: one subcommand per study.
 
     jaxthesis reachability [--layout four_rooms] [--C 64 16 1] [--out DIR] [--resume]
+    jaxthesis pushing [--task friction|mass] [--reward basic physics ...] [--seeds 1 4 8]
+                      [--configurations 0 5 ...] [--out DIR] [--resume]
+    jaxthesis data make SUITE [--quality expert|medium|random] [--trajectories-per-task N]
+                              [--data-dir DIR] [--seed S]
+    jaxthesis data info PATH
 
 Every subcommand validates its whole config before any work and writes a run directory
 (DESIGN.md, "Runs"); ``--resume`` continues a killed run from its last checkpoint.
@@ -34,25 +39,128 @@ def _reachability(args: argparse.Namespace) -> None:
         print(line)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _pushing(args: argparse.Namespace) -> None:
+    from jaxthesis.pushing.study import run_study, summary_lines
+    from jaxthesis.pushing.train import PushingConfig
+
+    config = config_lib.from_args(PushingConfig, args)
+    run = run_study(config, out=args.out, resume=args.resume)
+    print(f"run directory: {run.path.resolve()}")
+    for line in summary_lines(run):
+        print(line)
+
+
+def _data_error(err: Exception) -> None:
+    print(f"jaxthesis data: error: {err}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def _data_make(args: argparse.Namespace) -> None:
+    from jaxthesis.datasets.generate import MakeConfig, generate
+    from jaxthesis.datasets.storage import DatasetError
+
+    config = config_lib.from_args(MakeConfig, args)
+    try:
+        report = generate(args.suite, config.quality, config.trajectories_per_task,
+                          config.data_dir, config.seed,
+                          prompt_trajectories=config.prompt_trajectories,
+                          reference_episodes=config.reference_episodes,
+                          episode_length=config.episode_length, workers=config.workers,
+                          tasks_per_batch=config.tasks_per_batch)
+    except DatasetError as err:
+        _data_error(err)
+    print(f"dataset: {report.path.resolve()} ({len(report.generated)} tasks generated, "
+          f"{len(report.skipped)} already complete)")
+
+
+def _data_info(args: argparse.Namespace) -> None:
+    from jaxthesis.datasets.dataset import summary_lines
+    from jaxthesis.datasets.storage import DatasetError
+
+    try:
+        lines, ok = summary_lines(args.path)
+    except DatasetError as err:
+        _data_error(err)
+    print("\n".join(lines))
+    if not ok:
+        print("jaxthesis data info: some files failed their checks", file=sys.stderr)
+        raise SystemExit(1)
+
+
+def _add_reachability(reach: argparse.ArgumentParser) -> None:
     from jaxthesis.reachability.config import ReachabilityConfig
 
-    parser = argparse.ArgumentParser(prog="jaxthesis", description=__doc__.split("\n\n")[0])
-    studies = parser.add_subparsers(dest="study", required=True, metavar="STUDY")
-    reach = studies.add_parser(
-        "reachability", help="chapter 3: reachability embeddings and subgoal discovery",
-        description="Train phi and psi by conditional binary NCE on random walks (chapter 3), "
-        "then score them against the exact C-step reachability, find subgoals with DBSCAN "
-        "under d_r, plan, and draw figures 3.2-3.6. List options are sweep axes trained "
-        "together as one vmapped program.")
     config_lib.add_arguments(reach, ReachabilityConfig)
     _add_run_options(reach)
     reach.set_defaults(handler=_reachability)
+
+
+def _add_pushing(push: argparse.ArgumentParser) -> None:
+    from jaxthesis.pushing.train import PushingConfig
+
+    config_lib.add_arguments(push, PushingConfig)
+    _add_run_options(push)
+    push.set_defaults(handler=_pushing)
+
+
+def _add_data(data: argparse.ArgumentParser) -> None:
+    from jaxthesis.datasets.generate import MakeConfig
+    from jaxthesis.datasets.registry import SUITE_NAMES
+
+    data_commands = data.add_subparsers(dest="data_command", required=True, metavar="COMMAND")
+    make = data_commands.add_parser(
+        "make", help="generate (or resume) one suite's dataset of one quality",
+        description="Generate DATA_DIR/SUITE/QUALITY: per-task trajectories (table B.7 sizes "
+        "by default), task parameters, the train/test split and the expert and random "
+        "reference returns of eq. (2.2). Tasks already complete are kept, so rerunning the "
+        "same command resumes an interrupted generation.")
+    make.add_argument("suite", metavar="SUITE", help=f"one of {', '.join(SUITE_NAMES)}")
+    config_lib.add_arguments(make, MakeConfig)
+    make.set_defaults(handler=_data_make)
+    info = data_commands.add_parser(
+        "info", help="summarise a dataset and verify its checksums",
+        description="Print a dataset's suite, quality, sizes, returns and per-task figures, "
+        "and check every file's size and SHA-256; exits 1 if any file fails.")
+    info.add_argument("path", metavar="PATH", help="the dataset directory or its dataset.json")
+    info.set_defaults(handler=_data_info)
+
+
+# name -> (help, description, adds the options). Only the chosen study's options are built, so
+# a study never imports another's stack (chapter 3 runs without mujoco installed).
+STUDIES = {
+    "reachability": (
+        "chapter 3: reachability embeddings and subgoal discovery",
+        "Train phi and psi by conditional binary NCE on random walks (chapter 3), then score "
+        "them against the exact C-step reachability, find subgoals with DBSCAN under d_r, "
+        "plan, and draw figures 3.1-3.6. List options are sweep axes trained together as one "
+        "vmapped program.", _add_reachability),
+    "pushing": (
+        "chapter 1: physics-aware pushing in MJX with PPO (needs .[physics])",
+        "Train PPO agents on the variable-friction or variable-mass pushing task (chapter 1) "
+        "with the basic and physics-aware rewards, evaluate them (success, physical cost, "
+        "alpha, heavy boxes) and draw figures 1.3-1.7. List options are sweep axes trained "
+        "together as one vmapped program.", _add_pushing),
+    "data": (
+        "chapter 2: offline datasets (make, info; needs .[physics])",
+        "Generate and inspect the offline trajectory datasets of chapter 2.", _add_data),
+}
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; only the study named in ``argv`` gets its options (and its imports)."""
+    argv = sys.argv[1:] if argv is None else argv
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    parser = argparse.ArgumentParser(prog="jaxthesis", description=__doc__.split("\n\n")[0])
+    studies = parser.add_subparsers(dest="study", required=True, metavar="STUDY")
+    for name, (help_text, description, add_options) in STUDIES.items():
+        sub = studies.add_parser(name, help=help_text, description=description)
+        if name == chosen:
+            add_options(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         args.handler(args)

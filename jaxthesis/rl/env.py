@@ -13,6 +13,13 @@ Conventions every env here keeps, as Brax's and Playground's do:
 - ``reset`` and ``step`` return the same pytree structure (same ``metrics`` and ``info`` keys),
   so auto-reset can select between them leaf by leaf.
 - ``metrics`` holds the step's named reward terms (Playground: one entry per term), for logging.
+
+Two optional extensions, used by :mod:`jaxthesis.rl.wrappers` when present:
+
+- ``reset(key, params=...)``: task numbers (friction, masses, a configuration) as a pytree of
+  arrays, so tasks that differ only in them share one program (vmap over params);
+- ``reset_from(state, key) -> State``: the fresh episode that follows ``state``, carrying over
+  what persists across episodes (its params, running statistics).
 """
 
 from __future__ import annotations

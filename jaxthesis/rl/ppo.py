@@ -236,8 +236,10 @@ def make_train(config: PPOConfig, env: Any) -> Trainer:
         env: a pure env with the API of :mod:`jaxthesis.rl.env` (or a Brax env).
 
     Returns:
-        A :class:`Trainer` whose ``init(key, hyper=None)`` takes a PRNG key and a
-        :class:`Hyper` (default: the config's values) and whose ``chunk`` runs
+        A :class:`Trainer` whose ``init(key, hyper=None, env_params=None)`` takes a PRNG key,
+        a :class:`Hyper` (default: the config's values) and the env's task params (passed to
+        every env's ``reset(key, params=...)``; None: the env's defaults; they then persist
+        in the env state, see :mod:`jaxthesis.rl.wrappers`), and whose ``chunk`` runs
         ``iterations_per_chunk`` iterations, returning metrics with a leading
         [iterations_per_chunk] axis.
     """
@@ -255,13 +257,13 @@ def make_train(config: PPOConfig, env: Any) -> Trainer:
     optimizer = optax.chain(*transforms)
     num_minibatches, minibatch = config.num_minibatches, config.minibatch_size
 
-    def init(key: jax.Array, hyper: Hyper | None = None) -> TrainState:
+    def init(key: jax.Array, hyper: Hyper | None = None, env_params: Any = None) -> TrainState:
         hyper = Hyper.from_config(config) if hyper is None else hyper
         key_params, key_env, key_train = jax.random.split(key, 3)
         params = networks.init(key_params, observation_size)
         return TrainState(params=params, opt_state=optimizer.init(params),
                           kl_coeff=jnp.asarray(hyper.kl_coeff, jnp.float32), hyper=hyper,
-                          env_state=train_env.reset(key_env), key=key_train,
+                          env_state=train_env.reset(key_env, env_params), key=key_train,
                           iteration=jnp.int32(0), env_steps=jnp.int32(0))
 
     def rollout(params: dict, env_state: Any, key: jax.Array) -> tuple[Any, Transition]:
@@ -354,8 +356,11 @@ def make_train(config: PPOConfig, env: Any) -> Trainer:
             "episode_length": _masked_mean(traj.metrics["episode_length"], traj.done),
             "episodes": jnp.sum(traj.done),
         })
-        metrics.update({f"env/{name}": jnp.mean(value) for name, value in traj.metrics.items()
-                        if name not in METRIC_KEYS})
+        env_metrics = {k: v for k, v in traj.metrics.items() if k not in METRIC_KEYS}
+        metrics.update({f"env/{name}": jnp.mean(v) for name, v in env_metrics.items()})
+        # the extremes over every env step of the iteration (running statistics, outliers)
+        metrics.update({f"env_min/{name}": jnp.min(v) for name, v in env_metrics.items()})
+        metrics.update({f"env_max/{name}": jnp.max(v) for name, v in env_metrics.items()})
         return state, metrics
 
     return Trainer(init=init, chunk=scan_steps(iteration, config.iterations_per_chunk),

@@ -19,6 +19,18 @@ the learner needs about the episode that just ended stays in the returned state:
 Every ``step`` runs the env's ``reset`` for every env and selects, leaf by leaf, the fresh state
 where an episode ended (under ``vmap`` a branch would run both sides anyway): one extra
 ``env.reset`` per step, which should stay cheap next to the physics.
+
+Two optional env hooks (:mod:`jaxthesis.rl.env`) let a task keep things across episodes:
+
+- ``reset(key, params=...)``: task numbers that vary without recompiling (a friction, a
+  configuration); :meth:`TrainingWrapper.reset` passes the same ``params`` to every env;
+- ``reset_from(state, key)``: the fresh episode that follows ``state``, keeping what must
+  persist (those params, running statistics such as the physical-cost bounds of chapter 1).
+  Without it the wrapper calls ``reset(key)``.
+
+With ``axis_name`` the batch is vmapped under that name, so an env can reduce over all
+``num_envs`` copies (``lax.pmin`` over the batch, as the pushing tasks' running bounds do);
+:func:`wrap_for_training` takes it from the env's ``batch_axis`` when it has one.
 """
 
 from __future__ import annotations
@@ -46,15 +58,18 @@ class TrainingWrapper:
         env: the wrapped unbatched env.
         episode_length: actions per episode before truncation.
         num_envs: batch size B of every state leaf.
+        axis_name: the vmap axis name of the batch (None: unnamed).
     """
 
-    def __init__(self, env: Any, *, episode_length: int, num_envs: int):
+    def __init__(self, env: Any, *, episode_length: int, num_envs: int,
+                 axis_name: str | None = None):
         if episode_length < 1 or num_envs < 1:
             raise ValueError(f"episode_length ({episode_length}) and num_envs ({num_envs}) "
                              "must be at least 1")
         self.env = env
         self.episode_length = int(episode_length)
         self.num_envs = int(num_envs)
+        self.axis_name = axis_name
 
     @property
     def observation_size(self) -> int:
@@ -68,17 +83,23 @@ class TrainingWrapper:
     def discrete(self) -> bool:
         return is_discrete(self.env)
 
-    def reset(self, key: jax.Array) -> Any:
-        """[num_envs] fresh episodes from one key."""
-        return jax.vmap(self._reset_one)(jax.random.split(key, self.num_envs))
+    def reset(self, key: jax.Array, params: Any = None) -> Any:
+        """[num_envs] fresh episodes from one key; ``params``, if given, go to every env's
+        ``reset(key, params=params)``."""
+        keys = jax.random.split(key, self.num_envs)
+        return jax.vmap(self._reset_one, in_axes=(0, None), axis_name=self.axis_name)(
+            keys, params)
 
     def step(self, state: Any, action: jax.Array) -> Any:
         """One action per env: ``action`` is [B] int32 (discrete) or [B, action_size]."""
-        return jax.vmap(self._step_one)(state, action)
+        return jax.vmap(self._step_one, axis_name=self.axis_name)(state, action)
 
-    def _reset_one(self, key: jax.Array) -> Any:
+    def _reset_one(self, key: jax.Array, params: Any) -> Any:
         key_reset, key_next = jax.random.split(key)
-        state = self.env.reset(key_reset)
+        if params is None:
+            state = self.env.reset(key_reset)
+        else:
+            state = self.env.reset(key_reset, params=params)
         zero = jnp.zeros_like(state.reward)
         info = {**state.info, "steps": jnp.int32(0), "truncation": zero,
                 "final_obs": state.obs, "episode_return": zero, "reset_key": key_next}
@@ -99,7 +120,9 @@ class TrainingWrapper:
         episode_return = own["episode_return"] + stepped.reward
 
         key_next, key_reset = jax.random.split(own["reset_key"])
-        fresh = self.env.reset(key_reset)
+        reset_from = getattr(self.env, "reset_from", None)
+        fresh = (reset_from(stepped, key_reset) if reset_from is not None
+                 else self.env.reset(key_reset))
         ended = done > 0
         merged = jax.tree.map(lambda f, s: jnp.where(ended, f, s), fresh, stepped)
         info = {**merged.info,
@@ -115,5 +138,7 @@ class TrainingWrapper:
 
 
 def wrap_for_training(env: Any, *, episode_length: int, num_envs: int) -> TrainingWrapper:
-    """``env`` batched ``num_envs`` times, auto-resetting, truncated at ``episode_length``."""
-    return TrainingWrapper(env, episode_length=episode_length, num_envs=num_envs)
+    """``env`` batched ``num_envs`` times, auto-resetting, truncated at ``episode_length``;
+    vmapped under the env's ``batch_axis`` name when it has one."""
+    return TrainingWrapper(env, episode_length=episode_length, num_envs=num_envs,
+                           axis_name=getattr(env, "batch_axis", None))

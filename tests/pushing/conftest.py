@@ -1,11 +1,7 @@
-"""Shared settings of the pushing tests: a persistent compilation cache (MJX compiles take
-15-45 s per function on the 2-core CPU) and MJX's own harmless float32 overflow warning."""
+"""MJX's own harmless float32 overflow warning, silenced for the pushing tests (the
+compilation cache and compile flags are set suite-wide in tests/conftest.py)."""
 
-import jax
 import pytest
-
-jax.config.update("jax_compilation_cache_dir", "/tmp/jax_cache")
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1)
 
 
 def pytest_collection_modifyitems(items):

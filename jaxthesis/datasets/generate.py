@@ -1,0 +1,273 @@
+"""``generate(suite, quality, ...)``: writes a dataset, resumably, with progress, on every core.
+
+    path = generate("maze2d", "expert", trajectories_per_task=100, data_dir="data", seed=0)
+
+The driver is suite-agnostic (suites come from :mod:`jaxthesis.datasets.registry`):
+
+1. It works out the settings (sizes default to table B.7) and the pending tasks: a task is
+   complete when its record ``tasks/task_XXX.json`` exists with the same settings and its
+   ``.npz`` still has the recorded size and checksum. Records from other settings are refused
+   (the error names the setting), never mixed.
+2. It collects the pending tasks -- batched suites as jitted batches of ``tasks_per_batch``
+   tasks, process suites in a pool of ``workers`` spawned processes -- and writes each task as
+   soon as it arrives: its ``.npz`` atomically, then its record. A run killed at any point
+   leaves only complete tasks behind, and the same command resumes after them.
+3. When every task is complete it writes the manifest ``dataset.json`` (storage layout:
+   :mod:`jaxthesis.datasets.storage`).
+
+A tqdm bar counts tasks. Data depend only on (seed, task), so a resumed run writes the same
+data as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import multiprocessing
+import os
+from collections.abc import Iterator, Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from jaxthesis.control.suite import TaskSuite
+from jaxthesis.core.config import ConfigError, param
+from jaxthesis.datasets import registry, storage
+from jaxthesis.datasets.collect import CollectRequest, TaskRollouts
+from jaxthesis.datasets.storage import DatasetError
+
+
+@dataclasses.dataclass(frozen=True)
+class MakeConfig:
+    """Options of ``jaxthesis data make SUITE``."""
+
+    quality: str = param("expert", "policy of the dataset episodes", choices=registry.QUALITIES)
+    trajectories_per_task: int | None = param(
+        None, "training trajectories per task (unset: table B.7's, 100 for maze2d)",
+        low=1)
+    prompt_trajectories: int | None = param(
+        None, "extra Trajectory-DT prompt trajectories per task (unset: table B.7's 5)", low=0)
+    reference_episodes: int = param(
+        100, "episodes of each reference policy (expert, random) per task, for eq. (2.2)", low=1)
+    episode_length: int | None = param(None, "steps per episode (unset: the suite's)", low=1)
+    seed: int = param(0, "generation seed: data depend only on (seed, task)", low=0)
+    data_dir: str = param("data", "where datasets live: DATA_DIR/<suite>/<quality>/")
+    workers: int | None = param(
+        None, "CPU suites: worker processes (unset: every core this process may use)", low=1)
+    tasks_per_batch: int | None = param(
+        None, "MJX suites: tasks per jitted batch (unset: ~8k episodes a batch, ~1k on a CPU)",
+        low=1)
+
+
+@dataclasses.dataclass(frozen=True)
+class GenerationReport:
+    """What :func:`generate` did.
+
+    Attributes:
+        path: the dataset directory.
+        generated: tasks collected in this call.
+        skipped: tasks found complete and kept.
+    """
+
+    path: Path
+    generated: tuple[int, ...]
+    skipped: tuple[int, ...]
+
+
+def _package_version() -> str:
+    try:
+        return metadata.version("jaxthesis")
+    except metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown"
+
+
+def available_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _settings(suite: registry.DatasetSuite, quality: str, trajectories: int, prompt: int,
+              reference: int, episode_length: int, seed: int) -> dict[str, Any]:
+    return {
+        "suite": suite.name,
+        "quality": quality,
+        "generator_version": suite.generator_version,
+        "seed": seed,
+        "trajectories_per_task": trajectories,
+        "prompt_trajectories_per_task": prompt,
+        "reference_episodes": reference,
+        "episode_length": episode_length,
+    }
+
+
+def _task_complete(task_dir: Path, task: int, settings: dict[str, Any]) -> bool:
+    record_path = task_dir / f"{storage.task_stem(task)}.json"
+    if not record_path.exists():
+        return False
+    try:
+        record = storage.read_json(record_path, "task record")
+    except DatasetError:
+        return False  # a record cut short: collect the task again
+    stored = record.get("settings", {})
+    for key in settings:
+        if stored.get(key) != settings[key]:
+            raise DatasetError(
+                f"{record_path}: this dataset was generated with {key} = {stored.get(key)!r}, "
+                f"not {settings[key]!r}; pass the same options to resume it, or choose another "
+                "--data-dir"
+            )
+    file = task_dir / record["file"]
+    return storage.check_file(file, size=record["bytes"], sha256=record["sha256"]) is None
+
+
+def _prompt_mask(n_main: int, n_prompt: int) -> np.ndarray:
+    """Which of the N episodes are prompts: the last ``n_prompt`` (independent draws from the
+    same policy, so as good as the random subset of appendix B.2.3)."""
+    mask = np.zeros(n_main + n_prompt, bool)
+    mask[n_main:] = True
+    return mask
+
+
+def _summary(x: np.ndarray) -> dict[str, float]:
+    x = np.asarray(x, np.float64)
+    return {"mean": float(x.mean()), "std": float(x.std()), "min": float(x.min()),
+            "max": float(x.max())}
+
+
+def _write_task(task_dir: Path, task: int, tasks: TaskSuite, settings: dict[str, Any],
+                sizes: dict[str, int], rollouts: TaskRollouts) -> dict[str, Any]:
+    n_main = settings["trajectories_per_task"]
+    prompt = _prompt_mask(n_main, settings["prompt_trajectories_per_task"])
+    path = task_dir / f"{storage.task_stem(task)}.npz"
+    file_info = storage.write_task_file(path, rollouts.episodes, prompt=prompt,
+                                        task_param=tasks.params[task])
+    storage.read_task_file(path, sizes=sizes)  # never leave behind a file the loader refuses
+    returns = rollouts.episodes.returns
+    record = {
+        "task": task,
+        "split": tasks.split_of(task),
+        "param": tasks.params[task].tolist(),
+        **file_info,
+        "settings": settings,
+        "steps": int(rollouts.episodes.lengths.sum()),
+        "returns": _summary(returns[~prompt]),
+        "prompt_returns": _summary(returns[prompt]) if prompt.any() else None,
+        "reference": {
+            "expert": float(np.mean(rollouts.expert_returns)),
+            "expert_std": float(np.std(rollouts.expert_returns)),
+            "random": float(np.mean(rollouts.random_returns)),
+            "random_std": float(np.std(rollouts.random_returns)),
+        },
+        "stats": rollouts.stats,
+        "seconds": rollouts.seconds,
+    }
+    storage.write_record(task_dir / f"{storage.task_stem(task)}.json", record)
+    return record
+
+
+def _collect(suite: registry.DatasetSuite, request: CollectRequest, tasks: TaskSuite,
+             pending: Sequence[int], workers: int) -> Iterator[tuple[int, TaskRollouts]]:
+    if suite.backend == "batched":
+        collector = suite.make_collector(request, tasks.num_tasks)
+        step = collector.tasks_per_batch
+        for i in range(0, len(pending), step):
+            chunk = list(pending[i : i + step])
+            yield from zip(chunk, collector.collect(chunk, tasks.params[chunk]))
+        return
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn: forking a process that has started JAX's threads can deadlock
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = {pool.submit(suite.collect_task, t, tasks.params[t], request): t
+                   for t in pending}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+
+
+def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
+             data_dir: str | Path = "data", seed: int = 0, *,
+             prompt_trajectories: int | None = None, reference_episodes: int = 100,
+             episode_length: int | None = None, workers: int | None = None,
+             tasks_per_batch: int | None = None, progress: bool = True) -> GenerationReport:
+    """Generates (or resumes) the ``quality`` dataset of ``suite`` under ``data_dir``.
+
+    Args:
+        suite: a name from :data:`jaxthesis.datasets.registry.SUITE_NAMES`.
+        quality: one of the suite's qualities.
+        trajectories_per_task: training trajectories per task (default: table B.7).
+        data_dir: the data directory; the dataset goes to ``data_dir/<suite>/<quality>``.
+        seed: generation seed.
+        prompt_trajectories: prompt trajectories per task (default: table B.7's).
+        reference_episodes: episodes of each reference policy per task.
+        episode_length: the time limit (default: the suite's).
+        workers: process suites: worker processes (default: all available cores).
+        tasks_per_batch: batched suites: tasks per jitted batch.
+        progress: show a tqdm bar.
+
+    Raises:
+        ConfigError: for an unknown suite or quality, or a bad size.
+        DatasetError: if the directory holds a dataset generated with other settings.
+    """
+    spec = registry.get_suite(suite)
+    if quality not in spec.qualities:
+        raise ConfigError(f"quality: {quality!r} is not available for {suite!r}; expected one "
+                          f"of {', '.join(repr(q) for q in spec.qualities)}")
+    n_main = spec.trajectories_per_task if trajectories_per_task is None else trajectories_per_task
+    n_prompt = spec.prompt_trajectories if prompt_trajectories is None else prompt_trajectories
+    horizon = spec.episode_length if episode_length is None else episode_length
+    for name, value, low in (("trajectories_per_task", n_main, 1),
+                             ("prompt_trajectories", n_prompt, 0),
+                             ("reference_episodes", reference_episodes, 1),
+                             ("episode_length", horizon, 1)):
+        if value < low:
+            raise ConfigError(f"{name}: {value} is out of range; expected >= {low}")
+    workers = available_cores() if workers is None else workers
+    tasks = spec.task_suite()
+    settings = _settings(spec, quality, n_main, n_prompt, reference_episodes, horizon, seed)
+    root = storage.dataset_dir(data_dir, suite, quality)
+    task_dir = root / storage.TASK_DIR
+    task_dir.mkdir(parents=True, exist_ok=True)
+    manifest_path = root / storage.MANIFEST
+    done = [t for t in range(tasks.num_tasks) if _task_complete(task_dir, t, settings)]
+    pending = [t for t in range(tasks.num_tasks) if t not in set(done)]
+    if pending and manifest_path.exists():
+        manifest_path.unlink()  # stale until every task is complete again
+    sizes = {"N": n_main + n_prompt, "T": horizon, "obs": spec.observation_size,
+             "act": spec.action_size, "d": len(tasks.param_names)}
+    request = CollectRequest(quality=quality, episodes=n_main + n_prompt,
+                             reference_episodes=reference_episodes, episode_length=horizon,
+                             seed=seed, tasks_per_batch=tasks_per_batch)
+    bar = tqdm(total=tasks.num_tasks, initial=len(done), desc=f"{suite}/{quality}", unit="task",
+               disable=not progress)
+    generated = []
+    with bar:
+        for task, rollouts in _collect(spec, request, tasks, pending, workers):
+            _write_task(task_dir, task, tasks, settings, sizes, rollouts)
+            generated.append(task)
+            bar.update(1)
+    records = [storage.read_json(task_dir / f"{storage.task_stem(t)}.json", "task record")
+               for t in range(tasks.num_tasks)]
+    manifest = {
+        "format": storage.FORMAT,
+        "format_version": storage.FORMAT_VERSION,
+        **settings,
+        "jaxthesis_version": _package_version(),
+        "observation_size": spec.observation_size,
+        "action_size": spec.action_size,
+        "param_names": list(tasks.param_names),
+        "num_tasks": tasks.num_tasks,
+        "train": list(tasks.train),
+        "test": list(tasks.test),
+        "created": datetime.datetime.now().isoformat(timespec="seconds"),
+        "generation_seconds": float(sum(r["seconds"] for r in records)),
+        "tasks": [{k: v for k, v in r.items() if k != "settings"} for r in records],
+    }
+    storage.write_record(manifest_path, manifest)
+    return GenerationReport(path=root, generated=tuple(sorted(generated)), skipped=tuple(done))

@@ -1,0 +1,117 @@
+"""The dataset suites by name: what each generates and how (``jaxthesis data make SUITE``).
+
+A :class:`DatasetSuite` says which tasks a suite has (a
+:class:`~jaxthesis.control.suite.TaskSuite`), its qualities, its table B.7 sizes, its episode
+length and shapes, and its collector, on one of two backends:
+
+- ``batched`` (MJX suites): ``make_collector(request, num_tasks)`` returns a
+  :class:`~jaxthesis.datasets.collect.BatchedCollector`, one jitted rollout over tasks x
+  episodes (all of a device's cores through XLA);
+- ``process`` (CPU suites): ``collect_task(task, param, request)``, a module-level function the
+  driver maps over tasks in a spawned process pool, one worker per core given.
+
+Registered: ``maze2d`` (batched) and ``toy-reach`` (process; the CPU template). To come, each one
+entry here (issue 4):
+
+- ``cheetah-velocity`` (batched; 999 + 5 per task; qualities expert, medium, random): the MJX
+  half-cheetah from :mod:`jaxthesis.control.registry`, and as policies the committed
+  task-conditioned PPO expert (its parameters loaded into a pure ``Policy`` that reads the goal
+  velocity), an earlier checkpoint for ``medium`` (say which return that is), uniform actions.
+- ``ant-direction`` (batched; 1000 + 5; expert): the MJX ant and its PPO expert likewise; its
+  episodes terminate, which the rollout's masking and ``lengths`` already handle.
+- ``ml1-reach``, ``ml1-push``, ``ml1-pick-place``, ``ml10`` (process; 100 + 5; expert): a
+  ``collect_task`` in ``jaxthesis.metaworld`` that builds the task's CPU env in the worker, runs
+  Meta-World's scripted policy fed the true target, and reports its success rate in ``stats``
+  (tasks whose expert fails are dropped from the suite's TaskSuite, and reported).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+from jaxthesis.control.suite import TaskSuite
+from jaxthesis.core.config import ConfigError
+
+BACKENDS = ("batched", "process")
+
+
+@dataclasses.dataclass(frozen=True)
+class DatasetSuite:
+    """How to generate one suite's datasets.
+
+    Attributes:
+        name: the registry name.
+        task_suite: builds the suite's tasks and split.
+        qualities: the qualities it can generate.
+        trajectories_per_task: table B.7's default size.
+        prompt_trajectories: table B.7's prompt trajectories per task (5).
+        episode_length: the time limit T.
+        observation_size, action_size: the stored arrays' last dimensions.
+        generator_version: bumped whenever the same settings would produce different data.
+        backend: ``"batched"`` or ``"process"`` (module docstring).
+        make_collector: batched suites: ``(request, num_tasks) -> BatchedCollector``.
+        collect_task: process suites: ``(task, param, request) -> TaskRollouts``.
+    """
+
+    name: str
+    task_suite: Callable[[], TaskSuite]
+    qualities: tuple[str, ...]
+    trajectories_per_task: int
+    prompt_trajectories: int
+    episode_length: int
+    observation_size: int
+    action_size: int
+    generator_version: str
+    backend: str
+    make_collector: Callable[[Any, int], Any] | None = None
+    collect_task: Callable[..., Any] | None = None
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"backend: {self.backend!r}; expected one of {BACKENDS}")
+        need = "make_collector" if self.backend == "batched" else "collect_task"
+        if getattr(self, need) is None:
+            raise ConfigError(f"{need}: a {self.backend} suite needs one")
+
+
+def _maze2d() -> DatasetSuite:
+    from jaxthesis.control import maze2d as env_lib
+    from jaxthesis.control.registry import task_suite
+    from jaxthesis.datasets import maze2d
+
+    return DatasetSuite(
+        name="maze2d", task_suite=lambda: task_suite("maze2d"), qualities=maze2d.QUALITIES,
+        trajectories_per_task=100, prompt_trajectories=5, episode_length=600,
+        observation_size=env_lib.OBSERVATION_SIZE, action_size=env_lib.ACTION_SIZE,
+        generator_version=maze2d.GENERATOR_VERSION, backend="batched",
+        make_collector=maze2d.make_collector)
+
+
+def _toy_reach() -> DatasetSuite:
+    from jaxthesis.datasets import toy
+
+    return DatasetSuite(
+        name="toy-reach", task_suite=toy.task_suite, qualities=toy.QUALITIES,
+        trajectories_per_task=20, prompt_trajectories=2, episode_length=toy.EPISODE_LENGTH,
+        observation_size=1, action_size=1, generator_version=toy.GENERATOR_VERSION,
+        backend="process", collect_task=toy.collect_task)
+
+
+# name -> factory (imports happen on use, so listing names needs neither MuJoCo nor JAX)
+_SUITES: dict[str, Callable[[], DatasetSuite]] = {"maze2d": _maze2d, "toy-reach": _toy_reach}
+SUITE_NAMES = tuple(_SUITES)
+QUALITIES = ("expert", "medium", "random")
+
+
+def get_suite(name: str) -> DatasetSuite:
+    """The dataset suite ``name``.
+
+    Raises:
+        ConfigError: for an unknown name, listing the valid ones.
+    """
+    if name not in _SUITES:
+        raise ConfigError(f"suite: {name!r} is not a dataset suite; expected one of "
+                          f"{', '.join(repr(n) for n in SUITE_NAMES)}")
+    return _SUITES[name]()

@@ -1,0 +1,181 @@
+"""Evaluating trained pushing agents (section 1.6): jitted episodes, then per-member scores.
+
+:func:`make_evaluate` builds ``evaluate(policy_params, env_params, key) -> Episodes`` for one
+member: ``eval_episodes`` episodes of at most ``episode_length`` actions, run side by side as
+one batch (the mass task cycles them through its four directions, so every direction of a
+configuration is scored), recording each box's path. vmap it over a run's members.
+
+:func:`score` turns one member's episodes into the figures of section 1.6: success rate, the
+successful episodes' raw physical cost E(tau) (eq. 1.13), alpha(tau) of every episode (eq.
+1.19-1.20, friction task) and, for the mass task, how many of the four directions the policy
+pushes the heavy box in (figure 1.7).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxthesis.pushing import friction as friction_lib
+from jaxthesis.pushing import metrics as metrics_lib
+from jaxthesis.pushing.training_env import EnvParams, TrainingEnv
+from jaxthesis.rl.networks import PPONetworks
+
+NUM_DIRECTIONS = 4
+
+
+@struct.dataclass
+class Episodes:
+    """One member's evaluation episodes, [E] leading (stacked: [M, E]).
+
+    Attributes:
+        success: [E] 1.0 where the episode succeeded.
+        steps: [E] int32 actions taken (to success, or the step limit).
+        cost: [E] raw physical cost E(tau) in J, summed over boxes (eq. 1.13).
+        light_pushed, heavy_pushed: [E] 1.0 where the success pushed that box out (mass task).
+        direction: [E] int32 facing direction (mass task; 0 for friction).
+        box_path: [E, H + 1, K, 2] each box's centre x-y after each action; frozen after the
+            episode ends.
+    """
+
+    success: jax.Array
+    steps: jax.Array
+    cost: jax.Array
+    light_pushed: jax.Array
+    heavy_pushed: jax.Array
+    direction: jax.Array
+    box_path: jax.Array
+
+
+@struct.dataclass
+class _Carry:
+    state: object
+    alive: jax.Array  # [E] 1.0 until the episode ends
+    pos: jax.Array  # [E, K, 2]
+
+
+def _box_xy(env: TrainingEnv, obs: jax.Array) -> jax.Array:
+    """[E, 6 (K + 1)] observations -> [E, K, 2] box-centre x-y (obs[6:8] is box 0's)."""
+    return obs[:, 6:].reshape(obs.shape[0], env.num_boxes, 6)[..., :2]
+
+
+def make_evaluate(
+    env: TrainingEnv,
+    networks: PPONetworks,
+    *,
+    episodes: int,
+    episode_length: int,
+    deterministic: bool = False,
+) -> Callable[[dict, EnvParams, jax.Array], Episodes]:
+    """``evaluate(policy_params, env_params, key) -> Episodes`` for one member; pure.
+
+    Args:
+        env: the training env (its envs step under ``env.batch_axis``).
+        networks: the member's networks; ``policy_params`` are its ``{"policy", "value"}``.
+        episodes: E, episodes per member.
+        episode_length: H, the step limit.
+        deterministic: act with the policy's mode rather than sampling.
+    """
+    axis = env.batch_axis
+    step = jax.vmap(env.step, axis_name=axis)
+
+    def evaluate(policy_params: dict, env_params: EnvParams, key: jax.Array) -> Episodes:
+        key_reset, key_policy = jax.random.split(key)
+        keys = jax.random.split(key_reset, episodes)
+        if env.is_mass:
+            directions = jnp.arange(episodes, dtype=jnp.int32) % NUM_DIRECTIONS
+            state = jax.vmap(lambda k, d: env.reset_in_direction(k, d, params=env_params),
+                             axis_name=axis)(keys, directions)
+        else:
+            directions = jnp.zeros(episodes, jnp.int32)
+            state = jax.vmap(lambda k: env.reset(k, params=env_params), axis_name=axis)(keys)
+        start = _box_xy(env, state.obs)
+
+        def body(carry: _Carry, key: jax.Array) -> tuple[_Carry, dict]:
+            dist_params = networks.dist_params(policy_params, carry.state.obs)
+            if deterministic:
+                action = networks.dist.mode(dist_params)
+            else:
+                action = networks.dist.sample(key, dist_params)
+            nxt = step(carry.state, action)
+            alive, m = carry.alive, nxt.metrics
+            pos = jnp.where(alive[:, None, None] > 0, _box_xy(env, nxt.obs), carry.pos)
+            record = {
+                "alive": alive,
+                "success": m["success"] * alive,
+                "cost": m["cost"] * alive,
+                "light_pushed": m.get("light_pushed", jnp.zeros_like(alive)) * alive,
+                "heavy_pushed": m.get("heavy_pushed", jnp.zeros_like(alive)) * alive,
+                "pos": pos,
+            }
+            return _Carry(state=nxt, alive=alive * (1.0 - nxt.done), pos=pos), record
+
+        carry = _Carry(state=state, alive=jnp.ones(episodes), pos=start)
+        _, rec = jax.lax.scan(body, carry, jax.random.split(key_policy, episode_length))
+        path = jnp.concatenate([start[None], rec["pos"]], axis=0)  # [H + 1, E, K, 2]
+        return Episodes(
+            success=rec["success"].sum(0),
+            steps=rec["alive"].sum(0).astype(jnp.int32),
+            cost=rec["cost"].sum(0),
+            light_pushed=rec["light_pushed"].sum(0),
+            heavy_pushed=rec["heavy_pushed"].sum(0),
+            direction=directions,
+            box_path=jnp.moveaxis(path, 0, 1),
+        )
+
+    return evaluate
+
+
+def alphas(episodes: Episodes) -> np.ndarray:
+    """alpha(tau) of each episode's box path (eq. 1.19), [...E]; 0 for a box never moved."""
+    path = np.asarray(episodes.box_path)[..., 0, :]  # box 0: [..., E, H + 1, 2]
+    horizon = path.shape[-2] - 1
+    valid = np.arange(horizon) < np.asarray(episodes.steps)[..., None]
+    return np.asarray(metrics_lib.alpha(jnp.asarray(path), jnp.asarray(valid),
+                                        boundary_y=friction_lib.BAND_BOUNDARY_Y))
+
+
+def _mean(values: np.ndarray) -> float:
+    return float(np.mean(values)) if values.size else float("nan")
+
+
+def score(episodes: Episodes, *, is_mass: bool) -> dict:
+    """One member's evaluation figures from its (numpy or jax) [E] episodes."""
+    success = np.asarray(episodes.success) > 0
+    cost = np.asarray(episodes.cost, np.float64)
+    steps = np.asarray(episodes.steps)
+    out = {
+        "episodes": int(success.size),
+        "success_rate": float(success.mean()),
+        "episode_cost": _mean(cost[success]),  # successful episodes' E(tau), J
+        "episode_cost_std": float(np.std(cost[success])) if success.any() else float("nan"),
+        "episode_steps": _mean(steps[success].astype(np.float64)),
+    }
+    if not is_mass:
+        alpha = alphas(episodes)
+        out.update({"alpha_mean": _mean(alpha), "alpha_success_mean": _mean(alpha[success]),
+                    "alpha": alpha.tolist()})
+        return out
+    heavy = np.asarray(episodes.heavy_pushed) > 0
+    light = np.asarray(episodes.light_pushed) > 0
+    direction = np.asarray(episodes.direction)
+    per_direction = []
+    for d in range(NUM_DIRECTIONS):
+        here = direction == d
+        per_direction.append({"episodes": int(here.sum()), "heavy": int((heavy & here).sum()),
+                              "light": int((light & here).sum())})
+    # A direction counts as a heavy push when the policy pushes the heavy box out more often
+    # than the light one there (a deterministic policy: every time).
+    heavy_boxes = sum(int(d["heavy"] > d["light"]) for d in per_direction)
+    out.update({
+        "heavy_boxes": heavy_boxes,
+        # directions with a success at all: heavy_boxes reads as a preference only where 4
+        "solved_directions": sum(int(d["heavy"] + d["light"] > 0) for d in per_direction),
+        "heavy_share": _mean(heavy[success].astype(np.float64)),
+        "directions": per_direction,
+    })
+    return out

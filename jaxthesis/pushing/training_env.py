@@ -1,0 +1,221 @@
+"""The pushing tasks as PPO trains them: the reward variant as an array, episodes that carry
+their task and running bounds, and the time limit left to the trainer.
+
+:class:`TrainingEnv` wraps a :class:`~jaxthesis.pushing.env.PushEnv` built with
+``reward="physics"`` and exposes the rl API (:mod:`jaxthesis.rl.env`) with its two optional
+hooks:
+
+- ``reset(key, params=EnvParams(task, reward))``: ``task`` is the task's
+  :class:`~jaxthesis.pushing.env.PushParams` (the mass task's configuration, frictions, masses)
+  and ``reward`` an int32 index into :data:`~jaxthesis.pushing.rewards.REWARD_VARIANTS`. Both
+  are arrays in the env state, so ``jax.vmap`` over stacked ``EnvParams`` trains the four
+  reward variants of a figure (and every configuration) as one compiled program;
+- ``reset_from(state, key)``: the next episode, with the same params and the running bounds
+  carried over, so the bounds span every step taken since the start of training.
+
+Every variant's weight is computed from one physics step and the selected one enters the
+reward (the physics dominates the cost; the alternatives are a few scalar operations):
+
+=================== ============================== =======================================
+variant             friction: weight of r_p, c(t)  mass: c(tau) in R (1 - c(tau))
+=================== ============================== =======================================
+basic               1 (eq. 1.15)                   0 (eq. 1.17)
+physics             running bounds (eq. 1.10-1.11) running bounds (eq. 1.12-1.14)
+physics-fixed-bound E / E_max (eq. 1.22)           E(tau) / (E_max H_max)
+robot-energy        robot energy (eq. 1.21),       robot episode energy, running bounds
+                    running bounds
+=================== ============================== =======================================
+
+The pushing-cost bounds are the wrapped env's own ``info["bounds"]``; the robot-energy
+bounds are a second :class:`~jaxthesis.pushing.cost.RunningCosts` in ``info["energy_bounds"]``.
+Both are reduced over the batch (``lax.pmin``/``pmax`` over ``batch_axis``) at every step.
+
+``done`` here is the task's termination only (success): the step limit is the trainer's
+truncation (:mod:`jaxthesis.rl.wrappers`), which bootstraps the value instead of treating the
+400th step as terminal. The wrapped env's own step limit is set to the same number, so its
+``alpha`` metric still appears on the last step of every episode.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxthesis.pushing import cost as cost_lib
+from jaxthesis.pushing import mass as mass_lib
+from jaxthesis.pushing import rewards as rewards_lib
+from jaxthesis.pushing.env import PushEnv, PushParams, State, yaw_to_quat
+
+REWARD_INDEX = {name: i for i, name in enumerate(rewards_lib.REWARD_VARIANTS)}
+
+
+@struct.dataclass
+class EnvParams:
+    """What a training member varies in its env, as arrays (stack them for ``vmap``).
+
+    Attributes:
+        task: the task numbers (frictions, masses, the mass task's configuration).
+        reward: int32 [], index into :data:`~jaxthesis.pushing.rewards.REWARD_VARIANTS`.
+    """
+
+    task: PushParams
+    reward: jax.Array
+
+
+class TrainingEnv:
+    """A pushing task with the reward variant in its state; see the module docstring.
+
+    Args:
+        env: the task, built with ``reward="physics"`` (its running bounds then cover the
+            pushing cost) and, for batched training, a ``batch_axis``.
+    """
+
+    discrete: bool
+
+    def __init__(self, env: PushEnv):
+        if env.config.reward != "physics":
+            raise ValueError(f"TrainingEnv needs a task built with reward='physics' (its "
+                             f"bounds track the pushing cost), got {env.config.reward!r}")
+        self.env = env
+        self.discrete = env.discrete
+        self._is_mass = isinstance(env, mass_lib.VariableMass)
+        self._scales = env.reward_scales()
+        # eq. (1.22) and E_max H_max: plain floats, fixed by the task config
+        self._fixed_step = env._fixed_step_bound()
+        self._fixed_episode = env._fixed_episode_bound()
+
+    @property
+    def batch_axis(self) -> str | None:
+        return self.env.batch_axis
+
+    @property
+    def observation_size(self) -> int:
+        return self.env.observation_size
+
+    @property
+    def action_size(self) -> int:
+        return self.env.action_size
+
+    @property
+    def num_boxes(self) -> int:
+        return self.env.num_boxes
+
+    @property
+    def is_mass(self) -> bool:
+        return self._is_mass
+
+    def params(self, reward: str = "physics", *, configuration: int | None = None) -> EnvParams:
+        """The env's default task params with reward ``reward`` (and a mass-task
+        ``configuration``, if given)."""
+        task = self.env.default_params()
+        if configuration is not None:
+            task = task.replace(configuration=jnp.asarray(configuration, jnp.int32))
+        return EnvParams(task=task, reward=jnp.asarray(REWARD_INDEX[reward], jnp.int32))
+
+    def reset(self, key: jax.Array, *, params: EnvParams | None = None) -> State:
+        """A fresh episode with empty running bounds (the start of training)."""
+        params = self.params() if params is None else params
+        state = self.env.reset(key, params=params.task)
+        return self._with_own_info(state, params.reward, cost_lib.RunningCosts.empty())
+
+    def reset_from(self, state: State, key: jax.Array) -> State:
+        """The episode after ``state``: same params, running bounds carried over."""
+        info = state.info
+        fresh = self.env.reset(key, params=info["params"], bounds=info["bounds"])
+        return self._with_own_info(fresh, info["reward_variant"], info["energy_bounds"])
+
+    def reset_in_direction(self, key: jax.Array, direction: jax.Array, *,
+                           params: EnvParams) -> State:
+        """Mass task: a fresh episode facing ``direction`` (0-3, table A.3) instead of a random
+        one, for evaluating every direction of a configuration. The poses are those that
+        ``reset`` draws for that direction."""
+        if not self._is_mass:
+            raise ValueError("reset_in_direction is for the mass task")
+        state = self.reset(key, params=params)
+        yaw, light, heavy = mass_lib.initial_layout(params.task.configuration, direction)
+        sc = self.env.scene
+        quat = yaw_to_quat(yaw)
+        qpos = state.data.qpos.at[sc.robot_qpos + 3 : sc.robot_qpos + 7].set(quat)
+        for adr, xy in zip(sc.box_qpos, (light, heavy)):
+            qpos = qpos.at[adr : adr + 2].set(xy).at[adr + 3 : adr + 7].set(quat)
+        data = state.data.replace(qpos=qpos)
+        bits = mass_lib.configuration_bits(params.task.configuration)
+        info = {**state.info, "direction": jnp.asarray(direction, jnp.int32),
+                "light_right": bits[direction]}
+        return state.replace(data=data, obs=self.env._get_obs(data), info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One action; the reward is the state's variant's (see the module docstring)."""
+        inner = self.env.step(state, action)
+        m, info = inner.metrics, inner.info
+        success = m["success"] > 0
+        axis = self.batch_axis
+        energy = info["energy_bounds"]
+        energy = cost_lib.RunningCosts(
+            step=energy.step.update(m["robot_energy"], axis_name=axis),
+            episode=energy.episode.update(info["episode_energy"], where=success,
+                                          axis_name=axis))
+        weight = variant_weight(info["reward_variant"], is_mass=self._is_mass, metrics=m,
+                                info=info, energy_bounds=energy,
+                                fixed_step=self._fixed_step, fixed_episode=self._fixed_episode)
+        if self._is_mass:
+            terms = rewards_lib.mass_terms(success, m["collision"] > 0, weight)
+        else:
+            terms = rewards_lib.friction_terms(success, m["collision"] > 0, m["push"] > 0,
+                                               weight)
+        metrics = {**m, **rewards_lib.scaled(terms, self._scales)}
+        return inner.replace(reward=rewards_lib.total(terms, self._scales),
+                             done=success.astype(jnp.float32), metrics=metrics,
+                             info={**info, "energy_bounds": energy})
+
+    def _with_own_info(self, state: State, reward: jax.Array,
+                       energy_bounds: cost_lib.RunningCosts) -> State:
+        info: dict[str, Any] = {**state.info, "reward_variant": jnp.asarray(reward, jnp.int32),
+                                "energy_bounds": energy_bounds}
+        return state.replace(done=jnp.zeros(()), info=info)
+
+
+def variant_weight(
+    variant: jax.Array,
+    *,
+    is_mass: bool,
+    metrics: dict[str, jax.Array],
+    info: dict[str, Any],
+    energy_bounds: cost_lib.RunningCosts,
+    fixed_step: float,
+    fixed_episode: float,
+) -> jax.Array:
+    """The cost weight of reward variant ``variant`` (the table in the module docstring).
+
+    Args:
+        variant: int32 [], index into :data:`~jaxthesis.pushing.rewards.REWARD_VARIANTS`.
+        is_mass: the mass task (weights c(tau) of R) rather than friction (c(t) of r_p).
+        metrics: the physics-variant step's metrics: ``cost`` E(t), ``cost_normalized`` c(t)
+            under the running bounds, ``episode_cost_normalized`` c(tau) (on success steps),
+            ``robot_energy`` (eq. 1.21).
+        info: the step's info: ``episode_cost`` E(tau) and ``episode_energy`` so far.
+        energy_bounds: the robot-energy running bounds, already covering this step.
+        fixed_step, fixed_episode: E_max (eq. 1.22) and E_max H_max.
+
+    Returns:
+        [] the weight: friction, of r_p (1 for basic); mass, c(tau) in R (1 - c(tau)) (0 for
+        basic).
+    """
+    if is_mass:
+        weights = [
+            jnp.zeros(()),
+            metrics["episode_cost_normalized"],  # c(tau), eq. (1.12)
+            cost_lib.normalize_fixed(info["episode_cost"], fixed_episode),
+            energy_bounds.episode.normalize(info["episode_energy"]),
+        ]
+    else:
+        weights = [
+            jnp.ones(()),
+            metrics["cost_normalized"],  # c(t), eq. (1.10)
+            cost_lib.normalize_fixed(metrics["cost"], fixed_step),
+            energy_bounds.step.normalize(metrics["robot_energy"]),
+        ]
+    return jnp.stack([jnp.asarray(w, jnp.float32) for w in weights])[variant]

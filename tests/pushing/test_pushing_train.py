@@ -1,0 +1,290 @@
+"""PPO on the pushing tasks: a tiny end-to-end ``jaxthesis pushing`` run and its run directory,
+the running bounds it carried (every step, reduced over envs, through resets), a resume that
+ends where the run did, per-member env params, the reward variants as array indices, the
+evaluation scores, and bad configs failing before any work.
+
+One MJX training program and one evaluation program are compiled (about 55 s and 35 s on the
+2-core CPU without the compilation cache); the resumed run finds both in the cache that
+``conftest.py`` sets. The other cases are physics-free or compile resets only.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxthesis import cli
+from jaxthesis.pushing import cost as cost_lib
+from jaxthesis.pushing import friction as friction_lib
+from jaxthesis.pushing import mass as mass_lib
+from jaxthesis.pushing import scene as scene_lib
+from jaxthesis.pushing.evaluate import Episodes, score
+from jaxthesis.pushing.study import NonEmptyLeaves
+from jaxthesis.pushing.train import (
+    PushingConfig,
+    make_env,
+    make_train,
+    stack_members,
+    summarize_chunk,
+    sweep_members,
+    tuned_hyper,
+)
+from jaxthesis.pushing.training_env import variant_weight
+
+# 2 envs x 8 steps per iteration, 2 iterations in 2 chunks (each checkpointed), 6-step
+# episodes (so every env resets at least twice and the bounds must survive it), 2 evaluation
+# episodes per agent.
+TINY = ["--task", "friction", "--reward", "basic", "physics", "--seeds", "1",
+        "--num-envs", "2", "--unroll-length", "8", "--minibatch-size", "8", "--num-epochs", "2",
+        "--num-iterations", "2", "--iterations-per-chunk", "1", "--episode-length", "6",
+        "--hidden-size", "16", "--eval-episodes", "2", "--checkpoint-every", "1"]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pushing") / "run"
+    assert cli.main(["pushing", *TINY, "--out", str(out)]) == 0
+    return out
+
+
+def _rows(run):
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_tiny_run_writes_its_run_directory(tiny_run):
+    run = tiny_run
+    config = json.loads((run / "config.json").read_text())
+    assert config["task"] == "friction" and config["reward"] == ["basic", "physics"]
+    metrics = json.loads((run / "metrics.json").read_text())
+    order = metrics["member_order"]
+    assert order == ["basic,kl=0.3,clip=0.34,seed=1", "physics,kl=0.3,clip=0.34,seed=1"]
+    assert metrics["env_steps_per_member"] == 2 * 2 * 8
+    for label in order:
+        scores = metrics["members"][label]
+        assert scores["episodes"] == 2 and 0.0 <= scores["success_rate"] <= 1.0
+        assert len(scores["alpha"]) == 2 and all(0.0 <= a <= 1.0 for a in scores["alpha"])
+    assert set(metrics["aggregate"]) == {"basic", "physics"}
+    assert sum(metrics["histograms"]["basic"]["alpha_counts"]) == 2
+    rows = _rows(run)
+    assert [r["chunk"] for r in rows] == [1, 2]
+    assert [r["env_steps"] for r in rows] == [[16, 16], [32, 32]]
+    for name in ("fig1_3_training_curves", "fig1_4_box_paths", "fig1_6_alpha",
+                 "figA_1_member_curves"):
+        assert (run / "figures" / f"{name}.png").stat().st_size > 10_000
+    assert (run / "checkpoints" / "2").is_dir()
+    # The box paths: [M, E, H + 1, K, 2], starting at table A.4's box position, frozen after
+    # each episode's last action.
+    paths = np.load(run / "box_paths.npy")
+    steps = np.load(run / "eval_steps.npy")
+    assert paths.shape == (2, 2, 7, 1, 2) and steps.shape == (2, 2)
+    assert np.all((steps >= 1) & (steps <= 6))
+    np.testing.assert_allclose(paths[:, :, 0, 0], np.broadcast_to(friction_lib.BOX_START,
+                                                                  (2, 2, 2)), atol=1e-3)
+    for m, e in np.ndindex(2, 2):
+        np.testing.assert_array_equal(paths[m, e, steps[m, e]:], paths[m, e, -1:].repeat(
+            7 - steps[m, e], axis=0))
+
+
+def test_running_bounds_span_every_training_step(tiny_run):
+    """The bounds in the final train state equal the extremes of every step taken by every
+    env of the member (across episode resets), and every env holds the same bounds."""
+    metrics = json.loads((tiny_run / "metrics.json").read_text())
+    bounds = metrics["final_bounds"]
+    rows = _rows(tiny_run)
+    for name, key in (("cost", "bounds.step"), ("robot_energy", "energy_bounds.step")):
+        low = np.min([r[f"{name}_min"] for r in rows], axis=0)  # [M] over chunks
+        high = np.max([r[f"{name}_max"] for r in rows], axis=0)
+        np.testing.assert_array_equal(bounds[key]["low"], low)
+        np.testing.assert_array_equal(bounds[key]["high"], high)
+        np.testing.assert_array_equal(bounds[key]["spread_over_envs"], 0.0)
+    # the box moved and the robot spent energy on some step, so the bounds are a real span
+    assert np.all(np.array(bounds["bounds.step"]["high"]) > 0)
+    assert np.all(np.array(bounds["energy_bounds.step"]["high"]) >
+                  np.array(bounds["energy_bounds.step"]["low"]))
+    # The test can tell carried bounds from per-episode or per-chunk ones: some extreme was
+    # reached only in the first chunk (whose episodes had all ended by the second).
+    last = rows[-1]
+    assert (np.any(np.array(last["cost_max"]) < np.array(bounds["bounds.step"]["high"]))
+            or np.any(np.array(last["robot_energy_max"])
+                      < np.array(bounds["energy_bounds.step"]["high"]))
+            or np.any(np.array(last["robot_energy_min"])
+                      > np.array(bounds["energy_bounds.step"]["low"])))
+
+
+def test_resume_ends_where_the_run_did(tiny_run, tmp_path):
+    # A run killed after its first chunk: the second checkpoint never finished saving.
+    killed = tmp_path / "killed"
+    shutil.copytree(tiny_run, killed)
+    shutil.rmtree(killed / "checkpoints" / "2")
+    (killed / "checkpoints" / "2.sha256").unlink()
+    (killed / "metrics.json").unlink()
+    assert cli.main(["pushing", *TINY, "--out", str(killed), "--resume"]) == 0
+    assert _rows(killed) == _rows(tiny_run)
+    assert (json.loads((killed / "metrics.json").read_text())
+            == json.loads((tiny_run / "metrics.json").read_text()))
+    np.testing.assert_array_equal(np.load(killed / "box_paths.npy"),
+                                  np.load(tiny_run / "box_paths.npy"))
+
+
+def test_members_get_their_configuration_and_variant():
+    config = PushingConfig(task="mass", reward=("basic", "physics"), configurations=(3, 12),
+                           seeds=(1,), num_envs=4, hidden_size=8)
+    env = make_env(config)
+    members = sweep_members(config)
+    assert [(m.reward, m.configuration) for m in members] == [
+        ("basic", 3), ("basic", 12), ("physics", 3), ("physics", 12)]
+    keys, hypers, env_params = stack_members(config, env, members)
+    np.testing.assert_allclose(hypers.kl_coeff, 0.3)  # table A.6
+    trainer = make_train(config, env)
+    one = env.params("basic", configuration=12)
+
+    @jax.jit
+    def resets(keys, hypers, env_params, key):
+        drawn = env.reset(key, params=one)
+        forced = env.reset_in_direction(key, drawn.info["direction"], params=one)
+        return jax.vmap(trainer.init)(keys, hypers, env_params), drawn, forced
+
+    state, drawn, forced = resets(keys, hypers, env_params, jax.random.PRNGKey(7))
+    info = state.env_state.info
+    np.testing.assert_array_equal(info["params"].configuration,
+                                  np.repeat([[3], [12], [3], [12]], 4, axis=1))
+    np.testing.assert_array_equal(info["reward_variant"], np.repeat([[0], [0], [1], [1]], 4, 1))
+    assert np.all(np.isinf(info["bounds"].step.low)) and np.all(info["bounds"].step.high < 0)
+    # the light box (box 0, obs[6:8]) is where table A.3 puts it for the drawn direction
+    layout = jax.vmap(jax.vmap(mass_lib.initial_layout))
+    _, light, heavy = layout(info["params"].configuration, info["direction"])
+    np.testing.assert_allclose(state.env_state.obs[..., 6:8], light, atol=1e-5)
+    np.testing.assert_allclose(state.env_state.obs[..., 12:14], heavy, atol=1e-5)
+    # reset_in_direction(d) is the reset that drew d
+    for a, b in zip(jax.tree.leaves(drawn), jax.tree.leaves(forced)):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_variant_weights_hand_computed():
+    energy = cost_lib.RunningCosts(
+        step=cost_lib.CostBounds(low=jnp.float32(1.0), high=jnp.float32(5.0)),
+        episode=cost_lib.CostBounds(low=jnp.float32(10.0), high=jnp.float32(30.0)))
+    metrics = {"cost": jnp.float32(2.0), "cost_normalized": jnp.float32(0.3),
+               "episode_cost_normalized": jnp.float32(0.6), "robot_energy": jnp.float32(4.0)}
+    info = {"episode_cost": jnp.float32(25.0), "episode_energy": jnp.float32(15.0)}
+
+    def weights(is_mass):
+        return [float(variant_weight(jnp.int32(v), is_mass=is_mass, metrics=metrics, info=info,
+                                     energy_bounds=energy, fixed_step=8.0, fixed_episode=100.0))
+                for v in range(4)]
+
+    # friction: basic 1; c(t) = 0.3; E / E_max = 2 / 8; energy (4 - 1) / (5 - 1)
+    np.testing.assert_allclose(weights(False), [1.0, 0.3, 0.25, 0.75], rtol=1e-6)
+    # mass: basic 0; c(tau) = 0.6; E(tau) / (E_max H_max) = 25 / 100; (15 - 10) / (30 - 10)
+    np.testing.assert_allclose(weights(True), [0.0, 0.6, 0.25, 0.25], rtol=1e-6)
+
+
+def test_tuned_hypers_are_tables_a6_a7():
+    assert tuned_hyper("friction", "basic", 8) == (0.3, 0.35)
+    assert tuned_hyper("friction", "physics", 8) == (0.2, 0.35)
+    assert tuned_hyper("friction", "robot-energy", 1) == (0.3, 0.34)
+    assert tuned_hyper("mass", "physics", 4) == (0.3, 0.3)
+    # Figure 1.3 averages each variant over seeds 1, 4, 8 although their tuned values differ.
+    tuned = sweep_members(PushingConfig(reward=("basic", "physics")))
+    assert [m.group for m in tuned] == ["basic"] * 3 + ["physics"] * 3
+    assert [(m.kl_coeff, m.clip_param) for m in tuned[3:]] == [(0.3, 0.34), (0.3, 0.35),
+                                                                (0.2, 0.35)]
+    # The mass task's default: 10 of the 16 configurations, one seed each (figure 1.5).
+    mass = sweep_members(PushingConfig(task="mass", reward=("physics",)))
+    assert len({m.configuration for m in mass}) == 10 and {m.seed for m in mass} == {1}
+    swept = sweep_members(PushingConfig(reward=("physics",), seeds=(1, 2), kl_coeff=(0.2, 0.3)))
+    assert [(m.kl_coeff, m.clip_param, m.seed) for m in swept] == [
+        (0.2, 0.34, 1), (0.2, 0.35, 2), (0.3, 0.34, 1), (0.3, 0.35, 2)]
+    assert [m.group for m in swept] == ["physics,kl=0.2"] * 2 + ["physics,kl=0.3"] * 2
+
+
+def test_summarize_chunk_hand_computed():
+    # One member, two iterations of 10 env steps: 2 then 1 episodes ended, one success in
+    # each (env/success mean 0.1), successful episode costs 5 J and 10 J.
+    m = {"episodes": [[2.0, 1.0]], "env/success": [[0.1, 0.1]], "env/episode_cost": [[0.5, 1.0]],
+         "episode_return": [[-4.0, 2.0]], "env_steps": [[10, 20]], "kl": [[0.01, 0.03]],
+         "kl_coeff": [[0.2, 0.1]], "vf_explained_var": [[0.0, 0.5]],
+         "env/alpha": [[0.1, 0.0]], "env_min/cost": [[0.0, 0.5]], "env_max/cost": [[3.0, 2.0]],
+         "env_min/robot_energy": [[1.0, 0.5]], "env_max/robot_energy": [[2.0, 4.0]]}
+    row = summarize_chunk(m, 10)
+    np.testing.assert_allclose(row["success_rate"], [2 / 3])
+    np.testing.assert_allclose(row["episode_cost"], [(5 + 10) / 2])
+    np.testing.assert_allclose(row["episode_return"], [(2 * -4 + 1 * 2) / 3])
+    np.testing.assert_allclose(row["alpha"], [1 / 3])  # alpha sums to 1.0 over 3 episodes
+    assert row["env_steps"] == [20] and row["cost_max"] == [3.0] and row["robot_energy_min"] == [
+        0.5]
+
+
+def test_scores_of_hand_made_episodes():
+    # Friction: a box path 1 m along y = -0.5 then 1 m up across the boundary at y = 0 to
+    # y = 0.5: alpha = (1 + 0.5) / 2 (eq. 1.19); the second episode never moved.
+    path = np.zeros((2, 4, 1, 2), np.float32)
+    path[0, :, 0] = [[0, -0.5], [1, -0.5], [1, 0.5], [1, 0.5]]
+    path[1, :, 0] = [0.0, -0.5]
+    friction = Episodes(success=np.array([1.0, 0.0]), steps=np.array([2, 3]),
+                        cost=np.array([12.0, 3.0]), light_pushed=np.zeros(2),
+                        heavy_pushed=np.zeros(2), direction=np.zeros(2, int), box_path=path)
+    s = score(friction, is_mass=False)
+    assert s["success_rate"] == 0.5 and s["episode_cost"] == 12.0
+    np.testing.assert_allclose(s["alpha"], [0.75, 0.0], rtol=1e-6)
+    # Mass: 8 episodes over the 4 directions (d = i % 4). Heavy box pushed in direction 1
+    # both times, in direction 2 once of two (a tie: not counted), light elsewhere.
+    direction = np.arange(8) % 4
+    heavy = np.isin(np.arange(8), [1, 5, 2]).astype(float)
+    light = 1.0 - heavy
+    light[3] = 0.0  # episode 3 (direction 3) failed
+    success = np.maximum(heavy, light)
+    mass = Episodes(success=success, steps=np.full(8, 5), cost=np.full(8, 40.0),
+                    light_pushed=light, heavy_pushed=heavy, direction=direction,
+                    box_path=np.zeros((8, 6, 2, 2)))
+    s = score(mass, is_mass=True)
+    assert s["heavy_boxes"] == 1 and s["solved_directions"] == 4
+    assert s["success_rate"] == 7 / 8
+    np.testing.assert_allclose(s["heavy_share"], 3 / 7)
+    assert s["directions"][2] == {"episodes": 2, "heavy": 1, "light": 1}
+
+
+def test_non_empty_leaves_round_trip():
+    tree = {"a": jnp.ones((2, 3)), "b": jnp.zeros((2, 0)), "c": (jnp.int32(4), jnp.zeros(0))}
+    layout = NonEmptyLeaves.of(tree)
+    kept = layout.pack(tree)
+    assert len(kept) == 2 and all(x.size for x in kept)
+    back = layout.unpack(kept)
+    assert jax.tree.structure(back) == jax.tree.structure(tree)
+    assert back["b"].shape == (2, 0) and back["c"][1].dtype == jnp.float32
+
+
+@pytest.fixture
+def no_scene(monkeypatch):
+    """Fails the test if a model gets compiled: errors must come before any work."""
+
+    def boom(**_):
+        raise AssertionError("a scene was built before the config was validated")
+
+    monkeypatch.setattr(scene_lib, "build_scene", boom)
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--task", "pick"], "task"),
+    (["--reward", "basic", "energy"], "reward"),
+    (["--task", "mass", "--light-mass", "-10"], "light_mass"),
+    (["--task", "mass", "--heavy-mass", "0"], "heavy_mass"),
+    (["--box-mass", "-1"], "box_mass"),
+    (["--task", "mass", "--configurations", "3", "16"], "configurations"),
+    (["--task", "mass", "--configurations", "-1"], "configurations"),
+    (["--task", "friction", "--configurations", "2"], "configurations"),
+    (["--minibatch-size", "100000"], "minibatch_size"),
+    (["--num-iterations", "7", "--iterations-per-chunk", "2"], "num_iterations"),
+    (["--kl-coeff", "-0.1"], "kl_coeff"),
+])
+def test_bad_config_fails_before_any_work(args, field, no_scene, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main(["pushing", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {field}:" in err, err
+    assert not out.exists()

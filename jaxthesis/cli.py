@@ -28,26 +28,27 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
                         help="continue the run in --out from its last checkpoint")
 
 
-def _reachability(args: argparse.Namespace) -> None:
-    from jaxthesis.reachability.config import ReachabilityConfig
-    from jaxthesis.reachability.study import run_study, summary_lines
-
-    config = config_lib.from_args(ReachabilityConfig, args)
-    run = run_study(config, out=args.out, resume=args.resume)
+def _run_study(config_cls: type, study, args: argparse.Namespace) -> None:
+    """Validates the config, runs ``study.run_study`` and prints its summary."""
+    config = config_lib.from_args(config_cls, args)
+    run = study.run_study(config, out=args.out, resume=args.resume)
     print(f"run directory: {run.path.resolve()}")
-    for line in summary_lines(run):
+    for line in study.summary_lines(run):
         print(line)
+
+
+def _reachability(args: argparse.Namespace) -> None:
+    from jaxthesis.reachability import study
+    from jaxthesis.reachability.config import ReachabilityConfig
+
+    _run_study(ReachabilityConfig, study, args)
 
 
 def _pushing(args: argparse.Namespace) -> None:
-    from jaxthesis.pushing.study import run_study, summary_lines
+    from jaxthesis.pushing import study
     from jaxthesis.pushing.train import PushingConfig
 
-    config = config_lib.from_args(PushingConfig, args)
-    run = run_study(config, out=args.out, resume=args.resume)
-    print(f"run directory: {run.path.resolve()}")
-    for line in summary_lines(run):
-        print(line)
+    _run_study(PushingConfig, study, args)
 
 
 def _data_error(err: Exception) -> None:

@@ -38,8 +38,8 @@ class Episodes:
         cost: [E] raw physical cost E(tau) in J, summed over boxes (eq. 1.13).
         light_pushed, heavy_pushed: [E] 1.0 where the success pushed that box out (mass task).
         direction: [E] int32 facing direction (mass task; 0 for friction).
-        box_path: [E, H + 1, K, 2] each box's centre x-y after each action; frozen after the
-            episode ends.
+        poses: [E, H + 1, K + 1, 3] the planar pose (x, y, yaw) of the robot (index 0) and of
+            each box after each action; frozen after the episode ends.
     """
 
     success: jax.Array
@@ -48,19 +48,26 @@ class Episodes:
     light_pushed: jax.Array
     heavy_pushed: jax.Array
     direction: jax.Array
-    box_path: jax.Array
+    poses: jax.Array
+
+    @property
+    def box_path(self) -> jax.Array:
+        """[E, H + 1, K, 2] each box's centre x-y after each action."""
+        return self.poses[..., 1:, :2]
 
 
 @struct.dataclass
 class _Carry:
     state: object
     alive: jax.Array  # [E] 1.0 until the episode ends
-    pos: jax.Array  # [E, K, 2]
+    poses: jax.Array  # [E, K + 1, 3]
 
 
-def _box_xy(env: TrainingEnv, obs: jax.Array) -> jax.Array:
-    """[E, 6 (K + 1)] observations -> [E, K, 2] box-centre x-y (obs[6:8] is box 0's)."""
-    return obs[:, 6:].reshape(obs.shape[0], env.num_boxes, 6)[..., :2]
+def planar_poses(env: TrainingEnv, obs: jax.Array) -> jax.Array:
+    """[E, 6 (K + 1)] observations (position and Euler angles per body) -> [E, K + 1, 3]
+    planar poses (x, y, yaw), the robot first."""
+    bodies = obs.reshape(obs.shape[0], env.num_boxes + 1, 6)
+    return jnp.concatenate([bodies[..., :2], bodies[..., 5:6]], axis=-1)
 
 
 def make_evaluate(
@@ -93,7 +100,7 @@ def make_evaluate(
         else:
             directions = jnp.zeros(episodes, jnp.int32)
             state = jax.vmap(lambda k: env.reset(k, params=env_params), axis_name=axis)(keys)
-        start = _box_xy(env, state.obs)
+        start = planar_poses(env, state.obs)
 
         def body(carry: _Carry, key: jax.Array) -> tuple[_Carry, dict]:
             dist_params = networks.dist_params(policy_params, carry.state.obs)
@@ -103,20 +110,21 @@ def make_evaluate(
                 action = networks.dist.sample(key, dist_params)
             nxt = step(carry.state, action)
             alive, m = carry.alive, nxt.metrics
-            pos = jnp.where(alive[:, None, None] > 0, _box_xy(env, nxt.obs), carry.pos)
+            poses = jnp.where(alive[:, None, None] > 0, planar_poses(env, nxt.obs),
+                              carry.poses)
             record = {
                 "alive": alive,
                 "success": m["success"] * alive,
                 "cost": m["cost"] * alive,
                 "light_pushed": m.get("light_pushed", jnp.zeros_like(alive)) * alive,
                 "heavy_pushed": m.get("heavy_pushed", jnp.zeros_like(alive)) * alive,
-                "pos": pos,
+                "poses": poses,
             }
-            return _Carry(state=nxt, alive=alive * (1.0 - nxt.done), pos=pos), record
+            return _Carry(state=nxt, alive=alive * (1.0 - nxt.done), poses=poses), record
 
-        carry = _Carry(state=state, alive=jnp.ones(episodes), pos=start)
+        carry = _Carry(state=state, alive=jnp.ones(episodes), poses=start)
         _, rec = jax.lax.scan(body, carry, jax.random.split(key_policy, episode_length))
-        path = jnp.concatenate([start[None], rec["pos"]], axis=0)  # [H + 1, E, K, 2]
+        poses = jnp.concatenate([start[None], rec["poses"]], axis=0)  # [H + 1, E, K + 1, 3]
         return Episodes(
             success=rec["success"].sum(0),
             steps=rec["alive"].sum(0).astype(jnp.int32),
@@ -124,7 +132,7 @@ def make_evaluate(
             light_pushed=rec["light_pushed"].sum(0),
             heavy_pushed=rec["heavy_pushed"].sum(0),
             direction=directions,
-            box_path=jnp.moveaxis(path, 0, 1),
+            poses=jnp.moveaxis(poses, 0, 1),
         )
 
     return evaluate

@@ -4,7 +4,10 @@
   rate against env steps, mean and one standard deviation over seeds or configurations;
 - :func:`member_curves`: figures A.1 / A.2, the cost curve of each seed or configuration;
 - :func:`box_paths`: figure 1.4, evaluation box paths over the two bands and the goal;
-- :func:`alpha_histogram`: figure 1.6; :func:`heavy_histogram`: figure 1.7.
+- :func:`alpha_histogram`: figure 1.6; :func:`heavy_histogram`: figure 1.7;
+- :func:`episode_frames`: one evaluation episode rendered top-down, frame by frame (robot and
+  box footprints at their simulated poses; MuJoCo's OpenGL renderer needs a display or EGL,
+  which CPU machines often lack, so this draws from the recorded MJX states instead).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
+from matplotlib.transforms import Affine2D  # noqa: E402
 
 from jaxthesis.pushing import friction as friction_lib  # noqa: E402
 from jaxthesis.pushing import mass as mass_lib  # noqa: E402
@@ -123,7 +127,7 @@ def _part(label: str, key: str) -> str:
     return ""
 
 
-def _room(ax, *, task: str) -> None:
+def _room(ax, *, task: str, box_start: bool = True) -> None:
     x0, x1 = scene_lib.ROOM_X
     y0, y1 = scene_lib.ROOM_Y
     if task == "friction":
@@ -134,10 +138,11 @@ def _room(ax, *, task: str) -> None:
         gx, gy = friction_lib.GOAL_X, friction_lib.GOAL_Y
         ax.add_patch(Rectangle((gx[0], gy[0]), gx[1] - gx[0], gy[1] - gy[0], color="green",
                                alpha=0.35))
-        bx, by = friction_lib.BOX_START
-        half = friction_lib.BOX_SIZE[0] / 2
-        ax.add_patch(Rectangle((bx - half, by - half), 2 * half, 2 * half, color="blue",
-                               alpha=0.6))
+        if box_start:
+            bx, by = friction_lib.BOX_START
+            half = friction_lib.BOX_SIZE[0] / 2
+            ax.add_patch(Rectangle((bx - half, by - half), 2 * half, 2 * half, color="blue",
+                                   alpha=0.6))
     else:
         ax.add_patch(Circle((0, 0), mass_lib.CIRCLE_RADIUS, color="green", alpha=0.2))
     ax.set_xlim(x0, x1)
@@ -197,4 +202,44 @@ def heavy_histogram(path: Path, counts: dict[str, list[int]], *, title: str) -> 
     ax.set_ylabel("agents (configurations x seeds)")
     ax.legend(fontsize=7)
     ax.set_title(title)
+    _save(fig, path)
+
+
+def _footprint(ax, x: float, y: float, yaw: float, size: tuple[float, float], **style) -> None:
+    """A length x width rectangle centred at (x, y), turned by yaw (its length along yaw)."""
+    length, width = size
+    patch = Rectangle((-length / 2, -width / 2), length, width, **style)
+    patch.set_transform(Affine2D().rotate(yaw).translate(x, y) + ax.transData)
+    ax.add_patch(patch)
+
+
+def episode_frames(path: Path, poses: np.ndarray, steps: int, *, task: str, title: str,
+                   action_dt: float, frames: int = 6) -> None:
+    """One evaluation episode, ``frames`` snapshots from start to end.
+
+    Args:
+        poses: [H + 1, K + 1, 3] planar poses (x, y, yaw) of the robot (index 0), then the boxes
+            (:class:`jaxthesis.pushing.evaluate.Episodes`).
+        steps: actions the episode took (later poses are frozen copies).
+        action_dt: seconds between actions.
+    """
+    box_size = (friction_lib.BOX_SIZE if task == "friction" else mass_lib.BOX_SIZE)[:2]
+    box_colors = ["tab:blue"] if task == "friction" else ["tab:orange", "tab:gray"]
+    times = np.unique(np.linspace(0, steps, frames).round().astype(int))
+    fig, axes = plt.subplots(1, len(times), figsize=(3.2 * len(times), 3.0), squeeze=False)
+    for ax, t in zip(axes.flat, times):
+        _room(ax, task=task, box_start=False)
+        for k, color in enumerate(box_colors):
+            ax.plot(poses[: t + 1, k + 1, 0], poses[: t + 1, k + 1, 1], color=color,
+                    linewidth=0.8)
+            _footprint(ax, *poses[t, k + 1], box_size, color=color, alpha=0.9, zorder=4)
+        _footprint(ax, *poses[t, 0], scene_lib.ROBOT_SIZE[:2], color="black", alpha=0.8,
+                   zorder=5)
+        x, y, yaw = poses[t, 0]
+        ax.arrow(x, y, 0.4 * np.cos(yaw), 0.4 * np.sin(yaw), color="white", width=0.03,
+                 zorder=6)
+        ax.set_title(f"t = {t * action_dt:.1f} s (action {t})", fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(title, fontsize=9)
     _save(fig, path)

@@ -5,6 +5,8 @@ Besides DESIGN.md's run files (``config.json``, ``metrics.json``, ``metrics.json
 first axis the members in ``metrics.json["member_order"]``:
 
     box_paths.npy      [M, E, H + 1, K, 2] each box's centre x-y after each action
+    episode_poses.npy  [M, H + 1, K + 1, 3] each member's first evaluation episode: the planar
+                       pose (x, y, yaw) of the robot, then each box, after each action
     eval_steps.npy     [M, E] actions each episode took (the path is frozen after them)
     eval_success.npy   [M, E] 1.0 where the episode succeeded
 
@@ -183,6 +185,13 @@ def draw_figures(config: PushingConfig, run: RunDir, members: list[Member],
                        "paths": e.box_path, "steps": e.steps, "success": e.success})
     figures.box_paths(run.figures / "fig1_4_box_paths.png", panels, task=config.task,
                       title=f"{config.eval_episodes} evaluation box paths per agent")
+    for i in heads:
+        e = _member_episodes(episodes, i)
+        variant = members[i].group.split(",", 1)[0]
+        figures.episode_frames(run.figures / f"episode_{variant}.png", e.poses[0],
+                               int(e.steps[0]), task=config.task, action_dt=config.action_dt,
+                               title=f"{labels[i]}: evaluation episode 0 "
+                               f"({'success' if e.success[0] > 0 else 'failure'})")
     if mass:
         counts = {g: [s["heavy_boxes"] for m, s in zip(members, scores) if m.group == g]
                   for g in dict.fromkeys(groups)}
@@ -209,6 +218,7 @@ def run_study(config: PushingConfig, *, out: str | None = None, resume: bool = F
     scores = [score(_member_episodes(episodes, i), is_mass=env.is_mass)
               for i in range(len(members))]
     np.save(run.path / "box_paths.npy", np.asarray(episodes.box_path, np.float32))
+    np.save(run.path / "episode_poses.npy", np.asarray(episodes.poses[:, 0], np.float32))
     np.save(run.path / "eval_steps.npy", np.asarray(episodes.steps))
     np.save(run.path / "eval_success.npy", np.asarray(episodes.success))
     aggregated = aggregate(members, scores)

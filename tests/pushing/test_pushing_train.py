@@ -74,7 +74,7 @@ def test_tiny_run_writes_its_run_directory(tiny_run):
     assert [r["chunk"] for r in rows] == [1, 2]
     assert [r["env_steps"] for r in rows] == [[16, 16], [32, 32]]
     for name in ("fig1_3_training_curves", "fig1_4_box_paths", "fig1_6_alpha",
-                 "figA_1_member_curves"):
+                 "figA_1_member_curves", "episode_basic", "episode_physics"):
         assert (run / "figures" / f"{name}.png").stat().st_size > 10_000
     assert (run / "checkpoints" / "2").is_dir()
     # The box paths: [M, E, H + 1, K, 2], starting at table A.4's box position, frozen after
@@ -88,6 +88,12 @@ def test_tiny_run_writes_its_run_directory(tiny_run):
     for m, e in np.ndindex(2, 2):
         np.testing.assert_array_equal(paths[m, e, steps[m, e]:], paths[m, e, -1:].repeat(
             7 - steps[m, e], axis=0))
+    # The rendered episode: robot then box poses (x, y, yaw), starting at table A.4's poses.
+    poses = np.load(run / "episode_poses.npy")
+    assert poses.shape == (2, 7, 2, 3)
+    np.testing.assert_array_equal(poses[:, :, 1, :2], paths[:, 0, :, 0])
+    np.testing.assert_allclose(poses[:, 0, 0], np.broadcast_to((*friction_lib.ROBOT_START, 0.0),
+                                                               (2, 3)), atol=1e-3)
 
 
 def test_running_bounds_span_every_training_step(tiny_run):
@@ -223,12 +229,12 @@ def test_summarize_chunk_hand_computed():
 def test_scores_of_hand_made_episodes():
     # Friction: a box path 1 m along y = -0.5 then 1 m up across the boundary at y = 0 to
     # y = 0.5: alpha = (1 + 0.5) / 2 (eq. 1.19); the second episode never moved.
-    path = np.zeros((2, 4, 1, 2), np.float32)
-    path[0, :, 0] = [[0, -0.5], [1, -0.5], [1, 0.5], [1, 0.5]]
-    path[1, :, 0] = [0.0, -0.5]
+    poses = np.zeros((2, 4, 2, 3), np.float32)  # [E, H + 1, robot + box, (x, y, yaw)]
+    poses[0, :, 1, :2] = [[0, -0.5], [1, -0.5], [1, 0.5], [1, 0.5]]
+    poses[1, :, 1, :2] = [0.0, -0.5]
     friction = Episodes(success=np.array([1.0, 0.0]), steps=np.array([2, 3]),
                         cost=np.array([12.0, 3.0]), light_pushed=np.zeros(2),
-                        heavy_pushed=np.zeros(2), direction=np.zeros(2, int), box_path=path)
+                        heavy_pushed=np.zeros(2), direction=np.zeros(2, int), poses=poses)
     s = score(friction, is_mass=False)
     assert s["success_rate"] == 0.5 and s["episode_cost"] == 12.0
     np.testing.assert_allclose(s["alpha"], [0.75, 0.0], rtol=1e-6)
@@ -241,7 +247,7 @@ def test_scores_of_hand_made_episodes():
     success = np.maximum(heavy, light)
     mass = Episodes(success=success, steps=np.full(8, 5), cost=np.full(8, 40.0),
                     light_pushed=light, heavy_pushed=heavy, direction=direction,
-                    box_path=np.zeros((8, 6, 2, 2)))
+                    poses=np.zeros((8, 6, 3, 3)))
     s = score(mass, is_mass=True)
     assert s["heavy_boxes"] == 1 and s["solved_directions"] == 4
     assert s["success_rate"] == 7 / 8

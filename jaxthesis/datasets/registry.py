@@ -10,8 +10,15 @@ length and shapes, and its collector, on one of two backends:
 - ``process`` (CPU suites): ``collect_task(task, param, request)``, a module-level function the
   driver maps over tasks in a spawned process pool, one worker per core given.
 
-Registered: ``maze2d`` (batched) and ``toy-reach`` (process; the CPU template). To come, each one
-entry here (issue 4):
+Registered: ``maze2d`` (batched), ``toy-reach`` (process; the CPU template) and the Meta-World
+suites ``ml1-reach``, ``ml1-push``, ``ml1-pick-place``, ``ml10`` (process; 100 + 5 per task;
+expert): :func:`jaxthesis.metaworld.collect.collect_task` builds the task's CPU env in the worker,
+runs Meta-World's scripted policy fed the true target (plus N(0, 0.1^2) action noise), and
+reports success rates in ``stats``; every task is stored, and its ``kept`` stat records whether
+its expert succeeded (:func:`jaxthesis.metaworld.collect.kept_split` gives the tasks to use).
+Their task suites (:func:`jaxthesis.metaworld.tasks.task_suite`) need Meta-World
+(``pip install 'jaxthesis[metaworld]'``); listing the names does not. To come, each one entry
+here (issue 4):
 
 - ``cheetah-velocity`` (batched; 999 + 5 per task; qualities expert, medium, random): the MJX
   half-cheetah from :mod:`jaxthesis.control.registry`, and as policies the committed
@@ -19,15 +26,12 @@ entry here (issue 4):
   velocity), an earlier checkpoint for ``medium`` (say which return that is), uniform actions.
 - ``ant-direction`` (batched; 1000 + 5; expert): the MJX ant and its PPO expert likewise; its
   episodes terminate, which the rollout's masking and ``lengths`` already handle.
-- ``ml1-reach``, ``ml1-push``, ``ml1-pick-place``, ``ml10`` (process; 100 + 5; expert): a
-  ``collect_task`` in ``jaxthesis.metaworld`` that builds the task's CPU env in the worker, runs
-  Meta-World's scripted policy fed the true target, and reports its success rate in ``stats``
-  (tasks whose expert fails are dropped from the suite's TaskSuite, and reported).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -99,8 +103,24 @@ def _toy_reach() -> DatasetSuite:
         backend="process", collect_task=toy.collect_task)
 
 
+def _metaworld(name: str) -> DatasetSuite:
+    from jaxthesis.metaworld import collect, tasks
+
+    return DatasetSuite(
+        name=name, task_suite=functools.partial(tasks.task_suite, name),
+        qualities=collect.QUALITIES, trajectories_per_task=100, prompt_trajectories=5,
+        episode_length=tasks.EPISODE_LENGTH, observation_size=tasks.OBSERVATION_SIZE,
+        action_size=tasks.ACTION_SIZE, generator_version=collect.GENERATOR_VERSION,
+        backend="process", collect_task=functools.partial(collect.collect_task, name))
+
+
 # name -> factory (imports happen on use, so listing names needs neither MuJoCo nor JAX)
-_SUITES: dict[str, Callable[[], DatasetSuite]] = {"maze2d": _maze2d, "toy-reach": _toy_reach}
+_SUITES: dict[str, Callable[[], DatasetSuite]] = {
+    "maze2d": _maze2d,
+    "toy-reach": _toy_reach,
+    **{name: functools.partial(_metaworld, name)
+       for name in ("ml1-reach", "ml1-push", "ml1-pick-place", "ml10")},
+}
 SUITE_NAMES = tuple(_SUITES)
 QUALITIES = ("expert", "medium", "random")
 

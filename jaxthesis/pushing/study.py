@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
 from jaxthesis.pushing import figures
 from jaxthesis.pushing.evaluate import Episodes, make_evaluate, score
 from jaxthesis.pushing.train import (
@@ -83,9 +84,14 @@ def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: Trai
                   members: list[Member], after_chunk=None):
     """Trains every member as one vmapped program, chunk by chunk; returns the final state.
 
-    ``after_chunk(index, state)``, if given, is called after each chunk (live plots, tests).
+    Members are sharded over every visible device (padded to a multiple of their count,
+    :mod:`jaxthesis.core.sharding`); checkpoints hold the real members only, so a run restores
+    on any device count. ``after_chunk(index, state)``, if given, is called after each chunk
+    (live plots, tests) with the padded, sharded state.
     """
-    keys, hypers, env_params = stack_members(config, env, members)
+    mesh = member_mesh()
+    count = len(members)
+    keys, hypers, env_params = shard_members(stack_members(config, env, members), mesh)
     trainer = make_train(config, env)
     state = jax.jit(jax.vmap(trainer.init))(keys, hypers, env_params)
     layout = NonEmptyLeaves.of(state)
@@ -101,14 +107,13 @@ def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: Trai
             after_chunk(index, layout.unpack(kept))
 
     batch = config.ppo_config().train_batch_size
-    # Committed to the device, as a restored checkpoint is: a resumed run then reuses the
-    # compiled chunk instead of lowering a second one for differently committed inputs.
-    kept = jax.device_put(layout.pack(state), jax.devices()[0])
-    kept = run_chunks(state=kept, chunk=chunk, num_chunks=trainer.num_chunks, run=run,
-                      checkpoint_every=config.checkpoint_every, resume=resume,
-                      summarize=lambda m: summarize_chunk(m, batch),
-                      desc=f"pushing {config.task} x{len(members)}", after_chunk=hook)
-    return layout.unpack(kept)
+    kept = run_chunks(state=layout.pack(state), chunk=chunk, num_chunks=trainer.num_chunks,
+                      run=run, checkpoint_every=config.checkpoint_every, resume=resume,
+                      summarize=lambda m: summarize_chunk(unshard_members(m, count), batch),
+                      desc=f"pushing {config.task} x{count}", after_chunk=hook,
+                      to_saved=lambda kept: unshard_members(kept, count),
+                      from_saved=lambda kept: shard_members(kept, mesh))
+    return unshard_members(layout.unpack(kept), count)
 
 
 def evaluate_members(config: PushingConfig, env: TrainingEnv, state,

@@ -11,7 +11,11 @@ One MJX training program and one evaluation program are compiled (about 55 s and
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
+import sys
+import textwrap
 
 import jax
 import jax.numpy as jnp
@@ -135,6 +139,58 @@ def test_resume_ends_where_the_run_did(tiny_run, tmp_path):
             == json.loads((tiny_run / "metrics.json").read_text()))
     np.testing.assert_array_equal(np.load(killed / "box_paths.npy"),
                                   np.load(tiny_run / "box_paths.npy"))
+
+
+# The tiny run on 4 forced CPU devices (its 2 members padded to 4), killed after its first
+# chunk; the device count is fixed when JAX starts, hence the subprocess (issue 6).
+FOUR_DEVICES = textwrap.dedent("""
+    import sys, jax
+    assert len(jax.devices()) == 4, jax.devices()
+    from jaxthesis import cli
+    from jaxthesis.core import config as config_lib
+    from jaxthesis.pushing.study import run_study
+    from jaxthesis.pushing.train import PushingConfig
+    argv = sys.argv[2:]
+    config = config_lib.from_args(PushingConfig, cli.build_parser(argv).parse_args(argv))
+    class Killed(Exception):
+        pass
+    def kill(index, state):
+        raise Killed
+    try:
+        run_study(config, out=sys.argv[1], after_chunk=kill)
+    except Killed:
+        print("killed after the first chunk")
+""")
+
+
+def test_sharded_over_four_devices_resumes_on_one(tiny_run, tmp_path):
+    """Members sharded over 4 devices train as on one, and the checkpoint they write (of the
+    2 real members, not the padding) resumes on 1 device and finishes the run.
+
+    Contact-rich MJX trajectories are chaotic: the differently partitioned program starts
+    about 2e-5 (relative) away from the one-device run and the contacts amplify it, so only
+    the counts and the first steps' figures are compared, not whole trajectories (the pure-JAX
+    reachability sweep is compared whole: tests/reachability/test_multi_device.py)."""
+    import jax
+
+    out = tmp_path / "four"
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu", JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
+               JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
+    done = subprocess.run([sys.executable, "-c", FOUR_DEVICES, str(out), "pushing", *TINY],
+                          env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0 and "killed" in done.stdout, done.stderr[-3000:]
+    (first,) = _rows(out)
+    ref = _rows(tiny_run)
+    assert first["env_steps"] == ref[0]["env_steps"] and first["episodes"] == ref[0]["episodes"]
+    np.testing.assert_allclose(first["robot_energy_min"], ref[0]["robot_energy_min"], rtol=1e-3)
+    assert cli.main(["pushing", *TINY, "--out", str(out), "--resume"]) == 0
+    assert [r["env_steps"] for r in _rows(out)] == [r["env_steps"] for r in ref]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["member_order"] == json.loads((tiny_run / "metrics.json").read_text())[
+        "member_order"]
+    assert len(metrics["final_bounds"]["bounds.step"]["low"]) == 2
+    assert np.load(out / "box_paths.npy").shape == np.load(tiny_run / "box_paths.npy").shape
 
 
 def test_members_get_their_configuration_and_variant():

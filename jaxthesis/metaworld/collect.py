@@ -1,0 +1,123 @@
+"""Datasets of the Meta-World suites: ``collect_task`` for the CPU process pool, and the rule
+that drops tasks whose expert fails.
+
+``jaxthesis.datasets.generate`` maps :func:`collect_task` over a suite's tasks in a spawned
+process pool, one task per worker at a time (every core given), writing each task as it arrives
+and resuming after the complete ones. A task's collection builds its CPU env in the worker and
+runs, each for ``episode_length`` (500) steps:
+
+- the dataset episodes (table B.7: 100 + 5 prompt), by the noisy scripted expert fed the true
+  target (:mod:`jaxthesis.metaworld.experts`); they store the agent's observation, goal zeroed;
+- ``reference_episodes`` of the same expert (the normalised score's 100, eq. 2.2) and of the
+  uniform policy on [-1, 1]^4 (its 0).
+
+Seeds: stream s (0 dataset, 1 expert reference, 2 random reference) of task t draws from
+``numpy.random.default_rng(SeedSequence([seed, t, s]))``, so the data depend on (seed, t) alone.
+Episodes never terminate: each has ``lengths`` = T and ``timeouts`` set on its last step.
+
+Stats in each task record: ``success`` (dataset episodes that succeeded), ``expert_success``
+and ``random_success`` (the reference episodes'), ``mean_return`` (dataset episodes) and
+``kept``.
+
+Dropping. A task is kept (``kept`` = 1) when its expert's success rate over the reference expert
+episodes is at least :data:`KEEP_MIN_SUCCESS` (0.5): the expert succeeds on most episodes of it.
+Every task is still generated and stored, with its original index, so indices keep naming the
+same Meta-World task; the dataset records which tasks are dropped and :func:`kept_split` gives
+the train and test tasks to use. With the scripts fed the true target, nearly every task is kept
+(the README lists the measured rates and what was dropped).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from jaxthesis.core.config import ConfigError
+from jaxthesis.datasets.collect import DATASET, EXPERT, RANDOM, CollectRequest, TaskRollouts
+from jaxthesis.datasets.storage import Episodes
+from jaxthesis.metaworld import experts, tasks
+
+GENERATOR_VERSION = "metaworld-1"
+QUALITIES = ("expert",)
+KEEP_MIN_SUCCESS = 0.5  # a task is kept if its expert succeeds on at least this share
+
+
+def _episodes(runs: list[experts.Episode], horizon: int) -> Episodes:
+    n = len(runs)
+    timeouts = np.zeros((n, horizon), bool)
+    timeouts[:, -1] = True
+    return Episodes(
+        observations=np.stack([r.observations for r in runs]),
+        actions=np.stack([r.actions for r in runs]),
+        rewards=np.stack([r.rewards for r in runs]),
+        terminals=np.zeros((n, horizon), bool),
+        timeouts=timeouts,
+        lengths=np.full(n, horizon, np.int32),
+        final_observations=np.stack([r.final_observation for r in runs]),
+    )
+
+
+def collect_task(suite: str, task: int, param: np.ndarray,
+                 request: CollectRequest) -> TaskRollouts:
+    """One task's dataset and reference episodes (runs in a pool worker).
+
+    Args:
+        suite: ``ml1-reach``, ``ml1-push``, ``ml1-pick-place`` or ``ml10``.
+        task: the task index.
+        param: [3] its target position (checked against the env's).
+        request: sizes, time limit, seed; quality must be ``"expert"``.
+
+    Raises:
+        ConfigError: for an unknown suite, task or quality.
+        RuntimeError: if ``param`` is not the env's target (a stale task table).
+    """
+    start = time.perf_counter()
+    if request.quality not in QUALITIES:
+        raise ConfigError(f"quality: {request.quality!r}; Meta-World suites have {QUALITIES}")
+    env = tasks.make_env(suite, task, episode_length=request.episode_length)
+    policy = experts.expert_policy(tasks.env_name(suite, task))
+    env.reset()
+    if not np.allclose(tasks.true_target(env), np.asarray(param, np.float64), atol=1e-5):
+        raise RuntimeError(f"{suite} task {task}: parameter {np.asarray(param).tolist()} is not "
+                           f"the env's target {tasks.true_target(env).tolist()}")
+
+    def run(stream: int, n: int, act: experts.ActFn) -> list[experts.Episode]:
+        rng = np.random.default_rng(np.random.SeedSequence([request.seed, task, stream]))
+        return [experts.run_episode(env, act, rng, policy=policy) for _ in range(n)]
+
+    expert = experts.noisy_expert()
+    data = run(DATASET, request.episodes, expert)
+    ref_expert = run(EXPERT, request.reference_episodes, expert)
+    ref_random = run(RANDOM, request.reference_episodes, experts.uniform_random)
+    env.close()
+    expert_success = float(np.mean([r.success for r in ref_expert]))
+    stats = {
+        "success": float(np.mean([r.success for r in data])),
+        "expert_success": expert_success,
+        "random_success": float(np.mean([r.success for r in ref_random])),
+        "mean_return": float(np.mean([r.ret for r in data])),
+        "kept": float(expert_success >= KEEP_MIN_SUCCESS),
+    }
+    return TaskRollouts(episodes=_episodes(data, request.episode_length),
+                        expert_returns=np.array([r.ret for r in ref_expert]),
+                        random_returns=np.array([r.ret for r in ref_random]),
+                        stats=stats, seconds=time.perf_counter() - start)
+
+
+def dropped_tasks(manifest: Mapping[str, Any]) -> tuple[int, ...]:
+    """Tasks of a Meta-World dataset whose expert failed (``kept`` = 0), ascending.
+
+    Args:
+        manifest: the dataset's manifest (``Dataset.manifest`` or ``read_manifest(path)``).
+    """
+    return tuple(sorted(r["task"] for r in manifest["tasks"] if not r["stats"]["kept"]))
+
+
+def kept_split(manifest: Mapping[str, Any]) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(train, test) task indices of a Meta-World dataset without its dropped tasks."""
+    dropped = set(dropped_tasks(manifest))
+    return (tuple(t for t in manifest["train"] if t not in dropped),
+            tuple(t for t in manifest["test"] if t not in dropped))

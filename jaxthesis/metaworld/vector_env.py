@@ -1,0 +1,288 @@
+"""``VectorEnv``: many Meta-World CPU envs stepped as one batch, in worker processes.
+
+    with VectorEnv([("ml1-reach", 4), ("ml10", 123)] * 10, num_workers=4) as venv:
+        obs = venv.reset(seed=0)                          # [N, 39] float32, goal zeroed
+        for t in range(venv.episode_length):
+            obs, reward, done, success = venv.step(actions)  # actions [N, 4] in [-1, 1]
+        # done is all True now: every episode ended at the time limit
+
+The interface (the decision transformer's batched evaluation calls exactly this):
+
+- ``VectorEnv(task_specs, *, num_workers=None, episode_length=500)``: ``task_specs`` is a list
+  of (suite, task index) pairs, one env each (repeat a pair for several episodes of one task);
+  ``num_workers`` defaults to every core this process may run on (never more than envs). Bad
+  suites and indices raise :class:`~jaxthesis.core.config.ConfigError` before any process starts.
+- ``reset(seed=0) -> obs`` [N, 39] float32: resets every env. Meta-World v3 resets a task
+  deterministically, so ``obs`` does not depend on the seed; the seed (an int, env i getting
+  ``seed + i``, or a sequence of N ints) seeds each env's expert action noise.
+- ``step(actions [N, 4]) -> (obs [N, 39] float32, reward [N] float32, done [N] bool, success [N]
+  bool)``. ``success`` is this step's ``info["success"]`` (an episode succeeded if any of its
+  steps did). Meta-World never terminates, so ``done`` is the time limit alone (truncation, not
+  termination): True on step ``episode_length`` of an episode, for every env at once since all
+  envs reset together. There is no auto-reset: ``obs`` is then the final observation, and a
+  further ``step`` raises until the next ``reset``.
+- ``targets`` [N, 3] float32: the true target positions (the task parameters), which the agent's
+  observation hides; ``expert_actions(noise=0.0) -> [N, 4]``: the scripted experts' actions on
+  the current states, computed in the workers from the true targets.
+- ``close()``, or use it as a context manager.
+
+Each worker holds a contiguous slice of the envs and steps them in a loop; the parent talks to
+every worker over a pipe, sending all commands before reading any reply, so workers step in
+parallel. Workers are spawned (forking a process that runs JAX can deadlock) and import neither
+JAX nor the dataset code. An exception in a worker comes back as :class:`WorkerError` with its
+traceback; a worker that dies (killed, out of memory) raises :class:`WorkerError` naming it and
+its exit code. Either closes the VectorEnv.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import traceback
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from jaxthesis.core.config import ConfigError
+from jaxthesis.metaworld import experts, tasks
+
+_POLL_S = 0.5  # how often a waiting parent checks that its workers are alive
+
+
+class WorkerError(RuntimeError):
+    """A VectorEnv worker raised (the message holds its traceback) or died."""
+
+
+def available_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+class _Envs:
+    """A worker's envs: what the commands do (also usable in-process)."""
+
+    def __init__(self, task_list: Sequence[Any], episode_length: int):
+        self.envs = [tasks.env_from_task(t, episode_length=episode_length) for t in task_list]
+        self.policies = [experts.expert_policy(t.env_name) for t in task_list]
+        self.obs = [np.zeros(tasks.OBSERVATION_SIZE)] * len(self.envs)
+        self.rngs = [np.random.default_rng(0)] * len(self.envs)
+
+    def reset(self, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        self.rngs = [np.random.default_rng(int(s)) for s in seeds]
+        self.obs = [env.reset()[0] for env in self.envs]
+        targets = np.stack([tasks.true_target(env) for env in self.envs])
+        return np.stack(self.obs).astype(np.float32), targets.astype(np.float32)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, ...]:
+        out = [env.step(a) for env, a in zip(self.envs, actions)]
+        self.obs = [o[0] for o in out]
+        return (np.stack(self.obs).astype(np.float32),
+                np.array([o[1] for o in out], np.float32),
+                np.array([o[3] for o in out], bool),
+                np.array([bool(o[4]["success"]) for o in out], bool))
+
+    def expert(self, noise: float) -> np.ndarray:
+        act = experts.noisy_expert(noise)
+        return np.stack([act(env, policy, obs, rng) for env, policy, obs, rng
+                         in zip(self.envs, self.policies, self.obs, self.rngs)])
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def _worker(conn: Any, task_list: Sequence[Any], episode_length: int) -> None:
+    """A worker process's loop: (command, payload) in, ("ok" | "error", result) out."""
+    try:
+        envs = _Envs(task_list, episode_length)
+        conn.send(("ok", None))
+    except Exception:
+        conn.send(("error", traceback.format_exc()))
+        return
+    while True:
+        try:
+            command, payload = conn.recv()
+        except (EOFError, KeyboardInterrupt):  # the parent went away
+            break
+        if command == "close":
+            envs.close()
+            break
+        try:
+            result = getattr(envs, command)(payload)
+            conn.send(("ok", result))
+        except Exception:
+            conn.send(("error", traceback.format_exc()))
+    conn.close()
+
+
+class VectorEnv:
+    """N Meta-World envs in worker processes, stepped as a batch (module docstring).
+
+    Args:
+        task_specs: (suite, task index) of each env, e.g. ``[("ml1-reach", 4), ("ml10", 123)]``.
+        num_workers: worker processes (default: every available core, at most N).
+        episode_length: the time limit T (1..500, Meta-World's is 500).
+
+    Attributes:
+        num_envs, episode_length, observation_size (39), action_size (4).
+        env_names: each env's Meta-World environment (``"reach-v3"``, ...).
+    """
+
+    observation_size = tasks.OBSERVATION_SIZE
+    action_size = tasks.ACTION_SIZE
+
+    def __init__(self, task_specs: Sequence[tuple[str, int]], *, num_workers: int | None = None,
+                 episode_length: int = tasks.EPISODE_LENGTH):
+        specs = [(suite, tasks.check_task(suite, index)) for suite, index in task_specs]
+        if not specs:
+            raise ConfigError("tasks: a VectorEnv needs at least one (suite, task index)")
+        if not 1 <= episode_length <= tasks.EPISODE_LENGTH:
+            raise ConfigError(f"episode_length: {episode_length} is out of range; expected "
+                              f"1..{tasks.EPISODE_LENGTH}")
+        workers = available_cores() if num_workers is None else num_workers
+        if workers < 1:
+            raise ConfigError(f"num_workers: {workers} is out of range; expected >= 1")
+        self.num_envs = len(specs)
+        self.episode_length = episode_length
+        self.env_names = tuple(tasks.env_name(s, i) for s, i in specs)
+        self._slices = [s for s in np.array_split(np.arange(self.num_envs),
+                                                  min(workers, self.num_envs))]
+        self._targets: np.ndarray | None = None
+        self._t: int | None = None  # steps since reset; None before the first reset
+        self._procs: list[Any] = []
+        self._conns: list[Any] = []
+        ctx = multiprocessing.get_context("spawn")
+        task_objects = [tasks.metaworld_task(s, i) for s, i in specs]
+        try:
+            for idx in self._slices:
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_worker, daemon=True,
+                                   args=(child, [task_objects[i] for i in idx], episode_length))
+                proc.start()
+                child.close()
+                self._procs.append(proc)
+                self._conns.append(parent)
+            self._gather()  # every worker has built its envs
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def num_workers(self) -> int:
+        return len(self._slices)
+
+    @property
+    def targets(self) -> np.ndarray:
+        """[N, 3] float32 true target positions (known after :meth:`reset`)."""
+        if self._targets is None:
+            raise RuntimeError("VectorEnv.targets: call reset first")
+        return self._targets.copy()
+
+    def _check_open(self) -> None:
+        if not self._conns:
+            raise RuntimeError("VectorEnv: it is closed")
+
+    def _send(self, command: str, payloads: Sequence[Any]) -> list[Any]:
+        self._check_open()
+        for w, (conn, payload) in enumerate(zip(self._conns, payloads)):
+            try:
+                conn.send((command, payload))
+            except (BrokenPipeError, OSError):
+                self._died(w)
+        return self._gather()
+
+    def _gather(self) -> list[Any]:
+        results = []
+        for w, (conn, proc) in enumerate(zip(self._conns, self._procs)):
+            while not conn.poll(_POLL_S):
+                if not proc.is_alive() and not conn.poll(0):
+                    self._died(w)
+            try:
+                status, result = conn.recv()
+            except (EOFError, OSError):  # its end of the pipe closed: it exited
+                self._died(w)
+            if status == "error":
+                self._fail(w, f"raised:\n{result}")
+            results.append(result)
+        return results
+
+    def _died(self, worker: int) -> None:
+        proc = self._procs[worker]
+        proc.join(timeout=5.0)  # reap it, for its exit code
+        self._fail(worker, f"died with exit code {proc.exitcode}")
+
+    def _fail(self, worker: int, what: str) -> None:
+        idx = self._slices[worker]
+        self.close(wait=False)
+        raise WorkerError(f"VectorEnv worker {worker} (envs {idx[0]}..{idx[-1]}) {what}")
+
+    def reset(self, seed: int | Sequence[int] = 0) -> np.ndarray:
+        """Resets every env; returns obs [N, 39] float32 (goal zeroed)."""
+        seeds = np.asarray(seed, np.int64)
+        seeds = seed + np.arange(self.num_envs) if seeds.ndim == 0 else seeds
+        if seeds.shape != (self.num_envs,):
+            raise ConfigError(f"seed: expected an int or {self.num_envs} ints, got shape "
+                              f"{seeds.shape}")
+        out = self._send("reset", [seeds[idx].tolist() for idx in self._slices])
+        self._targets = np.concatenate([t for _, t in out])
+        self._t = 0
+        return np.concatenate([o for o, _ in out])
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Steps every env (module docstring for the outputs and ``done``).
+
+        Args:
+            actions: [N, 4] in [-1, 1] (Meta-World clips).
+        """
+        if self._t is None:
+            raise RuntimeError("VectorEnv.step: call reset first")
+        if self._t >= self.episode_length:
+            raise RuntimeError(f"VectorEnv.step: the episodes ended after {self.episode_length} "
+                               "steps (done); call reset")
+        actions = np.asarray(actions, np.float32)
+        if actions.shape != (self.num_envs, self.action_size):
+            raise ConfigError(f"actions: expected shape {(self.num_envs, self.action_size)}, "
+                              f"got {actions.shape}")
+        if not np.all(np.isfinite(actions)):
+            raise ConfigError("actions: non-finite values")
+        out = self._send("step", [actions[idx] for idx in self._slices])
+        self._t += 1
+        obs, reward, done, success = (np.concatenate(x) for x in zip(*out))
+        return obs, reward, done, success
+
+    def expert_actions(self, *, noise: float = 0.0) -> np.ndarray:
+        """[N, 4] float32: the scripted experts' actions on the current states, fed the true
+        targets, plus N(0, noise^2) from each env's seeded generator (clipped to [-1, 1])."""
+        if self._t is None:
+            raise RuntimeError("VectorEnv.expert_actions: call reset first")
+        return np.concatenate(self._send("expert", [float(noise)] * self.num_workers))
+
+    def close(self, *, wait: bool = True) -> None:
+        """Stops the workers (idempotent)."""
+        for conn in self._conns:
+            try:
+                conn.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=5.0 if wait else 0.5)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout=1.0)
+        for conn in self._conns:
+            conn.close()
+        self._conns, self._procs = [], []
+
+    def __enter__(self) -> VectorEnv:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        if getattr(self, "_conns", None):
+            self.close(wait=False)

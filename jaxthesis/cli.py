@@ -3,6 +3,8 @@
     jaxthesis reachability [--layout four_rooms] [--C 64 16 1] [--out DIR] [--resume]
     jaxthesis pushing [--task friction|mass] [--reward basic physics ...] [--seeds 1 4 8]
                       [--configurations 0 5 ...] [--out DIR] [--resume]
+    jaxthesis expert [--suite cheetah-velocity|ant-direction] [--num-iterations N] [--out DIR]
+                     [--resume]
     jaxthesis data make SUITE [--quality expert|medium|random] [--trajectories-per-task N]
                               [--data-dir DIR] [--seed S]
     jaxthesis data info PATH
@@ -49,6 +51,12 @@ def _pushing(args: argparse.Namespace) -> None:
     from jaxthesis.pushing.train import PushingConfig
 
     _run_study(PushingConfig, study, args)
+
+
+def _expert(args: argparse.Namespace) -> None:
+    from jaxthesis.control import experts
+
+    _run_study(experts.ExpertConfig, experts, args)
 
 
 def _data_error(err: Exception) -> None:
@@ -104,6 +112,14 @@ def _add_pushing(push: argparse.ArgumentParser) -> None:
     push.set_defaults(handler=_pushing)
 
 
+def _add_expert(expert: argparse.ArgumentParser) -> None:
+    from jaxthesis.control.experts import ExpertConfig
+
+    config_lib.add_arguments(expert, ExpertConfig)
+    _add_run_options(expert)
+    expert.set_defaults(handler=_expert)
+
+
 def _add_data(data: argparse.ArgumentParser) -> None:
     from jaxthesis.datasets.generate import MakeConfig
     from jaxthesis.datasets.registry import SUITE_NAMES
@@ -141,6 +157,12 @@ STUDIES = {
         "with the basic and physics-aware rewards, evaluate them (success, physical cost, "
         "alpha, heavy boxes) and draw figures 1.3-1.7. List options are sweep axes trained "
         "together as one vmapped program.", _add_pushing),
+    "expert": (
+        "chapter 2: task-conditioned PPO experts for the locomotion suites (needs .[physics])",
+        "Train one goal-conditioned PPO expert for Cheetah-Velocity or Ant-Direction in MJX, "
+        "snapshot it through training, score the expert, a medium snapshot and a uniform "
+        "policy on every task, and export their small parameter files for `jaxthesis data "
+        "make`.", _add_expert),
     "data": (
         "chapter 2: offline datasets (make, info; needs .[physics])",
         "Generate and inspect the offline trajectory datasets of chapter 2.", _add_data),

@@ -3,19 +3,15 @@
     env = make_env("maze2d")                  # a Maze2D with default_config()
     suite = task_suite("maze2d")              # params [26, 2], train (21) / test (5) indices
 
-Registered: ``maze2d`` (:mod:`jaxthesis.control.maze2d`). Planned suites slot in by adding
-one entry to ``_SUITES`` (a config factory, an env class taking the config, and a task-suite
-factory); what each needs (issue 4):
+Registered: ``maze2d`` (:mod:`jaxthesis.control.maze2d`), ``cheetah-velocity``
+(:mod:`jaxthesis.control.cheetah`: gym's half-cheetah in MJX, 40 goal velocities
+``linspace(0.075, 3, 40)``, test tasks 2, 7, 15, 23, 26) and ``ant-direction``
+(:mod:`jaxthesis.control.ant`: gym's ant in MJX, 50 directions of which 0.245, 1.778, 0.904,
+3.569 and 4.142 rad are the test tasks). Each env keeps its task parameter in
+``state.info["goal"]``. Another suite slots in by adding one entry to ``_SUITES`` (a config
+factory, an env class taking the config, and a task-suite factory).
 
-- ``cheetah-velocity``: Brax/MJX half-cheetah, timestep 0.01 and frame skip 5; task parameter
-  the goal velocity, 40 goals ``linspace(0.075, 3, 40)``, test tasks 2, 7, 15, 23, 26; reward
-  ``-|v_x - v_goal| - 0.05 |a|^2``; 20 numbers observed; 200 steps, no termination. Its env
-  keeps the goal velocity in ``state.info``, like Maze2D's goal.
-- ``ant-direction``: the gym ant on MJX, timestep 0.01 and frame skip 5; task parameter the
-  direction (50 goals, test set containing 0.245, 1.778, 0.904, 3.569, 4.142 rad); terminates
-  when torso z leaves [0.2, 1.0]; 27 numbers observed; 200 steps. It needs a documented
-  substitute if MJX lacks the contact-cost term.
-- Meta-World ML1/ML10 are not MJX tasks: they live in ``jaxthesis.metaworld`` with their own
+Meta-World ML1/ML10 are not MJX tasks: they live in ``jaxthesis.metaworld`` with their own
   :class:`~jaxthesis.control.suite.TaskSuite` and join the dataset registry
   (:mod:`jaxthesis.datasets.registry`) as CPU suites.
 """
@@ -28,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxthesis.control import maze2d
+from jaxthesis.control import ant, cheetah, maze2d
 from jaxthesis.control.suite import TaskSuite
 from jaxthesis.core.config import ConfigError, validate
 
@@ -39,8 +35,20 @@ def _maze2d_suite() -> TaskSuite:
                      param_names=("goal_row", "goal_col"))
 
 
+def _cheetah_suite() -> TaskSuite:
+    return TaskSuite(name="cheetah-velocity", params=cheetah.goals(), train=cheetah.TRAIN_TASKS,
+                     test=cheetah.TEST_TASKS, param_names=("goal_velocity",))
+
+
+def _ant_suite() -> TaskSuite:
+    return TaskSuite(name="ant-direction", params=ant.goals(), train=ant.TRAIN_TASKS,
+                     test=ant.TEST_TASKS, param_names=("goal_direction",))
+
+
 _SUITES: dict[str, tuple[Callable[[], Any], Callable[..., Any], Callable[[], TaskSuite]]] = {
     "maze2d": (maze2d.default_config, maze2d.Maze2D, _maze2d_suite),
+    "cheetah-velocity": (cheetah.default_config, cheetah.CheetahVelocity, _cheetah_suite),
+    "ant-direction": (ant.default_config, ant.AntDirection, _ant_suite),
 }
 SUITE_NAMES = tuple(_SUITES)
 

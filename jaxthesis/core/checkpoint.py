@@ -8,12 +8,14 @@ silently restored, and a step without a manifest (a save cut short) is ignored.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
 
@@ -91,3 +93,35 @@ class Checkpointer:
 
     def close(self) -> None:
         self._manager.close()
+
+
+@dataclasses.dataclass(frozen=True)
+class NonEmptyLeaves:
+    """A pytree's structure with its zero-size leaves, so that the state can travel as the
+    list of its other leaves: orbax refuses to save zero-size arrays, and ``mjx.Data`` has
+    several (``act``, ``mocap_pos``, ``ten_J``, ... of a model without them).
+
+    Attributes:
+        treedef: the whole tree's structure.
+        empty: (index, shape, dtype) of each zero-size leaf.
+    """
+
+    treedef: Any
+    empty: tuple[tuple[int, tuple[int, ...], Any], ...]
+
+    @classmethod
+    def of(cls, tree: Any) -> NonEmptyLeaves:
+        leaves, treedef = jax.tree.flatten(tree)
+        return cls(treedef, tuple((i, tuple(x.shape), x.dtype) for i, x in enumerate(leaves)
+                                  if x.size == 0))
+
+    def pack(self, tree: Any) -> list:
+        skip = {i for i, _, _ in self.empty}
+        return [x for i, x in enumerate(jax.tree.leaves(tree)) if i not in skip]
+
+    def unpack(self, kept: list) -> Any:
+        leaves, rest = [], iter(kept)
+        empty = {i: (shape, dtype) for i, shape, dtype in self.empty}
+        for i in range(self.treedef.num_leaves):
+            leaves.append(jnp.zeros(*empty[i]) if i in empty else next(rest))
+        return jax.tree.unflatten(self.treedef, leaves)

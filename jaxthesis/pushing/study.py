@@ -18,15 +18,14 @@ histogram (friction) and the heavy-box histogram over configurations (mass).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxthesis.core.checkpoint import NonEmptyLeaves
 from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
 from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
 from jaxthesis.pushing import figures
@@ -46,38 +45,6 @@ from jaxthesis.rl import ppo
 EVAL_KEY = 1_000_003  # folded into each member's seed for its evaluation episodes
 _AGGREGATED = ("success_rate", "episode_cost", "episode_steps", "alpha_mean",
                "alpha_success_mean", "heavy_boxes", "heavy_share")
-
-
-@dataclasses.dataclass(frozen=True)
-class NonEmptyLeaves:
-    """A pytree's structure with its zero-size leaves, so that the state can travel as the
-    list of its other leaves: orbax refuses to save zero-size arrays, and ``mjx.Data`` has
-    several (``act``, ``mocap_pos``, ``ten_J``, ... of a model without them).
-
-    Attributes:
-        treedef: the whole tree's structure.
-        empty: (index, shape, dtype) of each zero-size leaf.
-    """
-
-    treedef: Any
-    empty: tuple[tuple[int, tuple[int, ...], Any], ...]
-
-    @classmethod
-    def of(cls, tree: Any) -> NonEmptyLeaves:
-        leaves, treedef = jax.tree.flatten(tree)
-        return cls(treedef, tuple((i, tuple(x.shape), x.dtype) for i, x in enumerate(leaves)
-                                  if x.size == 0))
-
-    def pack(self, tree: Any) -> list:
-        skip = {i for i, _, _ in self.empty}
-        return [x for i, x in enumerate(jax.tree.leaves(tree)) if i not in skip]
-
-    def unpack(self, kept: list) -> Any:
-        leaves, rest = [], iter(kept)
-        empty = {i: (shape, dtype) for i, shape, dtype in self.empty}
-        for i in range(self.treedef.num_leaves):
-            leaves.append(jnp.zeros(*empty[i]) if i in empty else next(rest))
-        return jax.tree.unflatten(self.treedef, leaves)
 
 
 def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: TrainingEnv,

@@ -14,6 +14,13 @@ iterations scanned. One iteration is RLlib's ``training_step`` on a synchronous 
    clipped surrogate + clipped value loss + beta * KL(pi_old || pi);
 4. the adaptive KL rule on beta, from the KL averaged over every minibatch step of the batch.
 
+Two optional additions for locomotion, off by default (the pushing study never sets them):
+``normalize_observations`` feeds both networks ``clip((obs - mean) / std, -10, 10)`` under
+running statistics (:mod:`jaxthesis.rl.normalize`, as Brax's PPO does), which a rollout and the
+updates that follow it share and which are refreshed with the rollout's observations after the
+update, so the update's probability ratios start at exactly 1; ``reward_scaling`` multiplies
+the rewards that GAE sees (the logged returns stay unscaled).
+
 The swept hyperparameters (beta's initial value, the clip eps, the learning rate; tables A.6
 and A.7) are arrays in :class:`Hyper`, and beta itself lives in the :class:`TrainState`, so
 ``jax.vmap`` over stacked keys and hypers trains a whole figure's runs as one program.
@@ -36,6 +43,7 @@ from jaxthesis.rl import losses
 from jaxthesis.rl.env import is_discrete
 from jaxthesis.rl.gae import compute_gae
 from jaxthesis.rl.networks import PPONetworks, make_networks
+from jaxthesis.rl.normalize import RunningStats, normalize
 from jaxthesis.rl.wrappers import METRIC_KEYS, wrap_for_training
 
 
@@ -70,6 +78,10 @@ class PPOConfig:
     hidden_size: int = param(512, "width of each hidden layer (appendix A.2.2)", low=1)
     hidden_layers: int = param(2, "tanh hidden layers per network (appendix A.2.2)", low=1)
     init_log_std: float = param(0.0, "initial log-std of the Gaussian policy", low=-5, high=2)
+    normalize_observations: bool = param(
+        False, "feed the networks observations standardised by running statistics (Brax)")
+    reward_scaling: float = param(1.0, "factor on the rewards GAE sees (Brax's reward_scaling)",
+                                  low=0, low_inclusive=False)
     num_iterations: int = param(250, "PPO iterations (train batches) in a run", low=1)
     iterations_per_chunk: int = param(10, "iterations per jitted chunk (progress, checkpoints)",
                                       low=1)
@@ -129,6 +141,7 @@ class TrainState:
     key: jax.Array
     iteration: jax.Array  # int32, completed PPO iterations
     env_steps: jax.Array  # int32, env steps sampled so far
+    obs_stats: RunningStats | None = None  # with normalize_observations: the running stats
 
 
 @struct.dataclass
@@ -261,16 +274,19 @@ def make_train(config: PPOConfig, env: Any) -> Trainer:
         hyper = Hyper.from_config(config) if hyper is None else hyper
         key_params, key_env, key_train = jax.random.split(key, 3)
         params = networks.init(key_params, observation_size)
+        obs_stats = (RunningStats.zeros(observation_size) if config.normalize_observations
+                     else None)
         return TrainState(params=params, opt_state=optimizer.init(params),
                           kl_coeff=jnp.asarray(hyper.kl_coeff, jnp.float32), hyper=hyper,
                           env_state=train_env.reset(key_env, env_params), key=key_train,
-                          iteration=jnp.int32(0), env_steps=jnp.int32(0))
+                          iteration=jnp.int32(0), env_steps=jnp.int32(0), obs_stats=obs_stats)
 
-    def rollout(params: dict, env_state: Any, key: jax.Array) -> tuple[Any, Transition]:
+    def rollout(params: dict, env_state: Any, key: jax.Array,
+                obs_stats: RunningStats | None = None) -> tuple[Any, Transition]:
         def step(carry: _RolloutCarry, _) -> tuple[_RolloutCarry, Transition]:
             key, key_action = jax.random.split(carry.key)
             obs = carry.env_state.obs
-            dist_params = networks.dist_params(params, obs)
+            dist_params = networks.dist_params(params, normalize(obs_stats, obs))
             action = dist.sample(key_action, dist_params)
             nxt = train_env.step(carry.env_state, action)
             truncated = nxt.info["truncation"]
@@ -320,10 +336,19 @@ def make_train(config: PPOConfig, env: Any) -> Trainer:
 
     def iteration(state: TrainState) -> tuple[TrainState, dict]:
         key, key_rollout, key_sgd = jax.random.split(state.key, 3)
-        env_state, traj = rollout(state.params, state.env_state, key_rollout)
+        env_state, raw = rollout(state.params, state.env_state, key_rollout, state.obs_stats)
+        # what the networks and GAE see: normalised observations, scaled rewards (both no-ops
+        # by default); `raw` keeps the env's numbers for the statistics and the curves
+        traj, last_obs = raw, env_state.obs
+        if config.normalize_observations:
+            traj = traj.replace(obs=normalize(state.obs_stats, raw.obs),
+                                final_obs=normalize(state.obs_stats, raw.final_obs))
+            last_obs = normalize(state.obs_stats, last_obs)
+        if config.reward_scaling != 1.0:
+            traj = traj.replace(reward=raw.reward * config.reward_scaling)
 
         values, advantages, value_targets = compute_advantages(
-            networks, state.params, traj, env_state.obs, gamma=config.gamma,
+            networks, state.params, traj, last_obs, gamma=config.gamma,
             lam=config.gae_lambda)
 
         def flat(x: jax.Array) -> jax.Array:  # [T, B, ...] -> [T * B, ...]
@@ -341,9 +366,12 @@ def make_train(config: PPOConfig, env: Any) -> Trainer:
         kl_coeff = losses.update_kl_coeff(state.kl_coeff, mean_kl, config.kl_target)
         env_steps = state.env_steps + config.train_batch_size
         used_kl_coeff = state.kl_coeff
+        obs_stats = (state.obs_stats.update(raw.obs) if config.normalize_observations
+                     else state.obs_stats)
         state = state.replace(params=sgd_state.params, opt_state=sgd_state.opt_state,
                               kl_coeff=kl_coeff, env_state=env_state, key=key,
-                              iteration=state.iteration + 1, env_steps=env_steps)
+                              iteration=state.iteration + 1, env_steps=env_steps,
+                              obs_stats=obs_stats)
 
         metrics = {name: jnp.mean(value) for name, value in sgd_metrics.items()}
         residual_var = jnp.var(value_targets - values)

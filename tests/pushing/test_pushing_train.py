@@ -23,12 +23,12 @@ import numpy as np
 import pytest
 
 from jaxthesis import cli
+from jaxthesis.core.checkpoint import NonEmptyLeaves
 from jaxthesis.pushing import cost as cost_lib
 from jaxthesis.pushing import friction as friction_lib
 from jaxthesis.pushing import mass as mass_lib
 from jaxthesis.pushing import scene as scene_lib
 from jaxthesis.pushing.evaluate import Episodes, score
-from jaxthesis.pushing.study import NonEmptyLeaves
 from jaxthesis.pushing.train import (
     PushingConfig,
     make_env,

@@ -1,0 +1,164 @@
+"""The task-conditioned expert study: the goal-conditioned wrapper, the exported policy file
+(round trip, same actions as the PPO network, corrupt and missing files refused), the config,
+and one tiny end-to-end run that writes its run directory, exports policies and resumes.
+
+The end-to-end run is tiny (8 envs, 4 iterations, 16-unit nets), far too short to learn the
+cheetah, so it checks the plumbing; learning with the same PPO options (observation
+normalisation, reward scaling) is tested on the toy task in ``tests/rl/test_rl_normalize.py``.
+"""
+
+import argparse
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxthesis.control import expert_policy, experts
+from jaxthesis.control.registry import make_env, task_suite
+from jaxthesis.core import config as config_lib
+from jaxthesis.core.config import ConfigError
+from jaxthesis.core.run import RunDir, RunDirError
+from jaxthesis.rl import ppo
+from jaxthesis.rl.normalize import RunningStats, normalize
+
+TINY = experts.ExpertConfig(suite="cheetah-velocity", num_envs=8, unroll_length=8,
+                            minibatch_size=32, num_epochs=1, hidden_size=16, num_iterations=4,
+                            iterations_per_chunk=2, checkpoint_every=1, eval_every=1,
+                            eval_episodes=1, final_eval_rounds=1)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("expert") / "run"
+    run = experts.run_study(TINY, out=str(out))
+    return run
+
+
+# --- the wrapper ------------------------------------------------------------------------------
+def test_goal_conditioned_appends_features_and_draws_tasks():
+    env = make_env("ant-direction")
+    tasks = task_suite("ant-direction").params[:3]
+    wrapped = experts.GoalConditioned(env, tasks)
+    assert wrapped.observation_size == 27 + 2
+    reset = jax.jit(jax.vmap(wrapped.reset))
+    state = reset(jax.random.split(jax.random.PRNGKey(0), 32))
+    goals = np.asarray(state.info["goal"][:, 0])
+    assert set(np.round(goals, 3)) == set(np.round(tasks[:, 0], 3))  # drawn from the tasks
+    np.testing.assert_allclose(state.obs[:, 27:], np.stack([np.cos(goals), np.sin(goals)], 1),
+                               rtol=1e-5, atol=1e-6)
+    fixed = jax.jit(lambda k: wrapped.reset(k, params=jnp.array([1.0])))(jax.random.PRNGKey(1))
+    np.testing.assert_allclose(fixed.obs[27:], [np.cos(1.0), np.sin(1.0)], rtol=1e-6)
+
+
+# --- the policy file --------------------------------------------------------------------------
+def _policy_and_arrays(suite="cheetah-velocity", obs_size=20, features=1):
+    nets = ppo.make_ppo_networks(ppo.PPOConfig(hidden_size=8), make_env(suite))
+    params = jax.tree.map(lambda x: 300.0 * x, nets.init(jax.random.PRNGKey(0),
+                                                        obs_size + features))
+    x = jax.random.normal(jax.random.PRNGKey(1), (50, obs_size + features)) * 3 + 1
+    stats = RunningStats.zeros(obs_size + features).update(x)
+    arrays = expert_policy.policy_arrays(params["policy"], stats.mean, stats.std)
+    return nets, params, stats, arrays
+
+
+def test_exported_policy_acts_as_the_ppo_network(tmp_path):
+    nets, params, stats, arrays = _policy_and_arrays()
+    path = expert_policy.save_expert(tmp_path / "p.npz", arrays, {"suite": "cheetah-velocity",
+                                                                  "mean_return": -12.5})
+    expert = expert_policy.load_expert_file(path, suite="cheetah-velocity")
+    assert expert.meta["mean_return"] == -12.5 and path.stat().st_size < 20_000
+    obs = jax.random.normal(jax.random.PRNGKey(2), (7, 20))
+    goal = jnp.linspace(0.1, 3.0, 7)[:, None]
+    want = jnp.clip(nets.dist.mode(nets.dist_params(
+        params, normalize(stats, jnp.concatenate([obs, goal], -1)))), -1, 1)
+    got = jax.jit(expert.apply)(expert.params, obs, goal)
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    assert np.any(np.abs(want) == 1.0) and np.any(np.abs(want) < 1.0)  # clipping exercised
+    sampled = expert(obs, goal, key=jax.random.PRNGKey(3))
+    assert sampled.shape == (7, 6) and not np.allclose(sampled, got)
+
+
+def test_corrupt_truncated_missing_and_foreign_files_are_refused(tmp_path, monkeypatch):
+    _, _, _, arrays = _policy_and_arrays()
+    path = expert_policy.save_expert(tmp_path / "p.npz", arrays, {"suite": "cheetah-velocity"})
+    # edit one weight, keeping the file a valid npz: only the checksum can tell
+    with np.load(path) as data:
+        edited = dict(data)
+    edited["layer_0_kernel"] = edited["layer_0_kernel"] + 1e-3
+    np.savez(tmp_path / "edited.npz", **edited)
+    with pytest.raises(expert_policy.ExpertError, match="checksum mismatch"):
+        expert_policy.load_expert_file(tmp_path / "edited.npz")
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(path.read_bytes()[:-200])
+    with pytest.raises(expert_policy.ExpertError, match="not a readable expert file"):
+        expert_policy.load_expert_file(truncated)
+    with pytest.raises(expert_policy.ExpertError, match="not 'ant-direction'"):
+        expert_policy.load_expert_file(path, suite="ant-direction")
+    monkeypatch.setattr(expert_policy, "package_path", lambda s, w: tmp_path / f"{s}_{w}.npz")
+    with pytest.raises(expert_policy.ExpertError, match="jaxthesis expert ant-direction"):
+        expert_policy.load_expert("ant-direction", "medium")
+    with pytest.raises(expert_policy.ExpertError, match="which"):
+        expert_policy.load_expert("ant-direction", "random")
+    with pytest.raises(expert_policy.ExpertError, match="maze2d"):
+        expert_policy.load_expert("maze2d")
+
+
+# --- the config -------------------------------------------------------------------------------
+def test_config_errors_and_cli_round_trip():
+    with pytest.raises(ConfigError, match="^suite"):
+        config_lib.validate(experts.ExpertConfig(suite="maze2d"))
+    with pytest.raises(ConfigError, match="^num_iterations"):
+        config_lib.validate(experts.ExpertConfig(num_iterations=15, iterations_per_chunk=10))
+    with pytest.raises(ConfigError, match="^minibatch_size"):
+        config_lib.validate(experts.ExpertConfig(num_envs=4, unroll_length=4))
+    parser = argparse.ArgumentParser()
+    config_lib.add_arguments(parser, experts.ExpertConfig)
+    args = parser.parse_args(["--suite", "ant-direction", "--num-envs", "2048",
+                              "--no-normalize-observations"])
+    cfg = config_lib.from_args(experts.ExpertConfig, args)
+    assert (cfg.suite, cfg.num_envs, cfg.normalize_observations) == ("ant-direction", 2048,
+                                                                      False)
+    assert cfg.ppo_config().episode_length == 200
+    assert cfg.ppo_config().train_batch_size == 2048 * 32
+
+
+# --- end to end -------------------------------------------------------------------------------
+def test_tiny_run_writes_its_directory_and_exports(tiny_run):
+    run = tiny_run
+    rows = [json.loads(line) for line in run.curves.read_text().splitlines()]
+    assert [r["chunk"] for r in rows] == [1, 2]
+    assert rows[-1]["env_steps"] == 4 * 8 * 8
+    assert all(len(r["eval_return_per_task"]) == 40 for r in rows)
+    snapshots = sorted(p.name for p in (run.path / "snapshots").glob("*.npz"))
+    assert snapshots == ["chunk_0001.npz", "chunk_0002.npz"]
+    data = json.loads(run.metrics.read_text())
+    for name in ("expert", "random", "medium"):
+        assert len(data[name]["per_task_return"]) == 40
+        assert np.all(np.isfinite(data[name]["per_task_return"]))
+        assert 0 <= data[name]["success_rate"] <= 1
+    assert data["medium"]["chunk"] == 1  # the only earlier snapshot
+    # a uniform policy pays ~0.1 control per step and lags every goal: well below zero
+    assert data["random"]["mean_return"] < -50
+    expert = expert_policy.load_expert_file(
+        run.path / "expert_params" / "cheetah-velocity_expert.npz", suite="cheetah-velocity")
+    assert expert.meta["quality"] == "expert" and expert.meta["env_steps"] == 256
+    assert expert.meta["mean_return"] == pytest.approx(data["expert"]["mean_return"])
+    medium = expert_policy.load_expert_file(
+        run.path / "expert_params" / "cheetah-velocity_medium.npz")
+    assert medium.meta["quality"] == "medium"
+    assert (run.path / "checkpoints").is_dir() and run.config.exists()
+    assert any("return" in line for line in experts.summary_lines(run))
+
+
+def test_tiny_run_resumes_to_the_same_result(tiny_run):
+    before = json.loads(tiny_run.metrics.read_text())
+    with pytest.raises(RunDirError, match="seed"):
+        experts.run_study(experts.ExpertConfig(**{**TINY.__dict__, "seed": 1}),
+                          out=str(tiny_run.path), resume=True)
+    run = experts.run_study(TINY, out=str(tiny_run.path), resume=True)
+    after = json.loads(RunDir(run.path).metrics.read_text())
+    np.testing.assert_allclose(after["expert"]["per_task_return"],
+                               before["expert"]["per_task_return"], rtol=1e-5)
+    assert after["env_steps"] == before["env_steps"]

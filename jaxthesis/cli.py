@@ -5,6 +5,9 @@
                       [--configurations 0 5 ...] [--out DIR] [--resume]
     jaxthesis expert [--suite cheetah-velocity|ant-direction] [--num-iterations N] [--out DIR]
                      [--resume]
+    jaxthesis dt [--suite maze2d] [--methods task-learned task ...] [--seeds 1 6 8] [--out DIR]
+                 [--resume]
+    jaxthesis table NAME [--out DIR] [--data-dir DIR] [--iterations N] [--seeds 1 6 8]
     jaxthesis data make SUITE [--quality expert|medium|random] [--trajectories-per-task N]
                               [--data-dir DIR] [--seed S]
     jaxthesis data info PATH
@@ -57,6 +60,24 @@ def _expert(args: argparse.Namespace) -> None:
     from jaxthesis.control import experts
 
     _run_study(experts.ExpertConfig, experts, args)
+
+
+def _dt(args: argparse.Namespace) -> None:
+    from jaxthesis.dt import study
+    from jaxthesis.dt.config import DTConfig
+
+    _run_study(DTConfig, study, args)
+
+
+def _table(args: argparse.Namespace) -> None:
+    from jaxthesis.dt import tables
+
+    overrides = {k: v for k, v in (("iterations", args.iterations),
+                                   ("seeds", tuple(args.seeds) if args.seeds else None))
+                 if v is not None}
+    for path in tables.reproduce(args.name, out=args.out, data_dir=args.data_dir,
+                                 overrides=overrides, progress_only=args.progress_only):
+        print(path.resolve())
 
 
 def _data_error(err: Exception) -> None:
@@ -120,6 +141,30 @@ def _add_expert(expert: argparse.ArgumentParser) -> None:
     expert.set_defaults(handler=_expert)
 
 
+def _add_dt(dt: argparse.ArgumentParser) -> None:
+    from jaxthesis.dt.config import DTConfig
+
+    config_lib.add_arguments(dt, DTConfig)
+    _add_run_options(dt)
+    dt.set_defaults(handler=_dt)
+
+
+def _add_table(table: argparse.ArgumentParser) -> None:
+    from jaxthesis.dt.tables import TABLES
+
+    table.add_argument("name", metavar="NAME", choices=TABLES,
+                       help=f"one of {', '.join(TABLES)}")
+    table.add_argument("--out", default="runs/tables", help="runs and table files go here")
+    table.add_argument("--data-dir", default="data", help="where the datasets live")
+    table.add_argument("--iterations", type=int, default=None,
+                       help="training iterations of every run (default: the paper's)")
+    table.add_argument("--seeds", type=int, nargs="+", default=None,
+                       help="seeds of every run (default: 1 6 8)")
+    table.add_argument("--progress-only", action="store_true",
+                       help="only write the table from the runs already finished")
+    table.set_defaults(handler=_table)
+
+
 def _add_data(data: argparse.ArgumentParser) -> None:
     from jaxthesis.datasets.generate import MakeConfig
     from jaxthesis.datasets.registry import SUITE_NAMES
@@ -163,6 +208,17 @@ STUDIES = {
         "snapshot it through training, score the expert, a medium snapshot and a uniform "
         "policy on every task, and export their small parameter files for `jaxthesis data "
         "make`.", _add_expert),
+    "dt": (
+        "chapter 2: decision transformers with minimalist prompts (needs .[physics])",
+        "Train prompt methods (DT, Task-DT, Pure-Learned-DT, Task-Learned-DT, Trajectory-DT) "
+        "on one suite's offline dataset (Algorithm 1), evaluate them zero-shot on the unseen "
+        "test tasks and on the training tasks (Algorithm 2, eq. 2.2) through training, and draw "
+        "figures 2.2 and B.1. Seeds and methods train together as one vmapped program.",
+        _add_dt),
+    "table": (
+        "chapter 2: run a whole table (2.1-2.4, B.1-B.4, figure 2.2) and write it",
+        "Run, resume or reuse every run of one of chapter 2's tables and write it as Markdown "
+        "and CSV with mean +/- std over seeds.", _add_table),
     "data": (
         "chapter 2: offline datasets (make, info; needs .[physics])",
         "Generate and inspect the offline trajectory datasets of chapter 2.", _add_data),

@@ -1,0 +1,277 @@
+"""Decision-transformer training step and evaluation round: jaxthesis vs Hugging Face's
+``DecisionTransformerModel`` (PyTorch, eager) at the paper's configuration, in one run.
+
+    python benchmarks/dt_train_step.py                  # GPU: the paper's sizes
+    python benchmarks/dt_train_step.py --tiny           # CPU smoke run, tiny sizes
+
+Training: table B.9's model (3 layers, 1 head, width 128, inner 512, ReLU, dropout 0.1, K = 20)
+at the paper's batch, 16 segments x the suite's training tasks (cheetah-velocity: 35 -> 560),
+on synthetic data already on the device. Ours samples each batch inside the jitted step (the
+real pipeline: segment gather, masks, prompts) and runs ``--chunk`` steps per call as a
+``lax.scan``; rows: plain DT (60 tokens, the peer's layout) and Task-Learned-DT (n = 15,
+48 prompt tokens more), one member and three seeds vmapped (the paper's 3 seeds in one
+program). The peer runs the same model size and batch, fixed tensors on the GPU, AdamW with
+warmup, clip 0.25 and the masked MSE; steps/s over ``--torch-steps`` steps after a warmup.
+
+Evaluation: one round of Algorithm 2 (5 test tasks x 20 episodes, the suite's horizon) of an
+untrained Task-Learned-DT through :func:`jaxthesis.dt.evaluate.make_evaluate`, first call
+(with compilation) and a second call, on each MJX suite registered. ``--full`` also times a
+whole Cheetah-Velocity training (60,000 steps, 3 seeds vmapped) in chunks of ``--chunk``.
+
+Prints a Markdown table; writes ``$OUT/dt_train_step.json`` when ``OUT`` is set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxthesis.dt import model as M
+from jaxthesis.dt.data import Episodes
+from jaxthesis.dt.evaluate import EvalSettings, EvalTasks, make_evaluate
+from jaxthesis.dt.train import Hypers, TrainData, TrainSettings, make_chunk, make_init
+
+SUITE_SIZES = {  # state, action, task dims; training tasks; horizon
+    "cheetah-velocity": (20, 6, 1, 35, 200),
+    "ant-direction": (27, 8, 1, 45, 200),
+    "maze2d": (4, 2, 2, 21, 600),
+}
+
+
+def synthetic_data(state_dim, act_dim, task_dim, tasks, episodes, horizon, seed=0):
+    rng = np.random.default_rng(seed)
+    eps = Episodes(
+        states=rng.normal(size=(tasks, episodes, horizon, state_dim)).astype(np.float32),
+        actions=rng.uniform(-1, 1, (tasks, episodes, horizon, act_dim)).astype(np.float32),
+        returns=rng.normal(size=(tasks, episodes, horizon)).astype(np.float32),
+        lengths=np.full((tasks, episodes), horizon, np.int32))
+    return jax.device_put(TrainData(episodes=eps, task=jnp.asarray(
+        rng.normal(size=(tasks, task_dim)), jnp.float32), prompts=eps))
+
+
+def model_config(args, method, state_dim, act_dim, task_dim, horizon):
+    return M.config_for((method,), learned=args.learned, trajectory_steps=5,
+                        state_dim=state_dim, act_dim=act_dim, task_dim=task_dim,
+                        max_timestep=horizon, context=args.context, layers=args.layers,
+                        width=args.width, inner=4 * args.width, dropout=0.1)
+
+
+def time_jax(args, method, members, data, dims) -> dict:
+    config = model_config(args, method, *dims)
+    settings = TrainSettings(steps_per_chunk=args.chunk, num_chunks=1, per_task=args.per_task)
+    hypers = Hypers(learning_rate=jnp.float32(1e-4), switch=M.switch_for(method, args.learned))
+    keys = jax.random.split(jax.random.PRNGKey(0), members)
+    hypers = jax.tree.map(lambda x: jnp.broadcast_to(x, (members, *x.shape)), hypers)
+    state = jax.jit(jax.vmap(make_init(config, settings)))(keys, hypers)
+    chunk = jax.jit(jax.vmap(make_chunk(config, settings), (0, None)))
+    start = time.perf_counter()
+    state, metrics = chunk(state, data)
+    jax.block_until_ready(metrics)
+    first = time.perf_counter() - start
+    runs = []
+    for _ in range(args.repeats):
+        start = time.perf_counter()
+        state, metrics = chunk(state, data)
+        jax.block_until_ready(metrics)
+        runs.append(time.perf_counter() - start)
+    best = min(runs)
+    return {"impl": "jaxthesis", "method": method, "members": members,
+            "tokens": config.prompt_tokens + 3 * args.context, "compile_and_first_s": first,
+            "steps_per_s": args.chunk / best, "member_steps_per_s": members * args.chunk / best,
+            "ms_per_step": 1e3 * best / args.chunk,
+            "loss_finite": bool(np.isfinite(np.asarray(metrics["loss"])).all())}
+
+
+def time_torch(args, batch, state_dim, act_dim, horizon) -> dict | None:
+    try:
+        import torch
+        from transformers import DecisionTransformerConfig, DecisionTransformerModel
+    except ImportError as err:
+        print(f"PyTorch peer skipped: {err}")
+        return None
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    cfg = DecisionTransformerConfig(
+        state_dim=state_dim, act_dim=act_dim, hidden_size=args.width, max_ep_len=horizon,
+        action_tanh=True, n_layer=args.layers, n_head=1, n_inner=4 * args.width,
+        activation_function="relu", resid_pdrop=0.1, embd_pdrop=0.1, attn_pdrop=0.1,
+        n_positions=1024)
+    model = DecisionTransformerModel(cfg).to(device).train()
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min((s + 1) / 10_000, 1))
+    k = args.context
+    g = torch.Generator(device="cpu").manual_seed(0)
+    states = torch.randn(batch, k, state_dim, generator=g).to(device)
+    actions = (torch.rand(batch, k, act_dim, generator=g) * 2 - 1).to(device)
+    rtg = torch.randn(batch, k, 1, generator=g).to(device)
+    timesteps = torch.randint(0, horizon, (batch, k), generator=g).to(device)
+    mask = torch.ones(batch, k, dtype=torch.long, device=device)
+
+    def step():
+        out = model(states=states, actions=actions, rewards=None, returns_to_go=rtg,
+                    timesteps=timesteps, attention_mask=mask, return_dict=True)
+        pred = out.action_preds.reshape(-1, act_dim)[mask.reshape(-1) > 0]
+        target = actions.reshape(-1, act_dim)[mask.reshape(-1) > 0]
+        loss = torch.mean((pred - target) ** 2)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 0.25)
+        opt.step()
+        sched.step()
+        return loss
+
+    for _ in range(10):
+        step()
+    if device == "cuda":
+        torch.cuda.synchronize()
+    start = time.perf_counter()
+    for _ in range(args.torch_steps):
+        step()
+    if device == "cuda":
+        torch.cuda.synchronize()
+    wall = time.perf_counter() - start
+    return {"impl": f"transformers {__import__('transformers').__version__} (torch "
+                    f"{torch.__version__}, eager, {device})", "method": "dt", "members": 1,
+            "tokens": 3 * k, "steps_per_s": args.torch_steps / wall,
+            "member_steps_per_s": args.torch_steps / wall,
+            "ms_per_step": 1e3 * wall / args.torch_steps}
+
+
+def time_eval(args, suite) -> dict | None:
+    from jaxthesis.control import registry
+
+    if suite not in registry.SUITE_NAMES:
+        return None
+    env = registry.make_env(suite)
+    tsuite = registry.task_suite(suite)
+    test = np.asarray(tsuite.test)
+    horizon = args.eval_horizon or SUITE_SIZES.get(suite, (0, 0, 0, 0, 200))[4]
+    state_dim, act_dim, task_dim = env.observation_size, env.action_size, tsuite.params.shape[1]
+    config = model_config(args, "task-learned", state_dim, act_dim, task_dim, horizon)
+    params = M.init_params(config, jax.random.PRNGKey(0))
+    switch = M.switch_for("task-learned", args.learned)
+    prompts = synthetic_data(state_dim, act_dim, task_dim, len(test), 2, 8).prompts
+    goals = jnp.asarray(tsuite.params[test])
+    tasks = EvalTasks(task=goals, env_params=goals, targets=jnp.ones(len(test)),
+                      prompts=prompts, state_mean=jnp.zeros(state_dim),
+                      state_std=jnp.ones(state_dim))
+    settings = EvalSettings(episodes=args.eval_episodes, horizon=horizon, return_scale=500.0)
+    evaluate = jax.jit(make_evaluate(env, config, settings))
+    out = {}
+    for name in ("first_call_s", "second_call_s"):
+        start = time.perf_counter()
+        result = evaluate(params, switch, tasks, jax.random.PRNGKey(1))
+        jax.block_until_ready(result.returns)
+        out[name] = time.perf_counter() - start
+    episodes = len(test) * args.eval_episodes
+    return {"suite": suite, "tasks": len(test), "episodes": episodes, "horizon": horizon,
+            **out, "env_steps_per_s": episodes * horizon / out["second_call_s"],
+            "returns_finite": bool(np.isfinite(np.asarray(result.returns)).all())}
+
+
+def time_full_training(args, data, dims) -> dict:
+    """The whole Cheetah-Velocity training: 60,000 steps, 3 seeds vmapped, Task-Learned-DT."""
+    config = model_config(args, "task-learned", *dims)
+    steps = args.full_steps
+    settings = TrainSettings(steps_per_chunk=args.chunk, num_chunks=steps // args.chunk,
+                             per_task=args.per_task)
+    hypers = Hypers(learning_rate=jnp.float32(1e-4), switch=M.switch_for("task-learned",
+                                                                          args.learned))
+    hypers = jax.tree.map(lambda x: jnp.broadcast_to(x, (3, *x.shape)), hypers)
+    start = time.perf_counter()
+    state = jax.jit(jax.vmap(make_init(config, settings)))(
+        jax.random.split(jax.random.PRNGKey(0), 3), hypers)
+    chunk = jax.jit(jax.vmap(make_chunk(config, settings), (0, None)))
+    for _ in range(settings.num_chunks):
+        state, metrics = chunk(state, data)
+    jax.block_until_ready(metrics)
+    wall = time.perf_counter() - start
+    return {"steps": settings.num_chunks * args.chunk, "members": 3, "wall_s": wall,
+            "loss_last": float(np.asarray(metrics["loss"])[:, -1].mean())}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--suite", default="cheetah-velocity", choices=sorted(SUITE_SIZES))
+    parser.add_argument("--tiny", action="store_true", help="tiny sizes (CPU smoke run)")
+    parser.add_argument("--chunk", type=int, default=1000, help="jitted steps per call")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--torch-steps", type=int, default=200)
+    parser.add_argument("--full", action="store_true", help="time a whole 60,000-step run")
+    parser.add_argument("--full-steps", type=int, default=60_000)
+    parser.add_argument("--eval-suites", nargs="*", default=["maze2d", "cheetah-velocity"])
+    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--eval-horizon", type=int, default=None)
+    args = parser.parse_args()
+    args.per_task, args.context, args.layers, args.width, args.learned = 16, 20, 3, 128, 15
+    state_dim, act_dim, task_dim, n_tasks, horizon = SUITE_SIZES[args.suite]
+    episodes = 50
+    if args.tiny:
+        args.per_task, args.context, args.layers, args.width, args.learned = 2, 4, 1, 16, 2
+        args.chunk, args.repeats, args.torch_steps, n_tasks, episodes = 20, 1, 5, 3, 4
+        args.eval_episodes, args.eval_horizon, args.full_steps = 2, 20, 40
+    batch = args.per_task * n_tasks
+    data = synthetic_data(state_dim, act_dim, task_dim, n_tasks, episodes, horizon)
+    dims = (state_dim, act_dim, task_dim, horizon)
+    device = jax.devices()[0].device_kind
+    results = {"device": device, "jax": jax.__version__, "suite": args.suite, "batch": batch,
+               "context": args.context, "train": [], "eval": [], "full": None}
+    out = os.environ.get("OUT")
+
+    def save() -> None:  # after every section, so a run cut short still reports
+        if out:
+            with open(os.path.join(out, "dt_train_step.json"), "w") as fh:
+                json.dump(results, fh, indent=2)
+
+    for method, members in (("dt", 1), ("task-learned", 1), ("task-learned", 3)):
+        row = time_jax(args, method, members, data, dims)
+        row["batch"] = batch
+        print(row, flush=True)
+        results["train"].append(row)
+        save()
+    peer = time_torch(args, batch, state_dim, act_dim, horizon)
+    if peer is not None:
+        peer["batch"] = batch
+        print(peer, flush=True)
+        results["train"].append(peer)
+        save()
+    for suite in args.eval_suites:
+        row = time_eval(args, suite)
+        if row is not None:
+            print(row, flush=True)
+            results["eval"].append(row)
+            save()
+    if args.full:
+        results["full"] = time_full_training(args, data, dims)
+        print(results["full"], flush=True)
+        save()
+    print(f"\n### {device}, jax {jax.__version__}: {args.suite}, batch {batch} x K = "
+          f"{args.context}\n")
+    print("| implementation | method | members | tokens | steps/s | member-steps/s | ms/step |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for r in results["train"]:
+        print(f"| {r['impl']} | {r['method']} | {r['members']} | {r['tokens']} | "
+              f"{r['steps_per_s']:,.0f} | {r['member_steps_per_s']:,.0f} | "
+              f"{r['ms_per_step']:.2f} |")
+    if peer is not None:
+        ours = results["train"][0]["steps_per_s"]
+        print(f"\nplain DT vs the peer: {ours / peer['steps_per_s']:.1f}x")
+    if results["eval"]:
+        print("\n| eval round | episodes x horizon | first call (s) | second call (s) |")
+        print("| --- | --- | --- | --- |")
+        for r in results["eval"]:
+            print(f"| {r['suite']} | {r['episodes']} x {r['horizon']} | "
+                  f"{r['first_call_s']:.2f} | {r['second_call_s']:.2f} |")
+    if results["full"]:
+        f = results["full"]
+        print(f"\nwhole training: {f['steps']:,} steps x {f['members']} seeds in "
+              f"{f['wall_s']:.1f} s (compile included)")
+
+
+if __name__ == "__main__":
+    main()

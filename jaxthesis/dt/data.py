@@ -1,0 +1,255 @@
+"""A suite's offline data as padded device arrays, and the segment sampling of Algorithm 1.
+
+:func:`suite_data` turns a loaded :class:`~jaxthesis.datasets.dataset.Dataset` into
+:class:`SuiteData` (host arrays): normalised states, scaled returns-to-go, the Trajectory-DT
+prompt episodes, each task's target return and its reference returns. Everything the jitted
+training step reads is one :class:`Episodes` pytree of shape [tasks, episodes, T, ...] already
+on the device, and :func:`sample_segments` / :func:`sample_prompts` draw batches from it inside
+``jit`` (no host-side batching in the hot loop).
+
+Choices (documented here because the dissertation leaves them open):
+
+- **State normalisation** uses the mean and std of the *training tasks'* training episodes only.
+  The reference Prompt-DT code computes them over the data of every task, test tasks included;
+  that leaks test-task statistics into a zero-shot evaluation, so we do not.
+- **Return scale**: returns-to-go are divided by a per-suite constant, Prompt-DT's where it has
+  one (cheetah-velocity 500, ant-direction 500, Meta-World 650), the episode length for Maze2D
+  (its largest possible return); other suites use the largest |return| of the training data.
+- **Segment sampling** follows the original DT: an episode with probability proportional to its
+  length, a start uniform over its steps, K steps from there cut at the episode's end and
+  left-padded.
+- **Trajectory prompts** (Prompt-DT, table B.11): J episodes drawn with replacement from the
+  task's prompt episodes, and from each the H steps ending one step before its end (Prompt-DT's
+  ``last_few`` crop, its default), or a random H-step window (``crop="random"``).
+- **Target return** (appendix B.3.2): each task's highest return among its dataset episodes
+  (``dataset-max``); for medium/random data, whose episodes are not expert ones, the mean
+  return of the task's expert reference episodes (``expert-mean``), the closest figure the
+  dataset stores.
+- **Delayed rewards** (table B.3, the original DT's sparse setting): the whole return arrives at
+  the last step, so every return-to-go of an episode equals its total return.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxthesis.datasets.dataset import Dataset
+from jaxthesis.dt.model import Segment
+
+# Prompt-DT's reward scales (prompt_utils.gen_env); Maze2D: its episode length (max return).
+RETURN_SCALES = {"cheetah-velocity": 500.0, "ant-direction": 500.0, "ml1-reach": 650.0,
+                 "ml1-push": 650.0, "ml1-pick-place": 650.0, "ml10": 650.0, "maze2d": 600.0}
+TARGETS = ("auto", "dataset-max", "expert-mean")
+
+
+@struct.dataclass
+class Episodes:
+    """Padded episodes of several tasks.
+
+    Attributes:
+        states: [n, N, T, state_dim] normalised observations (zero after each episode's end).
+        actions: [n, N, T, act_dim].
+        returns: [n, N, T] returns-to-go divided by the return scale.
+        lengths: [n, N] int32 valid steps per episode (>= 1).
+    """
+
+    states: jax.Array
+    actions: jax.Array
+    returns: jax.Array
+    lengths: jax.Array
+
+    def take(self, tasks) -> Episodes:
+        """The rows of ``tasks`` (host or device arrays alike)."""
+        return jax.tree.map(lambda x: x[np.asarray(tasks)], self)
+
+
+@dataclasses.dataclass(frozen=True)
+class SuiteData:
+    """Everything training and evaluation need from one dataset (host arrays).
+
+    Attributes:
+        suite, quality: the dataset's names.
+        train_tasks, test_tasks: task indices (table B.6).
+        params: [n_tasks, d] task parameters c.
+        train: the training tasks' training episodes, [n_train, N, T, ...].
+        prompts: every task's prompt episodes, [n_tasks, N_prompt, T, ...] (N_prompt may be 0).
+        state_mean, state_std: [state_dim] normalisation from the training tasks only.
+        return_scale: returns-to-go are divided by this.
+        targets: [n_tasks] target return G_i (unscaled) of Algorithm 2.
+        expert_returns, random_returns: [n_tasks] the 100 and 0 of eq. (2.2).
+        episode_length: T.
+        delayed: whether returns-to-go were built from delayed rewards.
+    """
+
+    suite: str
+    quality: str
+    train_tasks: tuple[int, ...]
+    test_tasks: tuple[int, ...]
+    params: np.ndarray
+    train: Episodes
+    prompts: Episodes
+    state_mean: np.ndarray
+    state_std: np.ndarray
+    return_scale: float
+    targets: np.ndarray
+    expert_returns: np.ndarray
+    random_returns: np.ndarray
+    episode_length: int
+    delayed: bool
+
+    @property
+    def state_dim(self) -> int:
+        return int(self.train.states.shape[-1])
+
+    @property
+    def act_dim(self) -> int:
+        return int(self.train.actions.shape[-1])
+
+    @property
+    def task_dim(self) -> int:
+        return int(self.params.shape[-1])
+
+    @property
+    def prompt_episodes(self) -> int:
+        return int(self.prompts.lengths.shape[1])
+
+
+def returns_to_go(rewards: np.ndarray) -> np.ndarray:
+    """[..., T] rewards (zero-padded) -> [..., T] float32 R_t = sum_{i >= t} r_i."""
+    rewards = np.asarray(rewards, np.float64)
+    return np.flip(np.cumsum(np.flip(rewards, -1), -1), -1).astype(np.float32)
+
+
+def _stack(tasks, select, mean, std, scale, delayed) -> Episodes:
+    eps = [select(t) for t in tasks]
+    n_max = max(len(e.lengths) for e in eps)
+    if any(len(e.lengths) != n_max for e in eps):
+        raise ValueError("every task must hold the same number of episodes")
+    lengths = np.stack([e.lengths for e in eps]).astype(np.int32)
+    steps = np.arange(eps[0].rewards.shape[-1])
+    valid = steps[None, None, :] < lengths[..., None]
+    states = np.stack([e.observations for e in eps])
+    states = np.where(valid[..., None], (states - mean) / std, 0.0).astype(np.float32)
+    rewards = np.stack([e.rewards for e in eps])
+    if delayed:
+        rtg = np.where(valid, rewards.sum(-1, keepdims=True), 0.0).astype(np.float32)
+    else:
+        rtg = returns_to_go(rewards)
+    return Episodes(states=states, actions=np.stack([e.actions for e in eps]),
+                    returns=rtg / np.float32(scale), lengths=lengths)
+
+
+def suite_data(dataset: Dataset, *, return_scale: float | None = None, target: str = "auto",
+               delayed: bool = False, train_episodes: int | None = None) -> SuiteData:
+    """Builds :class:`SuiteData` from a loaded dataset (every task loaded).
+
+    Args:
+        dataset: from :func:`~jaxthesis.datasets.dataset.load_dataset`.
+        return_scale: divide returns-to-go by this (default :data:`RETURN_SCALES`, else the
+            largest |return| of the training episodes).
+        target: ``auto`` (``dataset-max`` for expert data, else ``expert-mean``),
+            ``dataset-max`` or ``expert-mean`` (module docstring).
+        delayed: build returns-to-go from delayed rewards (table B.3).
+        train_episodes: keep only each training task's first this many training episodes.
+    """
+    if target not in TARGETS:
+        raise ValueError(f"target: {target!r}; expected one of {TARGETS}")
+    by_index = {t.index: t for t in dataset.tasks}
+    all_tasks = [by_index[i] for i in range(len(by_index))]
+    train = [by_index[i] for i in dataset.train_indices]
+    def training(task):
+        eps = task.train_episodes()
+        if train_episodes is None:
+            return eps
+        return type(eps)(**{f.name: getattr(eps, f.name)[:train_episodes]
+                            for f in dataclasses.fields(eps)})
+
+    seen = [training(t) for t in train]
+    valid = np.concatenate([np.arange(e.rewards.shape[1])[None] < e.lengths[:, None]
+                            for e in seen])
+    obs = np.concatenate([e.observations for e in seen])[valid]  # [steps, state_dim]
+    mean = obs.mean(0).astype(np.float32)
+    std = (obs.std(0) + 1e-6).astype(np.float32)
+    if return_scale is None:
+        return_scale = RETURN_SCALES.get(dataset.suite)
+    if return_scale is None:
+        return_scale = float(max(np.abs(e.returns).max() for e in seen)) or 1.0
+    if target == "auto":
+        target = "dataset-max" if dataset.quality == "expert" else "expert-mean"
+    if target == "dataset-max":
+        targets = np.array([t.episodes.returns.max() for t in all_tasks], np.float32)
+    else:
+        targets = np.array([t.expert_return for t in all_tasks], np.float32)
+    args = (mean, std, return_scale, delayed)
+    return SuiteData(
+        suite=dataset.suite, quality=dataset.quality, train_tasks=dataset.train_indices,
+        test_tasks=dataset.test_indices, params=dataset.params,
+        train=_stack(train, training, *args),
+        prompts=_stack(all_tasks, lambda t: t.prompt_episodes(), *args),
+        state_mean=mean, state_std=std, return_scale=float(return_scale), targets=targets,
+        expert_returns=np.array([t.expert_return for t in all_tasks], np.float32),
+        random_returns=np.array([t.random_return for t in all_tasks], np.float32),
+        episode_length=int(dataset.manifest["episode_length"]), delayed=delayed)
+
+
+def _window(episodes: Episodes, task: jax.Array, episode: jax.Array, start: jax.Array,
+            steps: int) -> Segment:
+    """Left-padded windows of ``steps`` steps from ``start``, cut at each episode's end.
+
+    ``task``, ``episode``, ``start``: int arrays of one shape [...]; returns a Segment with
+    leading [...] and then [steps].
+    """
+    horizon = episodes.states.shape[2]
+    length = episodes.lengths[task, episode]
+    count = jnp.minimum(steps, length - start)  # valid steps in the window (>= 1)
+    j = jnp.arange(steps)
+    time = start[..., None] - (steps - count)[..., None] + j  # right-aligned
+    valid = j >= (steps - count)[..., None]
+    index = (task[..., None], episode[..., None], jnp.clip(time, 0, horizon - 1))
+    on = valid.astype(jnp.float32)
+    return Segment(states=episodes.states[index] * on[..., None],
+                   actions=episodes.actions[index] * on[..., None],
+                   returns=episodes.returns[index] * on, timesteps=jnp.where(valid, time, 0),
+                   mask=valid)
+
+
+def sample_segments(episodes: Episodes, key: jax.Array, per_task: int,
+                    context: int) -> tuple[Segment, jax.Array]:
+    """Algorithm 1's batch: ``per_task`` K-step segments from every task.
+
+    Returns:
+        (Segment [n * per_task, K, ...], task row [n * per_task] int32), task-major.
+    """
+    n, n_episodes = episodes.lengths.shape
+    key_episode, key_start = jax.random.split(key)
+    logits = jnp.log(episodes.lengths.astype(jnp.float32))  # p ~ episode length
+    episode = jax.random.categorical(key_episode, logits, axis=-1, shape=(per_task, n)).T
+    task = jnp.broadcast_to(jnp.arange(n)[:, None], (n, per_task))
+    length = episodes.lengths[task, episode]
+    start = jnp.floor(jax.random.uniform(key_start, (n, per_task)) * length).astype(jnp.int32)
+    start = jnp.minimum(start, length - 1)
+    seg = _window(episodes, task.reshape(-1), episode.reshape(-1), start.reshape(-1), context)
+    return seg, task.reshape(-1).astype(jnp.int32)
+
+
+def sample_prompts(prompts: Episodes, key: jax.Array, task: jax.Array, *, episodes: int,
+                   steps: int, crop: str = "last") -> Segment:
+    """Trajectory-DT prompts: for each row of ``task`` [B], J = ``episodes`` segments of
+    H = ``steps`` steps from that task's prompt episodes, concatenated: Segment [B, J H]."""
+    b = task.shape[0]
+    key_episode, key_start = jax.random.split(key)
+    episode = jax.random.randint(key_episode, (b, episodes), 0, prompts.lengths.shape[1])
+    rows = jnp.broadcast_to(task[:, None], (b, episodes))
+    length = prompts.lengths[rows, episode]
+    if crop == "last":
+        start = jnp.maximum(length - steps - 1, 0)  # Prompt-DT's ``last_few``
+    else:
+        start = jnp.floor(jax.random.uniform(key_start, (b, episodes)) * length)
+        start = jnp.minimum(start.astype(jnp.int32), length - 1)
+    seg = _window(prompts, rows, episode, start, steps)  # [B, J, H, ...]
+    return jax.tree.map(lambda x: x.reshape(b, episodes * steps, *x.shape[3:]), seg)

@@ -1,0 +1,39 @@
+"""Figures 2.2 and B.1: normalised score through training, mean and one std over seeds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def curves(path: Path, rows: list[dict], members, *, title: str) -> None:
+    """Test (figure 2.2) and, when evaluated, training-task (figure B.1) score curves.
+
+    Args:
+        path: the PNG to write.
+        rows: ``metrics.jsonl`` lines (each with ``iteration`` and ``<split>_score``).
+        members: the run's members (``method``, ``label``).
+    """
+    splits = [s for s in ("test", "train") if rows and f"{s}_score" in rows[0]]
+    fig, axes = plt.subplots(1, len(splits), figsize=(5.5 * len(splits), 4), squeeze=False)
+    x = np.array([r["iteration"] for r in rows])
+    for ax, split in zip(axes[0], splits):
+        for method in dict.fromkeys(m.method for m in members):
+            labels = [m.label for m in members if m.method == method]
+            y = np.array([[r[f"{split}_score"][label] for label in labels] for r in rows])
+            mean, std = y.mean(1), y.std(1)
+            ax.plot(x, mean, label=method)
+            ax.fill_between(x, mean - std, mean + std, alpha=0.2)
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("normalised score")
+        ax.set_title(f"{'unseen test' if split == 'test' else 'seen training'} tasks")
+        ax.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,303 @@
+"""The decision transformer of section 2.4.1 and its five prompts (section 2.5.2), in one file.
+
+The trajectory part is the original decision transformer (Chen et al. 2021, ``gym/decision_
+transformer/models/decision_transformer.py``): returns-to-go, states and actions each get
+their own linear embedding, a learned timestep embedding is added to all three tokens of a
+step, the interleaved sequence ``(R_0, s_0, a_0, R_1, s_1, a_1, ...)`` passes one LayerNorm,
+and a GPT-2 stack *without* position embeddings (table B.9: 3 layers, 1 head, width 128, inner
+512, ReLU, dropout 0.1) reads it causally; the action of step t is ``tanh(linear(.))`` of the
+output at the state token s_t, so it sees R_<=t, s_<=t and a_<t only.
+
+A prompt is a block of tokens prepended to that sequence (Prompt-DT's layout; every trajectory
+token attends to every valid prompt token). One :class:`Prompt` module holds the parts of all
+five methods:
+
+============== ================================================================================
+method         prompt tokens
+============== ================================================================================
+dt             none
+task           ``[c, c, c]``: the task parameter c, one token per token type (R, s, a)
+pure-learned   ``[z_R, z_s, z_a]``: learned, n tokens per type (``z_i`` is [n, width])
+task-learned   ``[c, z_R, c, z_s, c, z_a]``: both, 3 (1 + n) tokens
+trajectory     Prompt-DT: J expert segments of H steps, ``(R, s, a)`` per step, 3 J H tokens
+============== ================================================================================
+
+Choices the dissertation leaves open, and what we do:
+
+- **How c is embedded.** One linear layer ``d -> width``, the same token for all three copies
+  (the author's code, ``mengsong16/prompt_dt``, does this for Task-Learned-DT; its Task-DT
+  uses a 3-layer MLP ``d -> 512 -> 512 -> width`` instead, available here as
+  ``task_embedding="mlp"``). Linear for both keeps Task-DT exactly Task-Learned-DT with n = 0,
+  as section 2.5.2 describes it.
+- **Token order** ``[c, z_R, c, z_s, c, z_a]``: the author's code. With no position embedding,
+  order matters only through the causal mask among prompt tokens.
+- **LayerNorm.** Prompt tokens do not pass the embedding LayerNorm (only the trajectory tokens
+  do), and get no timestep embedding, except Prompt-DT's trajectory prompt, which has its own
+  R/s/a/timestep embeddings: both as in the Prompt-DT code the dissertation builds on.
+- **The learned prompt** z is initialised U(-0.5, 0.5) (the author's code), trained jointly with
+  the weights (Algorithm 1) and, being a parameter, frozen at test time.
+- **Initialisation**: GPT-2's (normal(0.02) weights, zero biases, output projections scaled by
+  1/sqrt(2 layers)); the DT's own embeddings and head keep Flax's defaults.
+
+Padding: segments are left-padded (original DT); ``mask`` marks valid steps and padded keys
+are never attended to. A query row with no valid key (a padded step before any prompt) gets a
+uniform, finite attention and its output is never used.
+
+Several methods can share one compiled program: a model built with the *union* of their prompt
+parts, run with a per-member :class:`PromptSwitch` that masks the parts a method lacks, is
+exactly that method (masked keys contribute nothing and there is no position embedding).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+METHODS = ("dt", "task", "pure-learned", "task-learned", "trajectory")
+_NEG = -1e30  # added to the logits of masked keys (finite: no NaN in fully masked rows)
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """Static sizes of one decision transformer (table B.9 defaults)."""
+
+    state_dim: int  # observation size of the suite
+    act_dim: int  # action size (actions live in [-1, 1]: the tanh head)
+    task_dim: int = 0  # length of the task parameter c; 0 when no member uses it
+    max_timestep: int = 1000  # rows of the timestep embedding: the suite's episode length
+    context: int = 20  # K, steps per segment (table B.9)
+    layers: int = 3  # GPT-2 blocks (table B.9)
+    heads: int = 1  # attention heads (table B.9)
+    width: int = 128  # embedding size (table B.9)
+    inner: int = 512  # MLP hidden size: 4 x width (GPT-2's n_inner)
+    dropout: float = 0.1  # embedding, attention and residual dropout (table B.9)
+    task_tokens: bool = False  # build the task-parameter embedding (task, task-learned)
+    learned_tokens: int = 0  # n, learned tokens per token type (pure-learned, task-learned)
+    trajectory_steps: int = 0  # J x H prompt steps (trajectory); 0: no trajectory prompt
+    task_embedding: str = "linear"  # "linear" or "mlp" (the author's Task-DT encoder)
+
+    @property
+    def prompt_tokens(self) -> int:
+        """Tokens before the trajectory: 3 (task) + 3n (learned) + 3 J H (trajectory)."""
+        return 3 * (int(self.task_tokens) + self.learned_tokens + self.trajectory_steps)
+
+
+@struct.dataclass
+class PromptSwitch:
+    """Which prompt parts a member uses (arrays, so members of different methods vmap).
+
+    Attributes:
+        task: 1.0 to use the task-parameter tokens ``[c, c, c]``.
+        learned: how many of the model's ``learned_tokens`` per type to use (0..n).
+        trajectory: 1.0 to use the trajectory prompt.
+    """
+
+    task: jax.Array
+    learned: jax.Array
+    trajectory: jax.Array
+
+
+def switch_for(method: str, learned: int) -> PromptSwitch:
+    """The :class:`PromptSwitch` of ``method`` with ``learned`` tokens per type."""
+    if method not in METHODS:
+        raise ValueError(f"method: {method!r}; expected one of {METHODS}")
+    uses_learned = method in ("pure-learned", "task-learned")
+    return PromptSwitch(task=jnp.float32(method in ("task", "task-learned")),
+                        learned=jnp.int32(learned if uses_learned else 0),
+                        trajectory=jnp.float32(method == "trajectory"))
+
+
+def config_for(methods: tuple[str, ...], *, learned: int, trajectory_steps: int,
+               **sizes) -> ModelConfig:
+    """A :class:`ModelConfig` holding the union of the prompt parts ``methods`` need."""
+    return ModelConfig(
+        task_tokens=any(m in ("task", "task-learned") for m in methods),
+        learned_tokens=learned if any(m in ("pure-learned", "task-learned")
+                                      for m in methods) else 0,
+        trajectory_steps=trajectory_steps if "trajectory" in methods else 0, **sizes)
+
+
+@struct.dataclass
+class Segment:
+    """Left-padded K-step segments (or a trajectory prompt of P steps), batched.
+
+    Attributes:
+        states: [B, K, state_dim] normalised observations.
+        actions: [B, K, act_dim].
+        returns: [B, K] returns-to-go, divided by the suite's return scale.
+        timesteps: [B, K] int32 step of each entry within its episode.
+        mask: [B, K] bool, True on valid (non-padding) steps.
+    """
+
+    states: jax.Array
+    actions: jax.Array
+    returns: jax.Array
+    timesteps: jax.Array
+    mask: jax.Array
+
+
+@struct.dataclass
+class PromptInputs:
+    """What a prompt is built from, per sequence.
+
+    Attributes:
+        task: [B, task_dim] task parameters c (zeros of width 0 when unused).
+        trajectory: a :class:`Segment` of [B, J H] prompt steps, or None.
+    """
+
+    task: jax.Array
+    trajectory: Segment | None = None
+
+
+def _uniform_half(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """U(-0.5, 0.5): the author's initialisation of the learned prompt."""
+    return jax.random.uniform(key, shape, minval=-0.5, maxval=0.5)
+
+
+def _gpt2_dense(features: int, name: str, scale: float = 1.0) -> nn.Dense:
+    return nn.Dense(features, name=name, kernel_init=nn.initializers.normal(0.02 * scale),
+                    bias_init=nn.initializers.zeros)
+
+
+class CausalSelfAttention(nn.Module):
+    """GPT-2 attention with a key mask on top of the causal mask."""
+
+    config: ModelConfig
+
+    @nn.compact
+    def __call__(self, x: jax.Array, key_mask: jax.Array, *, deterministic: bool) -> jax.Array:
+        cfg = self.config
+        b, length, width = x.shape
+        nh, hs = cfg.heads, width // cfg.heads
+        qkv = _gpt2_dense(3 * width, "c_attn")(x)  # (B, L, 3 width)
+        q, k, v = jnp.split(qkv.reshape(b, length, 3, nh, hs), 3, axis=2)  # (B, L, 1, nh, hs)
+        q, k, v = (t[:, :, 0].transpose(0, 2, 1, 3) for t in (q, k, v))  # (B, nh, L, hs)
+        logits = q @ k.transpose(0, 1, 3, 2) / jnp.sqrt(hs).astype(x.dtype)  # (B, nh, L, L)
+        causal = jnp.tril(jnp.ones((length, length), bool))
+        allowed = causal[None, None] & key_mask[:, None, None, :]
+        weights = jax.nn.softmax(jnp.where(allowed, logits, _NEG), axis=-1)
+        weights = nn.Dropout(cfg.dropout)(weights, deterministic=deterministic)
+        y = (weights @ v).transpose(0, 2, 1, 3).reshape(b, length, width)  # (B, L, width)
+        y = _gpt2_dense(width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))(y)
+        return nn.Dropout(cfg.dropout)(y, deterministic=deterministic)
+
+
+class Block(nn.Module):
+    """A pre-LayerNorm GPT-2 block: attention, then a ReLU MLP, each residual."""
+
+    config: ModelConfig
+
+    @nn.compact
+    def __call__(self, x: jax.Array, key_mask: jax.Array, *, deterministic: bool) -> jax.Array:
+        cfg = self.config
+        x = x + CausalSelfAttention(cfg, name="attn")(nn.LayerNorm(1e-5, name="ln_1")(x),
+                                                       key_mask, deterministic=deterministic)
+        h = _gpt2_dense(cfg.inner, "c_fc")(nn.LayerNorm(1e-5, name="ln_2")(x))
+        h = _gpt2_dense(cfg.width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))(nn.relu(h))
+        return x + nn.Dropout(cfg.dropout)(h, deterministic=deterministic)
+
+
+def interleave(r: jax.Array, s: jax.Array, a: jax.Array) -> jax.Array:
+    """[B, K, W] x 3 -> [B, 3K, W] in the order (R_0, s_0, a_0, R_1, ...)."""
+    b, k, w = s.shape
+    return jnp.stack([r, s, a], axis=2).reshape(b, 3 * k, w)
+
+
+class Prompt(nn.Module):
+    """The prompt tokens of every method the model was built for, and their key mask."""
+
+    config: ModelConfig
+
+    @nn.compact
+    def __call__(self, inputs: PromptInputs, switch: PromptSwitch,
+                 batch: int) -> tuple[jax.Array, jax.Array]:
+        """Returns (tokens [B, P, width], mask [B, P] bool) with P = ``prompt_tokens``."""
+        cfg = self.config
+        per_type: list[list[tuple[jax.Array, jax.Array]]] = [[], [], []]  # R, s, a
+        if cfg.task_tokens:
+            if cfg.task_embedding == "mlp":
+                h = nn.relu(nn.Dense(512, name="task_mlp_0")(inputs.task))
+                h = nn.relu(nn.Dense(512, name="task_mlp_1")(h))
+                c = nn.Dense(cfg.width, name="task_mlp_2")(h)
+            else:
+                c = nn.Dense(cfg.width, name="embed_task")(inputs.task)  # (B, width)
+            on = jnp.broadcast_to(switch.task > 0, (batch, 1))
+            for part in per_type:
+                part.append((c[:, None], on))
+        if cfg.learned_tokens:
+            n = cfg.learned_tokens
+            z = self.param("learned_prompt", _uniform_half, (3, n, cfg.width))  # [z_R, z_s, z_a]
+            on = jnp.broadcast_to(jnp.arange(n) < switch.learned, (batch, n))
+            for i, part in enumerate(per_type):
+                part.append((jnp.broadcast_to(z[i], (batch, n, cfg.width)), on))
+        tokens = [t for part in per_type for t, _ in part]
+        masks = [m for part in per_type for _, m in part]
+        if cfg.trajectory_steps:
+            seg = inputs.trajectory
+            t_emb = nn.Embed(cfg.max_timestep, cfg.width, name="prompt_embed_timestep")(
+                jnp.clip(seg.timesteps, 0, cfg.max_timestep - 1))
+            r = nn.Dense(cfg.width, name="prompt_embed_return")(seg.returns[..., None])
+            s = nn.Dense(cfg.width, name="prompt_embed_state")(seg.states)
+            a = nn.Dense(cfg.width, name="prompt_embed_action")(seg.actions)
+            tokens.append(interleave(r + t_emb, s + t_emb, a + t_emb))
+            on = seg.mask & (switch.trajectory > 0)
+            masks.append(jnp.repeat(on, 3, axis=1))
+        if not tokens:
+            return jnp.zeros((batch, 0, cfg.width)), jnp.zeros((batch, 0), bool)
+        return jnp.concatenate(tokens, axis=1), jnp.concatenate(masks, axis=1)
+
+
+class DecisionTransformer(nn.Module):
+    """Predicts a_t for every step of a left-padded segment, given a prompt."""
+
+    config: ModelConfig
+
+    @nn.compact
+    def __call__(self, segment: Segment, prompt: PromptInputs, switch: PromptSwitch, *,
+                 deterministic: bool = True) -> jax.Array:
+        """Returns actions [B, K, act_dim] in [-1, 1]; the prediction at step t reads only the
+        prompt and the segment's R_<=t, s_<=t, a_<t."""
+        cfg = self.config
+        b, k = segment.mask.shape
+        t_emb = nn.Embed(cfg.max_timestep, cfg.width, name="embed_timestep")(
+            jnp.clip(segment.timesteps, 0, cfg.max_timestep - 1))  # (B, K, width)
+        r = nn.Dense(cfg.width, name="embed_return")(segment.returns[..., None])
+        s = nn.Dense(cfg.width, name="embed_state")(segment.states)
+        a = nn.Dense(cfg.width, name="embed_action")(segment.actions)
+        x = nn.LayerNorm(1e-5, name="embed_ln")(interleave(r + t_emb, s + t_emb, a + t_emb))
+        mask = jnp.repeat(segment.mask, 3, axis=1)  # (B, 3K)
+        p_tokens, p_mask = Prompt(cfg, name="prompt")(prompt, switch, b)
+        x = jnp.concatenate([p_tokens, x], axis=1)  # (B, P + 3K, width)
+        mask = jnp.concatenate([p_mask, mask], axis=1)
+        x = nn.Dropout(cfg.dropout)(x, deterministic=deterministic)  # GPT-2's embedding drop
+        for i in range(cfg.layers):
+            x = Block(cfg, name=f"h_{i}")(x, mask, deterministic=deterministic)
+        x = nn.LayerNorm(1e-5, name="ln_f")(x)
+        states_out = x[:, p_tokens.shape[1]:].reshape(b, k, 3, cfg.width)[:, :, 1]  # at s_t
+        return jnp.tanh(nn.Dense(cfg.act_dim, name="predict_action")(states_out))
+
+
+def dummy_inputs(config: ModelConfig, batch: int = 1) -> tuple[Segment, PromptInputs]:
+    """Zero inputs of the right shapes, for ``init``."""
+    k, p = config.context, config.trajectory_steps
+
+    def seg(n):
+        return Segment(states=jnp.zeros((batch, n, config.state_dim)),
+                       actions=jnp.zeros((batch, n, config.act_dim)),
+                       returns=jnp.zeros((batch, n)), timesteps=jnp.zeros((batch, n), jnp.int32),
+                       mask=jnp.ones((batch, n), bool))
+
+    return seg(k), PromptInputs(task=jnp.zeros((batch, config.task_dim)),
+                                trajectory=seg(p) if p else None)
+
+
+def init_params(config: ModelConfig, key: jax.Array) -> dict:
+    """Fresh parameters of :class:`DecisionTransformer` for ``config``."""
+    segment, prompt = dummy_inputs(config)
+    switch = PromptSwitch(task=jnp.float32(1), learned=jnp.int32(config.learned_tokens),
+                          trajectory=jnp.float32(1))
+    return DecisionTransformer(config).init(key, segment, prompt, switch)["params"]

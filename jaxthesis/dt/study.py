@@ -1,0 +1,336 @@
+"""``jaxthesis dt``: train prompt methods on a suite, evaluate them zero-shot, write the run.
+
+The run directory (DESIGN.md): ``config.json``; ``metrics.jsonl``, one line per evaluation
+point (every ``eval_every`` iterations: each member's loss and normalised scores on the test
+and the training tasks, per task too), the curves of figures 2.2 and B.1; ``metrics.json``, the
+final scores (the last evaluation point) per member and, per method, mean and std over seeds;
+``checkpoints/`` after every evaluation point (``--resume`` continues from the newest and ends
+where an uninterrupted run would); ``figures/curves.png``.
+
+Scores: eq. (2.2) per task on the mean return of its episodes, then the mean over tasks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import importlib.util
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxthesis.core.config import ConfigError
+from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
+from jaxthesis.datasets import storage
+from jaxthesis.datasets.dataset import load_dataset, normalized_score, read_manifest
+from jaxthesis.datasets.storage import DatasetError
+from jaxthesis.dt.config import METAWORLD_SUITES, DTConfig
+from jaxthesis.dt.data import SuiteData, suite_data
+from jaxthesis.dt.evaluate import (
+    EvalSettings,
+    EvalTasks,
+    episode_key,
+    evaluate_vector,
+    make_evaluate,
+    make_policy,
+)
+from jaxthesis.dt.model import ModelConfig, config_for, switch_for
+from jaxthesis.dt.train import Hypers, TrainData, TrainSettings, make_chunk, make_init
+
+EVAL_SEED = 1_000_003  # every evaluation point of every member sees the same starts
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    """One trained model: a method and a seed."""
+
+    method: str
+    seed: int
+
+    @property
+    def label(self) -> str:
+        return f"{self.method},seed={self.seed}"
+
+
+def members_of(config: DTConfig) -> list[Member]:
+    return [Member(m, s) for m in config.methods for s in config.seeds]
+
+
+def dataset_path(config: DTConfig) -> Path:
+    return storage.dataset_dir(config.data_dir, config.suite, config.quality)
+
+
+def check_inputs(config: DTConfig) -> dict:
+    """Checks what the config needs beyond itself (dataset, env backend); returns the manifest.
+
+    Raises:
+        ConfigError: naming the field at fault, before any work.
+    """
+    if config.suite in METAWORLD_SUITES:
+        if importlib.util.find_spec("metaworld") is None:
+            raise ConfigError(f"suite: {config.suite!r} is evaluated on Meta-World's CPU envs, "
+                              "but Meta-World is not installed (pip install "
+                              "'jaxthesis[metaworld]')")
+    else:
+        from jaxthesis.control import registry
+
+        if config.suite not in registry.SUITE_NAMES:
+            raise ConfigError(f"suite: {config.suite!r} is not a registered control suite yet; "
+                              f"registered: {', '.join(registry.SUITE_NAMES)}")
+    path = dataset_path(config)
+    try:
+        manifest = read_manifest(path)
+    except DatasetError as err:
+        raise ConfigError(f"data_dir: no usable {config.suite}/{config.quality} dataset under "
+                          f"{config.data_dir} ({err}); generate it with `jaxthesis data make "
+                          f"{config.suite} --quality {config.quality} --data-dir "
+                          f"{config.data_dir}`") from err
+    if manifest["suite"] != config.suite:
+        raise ConfigError(f"data_dir: {path} holds suite {manifest['suite']!r}, not "
+                          f"{config.suite!r}")
+    if "trajectory" in config.methods and manifest["prompt_trajectories_per_task"] == 0:
+        raise ConfigError(f"methods: 'trajectory' needs prompt episodes, but the dataset at "
+                          f"{path} has none (generate it with --prompt-trajectories >= 1)")
+    if config.train_episodes is not None and (config.train_episodes
+                                              > manifest["trajectories_per_task"]):
+        raise ConfigError(f"train_episodes: {config.train_episodes} exceeds the dataset's "
+                          f"{manifest['trajectories_per_task']} per task")
+    return manifest
+
+
+# --- building the pieces ------------------------------------------------------------------
+def model_config(config: DTConfig, data: SuiteData) -> ModelConfig:
+    j, h = config.trajectory_prompt
+    return config_for(config.methods, learned=config.learned_tokens, trajectory_steps=j * h,
+                      state_dim=data.state_dim, act_dim=data.act_dim, task_dim=data.task_dim,
+                      max_timestep=max(data.episode_length, config.eval_horizon or 0),
+                      context=config.context, layers=config.layers, heads=config.heads,
+                      width=config.width, inner=4 * config.width, dropout=config.dropout,
+                      task_embedding=config.task_embedding)
+
+
+def train_settings(config: DTConfig) -> TrainSettings:
+    j, h = config.trajectory_prompt
+    return TrainSettings(
+        steps_per_chunk=config.eval_every * config.steps_per_iteration,
+        num_chunks=config.num_iterations // config.eval_every, per_task=config.batch_per_task,
+        weight_decay=config.weight_decay, warmup_steps=config.warmup_steps,
+        grad_clip=config.grad_clip, prompt_episodes=j, prompt_steps=h,
+        prompt_crop=config.prompt_crop)
+
+
+def eval_settings(config: DTConfig, data: SuiteData) -> EvalSettings:
+    j, h = config.trajectory_prompt
+    return EvalSettings(episodes=config.eval_episodes,
+                        horizon=config.eval_horizon or data.episode_length,
+                        return_scale=data.return_scale, delayed=data.delayed,
+                        prompt_episodes=j, prompt_steps=h, prompt_crop=config.prompt_crop)
+
+
+def eval_tasks(data: SuiteData, tasks: tuple[int, ...]) -> EvalTasks:
+    rows = np.asarray(tasks)
+    params = jnp.asarray(data.params[rows])
+    return EvalTasks(task=params, env_params=params,
+                     targets=jnp.asarray(data.targets[rows] / data.return_scale),
+                     prompts=jax.tree.map(jnp.asarray, data.prompts.take(rows)),
+                     state_mean=jnp.asarray(data.state_mean),
+                     state_std=jnp.asarray(data.state_std))
+
+
+def stack_hypers(config: DTConfig, members: list[Member]) -> tuple[jax.Array, Hypers]:
+    keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in members])
+    hypers = [Hypers(learning_rate=jnp.float32(config.learning_rate_of(m.method)),
+                     switch=switch_for(m.method, config.learned_tokens)) for m in members]
+    return keys, jax.tree.map(lambda *x: jnp.stack(x), *hypers)
+
+
+def task_scores(returns: np.ndarray, data: SuiteData, tasks: tuple[int, ...]) -> np.ndarray:
+    """[..., M tasks, E] returns -> [..., M] eq. (2.2) scores of each task's mean return."""
+    rows = np.asarray(tasks)
+    return normalized_score(np.asarray(returns, np.float64).mean(-1),
+                            data.random_returns[rows].astype(np.float64),
+                            data.expert_returns[rows].astype(np.float64))
+
+
+@functools.lru_cache(maxsize=8)
+def _training_programs(mcfg: ModelConfig, settings: TrainSettings):
+    """Jitted (init, chunk) of a member stack, cached: a resumed or repeated run in the same
+    process reuses the compiled programs."""
+    return (jax.jit(jax.vmap(make_init(mcfg, settings))),
+            jax.jit(jax.vmap(make_chunk(mcfg, settings), (0, None))))
+
+
+@functools.lru_cache(maxsize=8)
+def _evaluation_program(suite: str, mcfg: ModelConfig, settings: EvalSettings):
+    from jaxthesis.control.registry import make_env
+
+    evaluate = make_evaluate(make_env(suite), mcfg, settings)
+    return jax.jit(jax.vmap(evaluate, (0, 0, None, None)))
+
+
+class Evaluator:
+    """Scores every member on the test (and training) tasks: jitted for MJX suites, a host loop
+    over ``jaxthesis.metaworld``'s VectorEnv for Meta-World."""
+
+    def __init__(self, config: DTConfig, data: SuiteData, mcfg: ModelConfig):
+        self.config, self.data, self.mcfg = config, data, mcfg
+        self.settings = eval_settings(config, data)
+        self.splits = {"test": data.test_tasks}
+        if config.eval_train_tasks:
+            self.splits["train"] = data.train_tasks
+        self.tasks = {name: eval_tasks(data, t) for name, t in self.splits.items()}
+        self.key = jax.random.PRNGKey(EVAL_SEED)
+        if config.suite in METAWORLD_SUITES:
+            self._act = jax.jit(make_policy(mcfg))
+        else:
+            # every split in one call: one compiled program whatever the splits
+            self._all = eval_tasks(data, sum(self.splits.values(), ()))
+            self._jitted = _evaluation_program(config.suite, mcfg, self.settings)
+
+    def returns(self, params, switch, split: str) -> np.ndarray:
+        """[members, M tasks, E] episode returns (Meta-World: one VectorEnv run a member)."""
+        tasks = self.tasks[split]
+        from jaxthesis.metaworld.vector_env import VectorEnv
+
+        m, e = len(self.splits[split]), self.settings.episodes
+        rows = np.repeat(np.arange(m), e)
+        keys = jax.vmap(episode_key, (None, 0, 0))(self.key, jnp.asarray(rows),
+                                                    jnp.tile(jnp.arange(e), m))
+        out = []
+        for i in range(jax.tree.leaves(switch)[0].shape[0]):
+            member = jax.tree.map(lambda x, i=i: x[i], (params, switch))
+            env = VectorEnv([(self.config.suite, self.splits[split][r]) for r in rows])
+            try:
+                result = evaluate_vector(env, self.mcfg, self.settings, *member, tasks, rows,
+                                         keys, seed=EVAL_SEED, act=self._act)
+            finally:
+                env.close()
+            out.append(np.asarray(result.returns).reshape(m, e))
+        return np.stack(out)
+
+    def __call__(self, params, switch) -> dict[str, np.ndarray]:
+        """{split: [members, M] per-task scores}."""
+        if self.config.suite in METAWORLD_SUITES:
+            returns = {split: self.returns(params, switch, split) for split in self.splits}
+        else:
+            out = np.asarray(self._jitted(params, switch, self._all, self.key).returns)
+            bounds = np.cumsum([0] + [len(t) for t in self.splits.values()])
+            returns = {split: out[:, lo:hi]
+                       for split, lo, hi in zip(self.splits, bounds[:-1], bounds[1:])}
+        return {split: task_scores(returns[split], self.data, tasks)
+                for split, tasks in self.splits.items()}
+
+
+# --- the study ------------------------------------------------------------------------------
+def _row(members: list[Member], losses: np.ndarray, scores: dict, seconds: dict) -> dict:
+    row: dict[str, Any] = {"loss": {m.label: float(v) for m, v in zip(members, losses)}}
+    for split, per_task in scores.items():
+        row[f"{split}_score"] = {m.label: float(s.mean()) for m, s in zip(members, per_task)}
+        row[f"{split}_task_scores"] = {m.label: s.tolist() for m, s in zip(members, per_task)}
+    row.update(seconds)
+    return row
+
+
+def aggregate(members: list[Member], row: dict) -> dict:
+    """Per method: mean and std over seeds of the test and train scores."""
+    out: dict[str, dict] = {}
+    for method in dict.fromkeys(m.method for m in members):
+        labels = [m.label for m in members if m.method == method]
+        out[method] = {}
+        for split in ("test", "train"):
+            key = f"{split}_score"
+            if key in row:
+                values = np.array([row[key][label] for label in labels], np.float64)
+                out[method][split] = {"mean": float(values.mean()), "std": float(values.std()),
+                                      "seeds": len(values)}
+    return out
+
+
+def read_curves(run: RunDir) -> list[dict]:
+    return [json.loads(line) for line in run.curves.read_text().splitlines() if line.strip()]
+
+
+def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
+              make_figures: bool = True, after_chunk=None) -> RunDir:
+    """Trains every member, evaluates it every ``eval_every`` iterations, writes the run."""
+    check_inputs(config)
+    dataset = load_dataset(dataset_path(config))
+    data = suite_data(dataset, return_scale=config.return_scale, target=config.target_return,
+                      delayed=config.delayed_rewards, train_episodes=config.train_episodes)
+    del dataset
+    flat = np.flatnonzero(data.expert_returns == data.random_returns)
+    if flat.size:
+        raise ConfigError(f"data_dir: task {int(flat[0])} of {dataset_path(config)} has equal "
+                          "expert and random reference returns, so eq. (2.2) is undefined; "
+                          "regenerate it with more --reference-episodes or longer episodes")
+    run = prepare_run_dir(out, "dt", config, resume=resume)
+    members = members_of(config)
+    mcfg = model_config(config, data)
+    settings = train_settings(config)
+    train = np.asarray(data.train_tasks)
+    device_data = jax.device_put(TrainData(
+        episodes=data.train, task=jnp.asarray(data.params[train]),
+        prompts=data.prompts.take(train)))
+    keys, hypers = stack_hypers(config, members)
+    mesh = member_mesh()
+    count = len(members)
+    init, train_chunk = _training_programs(mcfg, settings)
+    # placed exactly as a restored checkpoint is, so a resumed run reuses the compiled chunk
+    state = shard_members(init(keys, hypers), mesh)
+    evaluator = Evaluator(config, data, mcfg)
+
+    def chunk(state):
+        start = time.perf_counter()
+        state, metrics = train_chunk(state, device_data)
+        losses = np.asarray(metrics["loss"])[:count].mean(axis=1)
+        trained = time.perf_counter()
+        real = unshard_members((state.params, state.hypers.switch), count)
+        scores = evaluator(*real)
+        seconds = {"train_seconds": trained - start,
+                   "eval_seconds": time.perf_counter() - trained,
+                   "iteration": int(np.asarray(state.step)[0]) // config.steps_per_iteration}
+        return state, _row(members, losses, scores, seconds)
+
+    run_chunks(state=state, chunk=chunk, num_chunks=settings.num_chunks, run=run,
+               resume=resume, summarize=lambda row: row, desc=f"dt {config.suite} x{count}",
+               after_chunk=after_chunk, to_saved=lambda s: unshard_members(s, count),
+               from_saved=lambda s: shard_members(s, mesh))
+    curves = read_curves(run)
+    last = curves[-1]
+    write_json(run.metrics, {
+        "suite": config.suite, "quality": config.quality, "iterations": last["iteration"],
+        "member_order": [m.label for m in members],
+        "test_tasks": list(data.test_tasks), "train_tasks": list(data.train_tasks),
+        "members": {m.label: {split: last[f"{split}_score"][m.label]
+                              for split in ("test", "train") if f"{split}_score" in last}
+                    for m in members},
+        "task_scores": {split: last[f"{split}_task_scores"] for split in ("test", "train")
+                        if f"{split}_task_scores" in last},
+        "aggregate": aggregate(members, last),
+        "reference": {"targets": data.targets, "expert": data.expert_returns,
+                      "random": data.random_returns, "return_scale": data.return_scale},
+    })
+    if make_figures:
+        from jaxthesis.dt import figures
+
+        figures.curves(run.figures / "curves.png", curves, members,
+                       title=f"{config.suite} ({config.quality}): mean and std over seeds")
+    return run
+
+
+def summary_lines(run: RunDir) -> list[str]:
+    """A few human lines about a finished run, for the CLI."""
+    data = json.loads(run.metrics.read_text())
+    lines = [f"{data['suite']} ({data['quality']}), {data['iterations']} iterations; "
+             "normalised score (eq. 2.2), mean +- std over seeds:"]
+    for method, scores in data["aggregate"].items():
+        parts = [f"{split} {s['mean']:.2f} +- {s['std']:.2f}" for split, s in scores.items()]
+        lines.append(f"  {method:13s} " + ", ".join(parts))
+    lines.append(f"figures: {Path(run.figures).resolve()}")
+    return lines

@@ -1,0 +1,170 @@
+"""Reproducing chapter 2's tables: run every cell's study, write Markdown and CSV.
+
+    paths = reproduce("2.1", out="runs/tables", data_dir="data")
+
+A table is a list of :class:`Cell` (suite, method, learned prompt length, data quality, delayed
+rewards, which split it reports) with its row and column labels. Cells that share a suite,
+quality, reward setting and prompt length train together as one ``jaxthesis dt`` run (their
+methods vmapped); each run lives in ``out/<run name>/`` and is skipped when finished, resumed
+when interrupted. Every value is the mean +/- std over the run's seeds of the normalised score
+(eq. 2.2) at the last iteration. ``2.2`` is computed from ``2.1``'s runs; ``fig2.2`` draws
+``2.1``'s curves, one PNG per suite.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+from jaxthesis.core.config import ConfigError, validate
+from jaxthesis.core.run import RunDir
+from jaxthesis.dt.config import DTConfig
+from jaxthesis.dt.study import members_of, read_curves, run_study
+
+FIVE = ("ml1-pick-place", "ml1-reach", "ml1-push", "ant-direction", "cheetah-velocity")
+METHOD_ORDER = ("task-learned", "task", "trajectory", "pure-learned", "dt")
+NAMES = {"task-learned": "Task-Learned-DT", "task": "Task-DT", "trajectory": "Trajectory-DT",
+         "pure-learned": "Pure-Learned-DT", "dt": "DT"}
+TABLES = ("2.1", "2.2", "2.3", "2.4", "B.1", "B.2", "B.3", "B.4", "fig2.2")
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One number of a table."""
+
+    suite: str
+    method: str
+    row: str
+    column: str
+    prompt_length: int | None = None
+    quality: str = "expert"
+    delayed: bool = False
+    split: str = "test"
+
+    @property
+    def run_key(self) -> tuple:
+        return (self.suite, self.quality, self.delayed, self.prompt_length)
+
+
+def cells(table: str) -> list[Cell]:
+    """The cells of ``table`` (one of :data:`TABLES`)."""
+    if table in ("2.1", "2.2", "fig2.2", "B.4"):
+        split = "train" if table == "B.4" else "test"
+        return [Cell(s, m, s, NAMES[m], split=split) for s in FIVE for m in METHOD_ORDER]
+    if table == "2.3":  # length 0 is Task-DT
+        return [Cell(s, "task" if n == 0 else "task-learned", s, str(n),
+                     prompt_length=None if n == 0 else n)
+                for s in ("ml1-pick-place", "ml1-push", "ant-direction") for n in (0, 3, 15, 30)]
+    if table == "2.4":
+        return [Cell("ml10", m, "ml10", NAMES[m]) for m in ("task-learned", "task", "trajectory")]
+    if table == "B.1":
+        return [Cell("maze2d", m, "maze2d", NAMES[m]) for m in METHOD_ORDER]
+    if table == "B.2":
+        return [Cell("cheetah-velocity", m, q, NAMES[m], quality=q)
+                for q in ("expert", "medium", "random")
+                for m in ("task-learned", "task", "trajectory")]
+    if table == "B.3":
+        return [Cell(s, m, s, f"{NAMES[m]} {'delayed' if d else 'dense'}", delayed=d)
+                for s in ("ml1-pick-place", "ant-direction", "cheetah-velocity")
+                for m in ("task-learned", "task") for d in (False, True)]
+    raise ConfigError(f"table: {table!r}; expected one of {', '.join(TABLES)}")
+
+
+def run_name(key: tuple) -> str:
+    suite, quality, delayed, length = key
+    return (f"{suite}-{quality}" + ("-delayed" if delayed else "")
+            + (f"-n{length}" if length is not None else ""))
+
+
+def run_configs(table_cells: list[Cell], *, data_dir: str,
+                overrides: dict[str, Any] | None = None) -> dict[tuple, DTConfig]:
+    """One validated :class:`DTConfig` per run; ``overrides`` apply to all (sizes, seeds)."""
+    runs: dict[tuple, list[str]] = {}
+    for cell in table_cells:
+        methods = runs.setdefault(cell.run_key, [])
+        if cell.method not in methods:
+            methods.append(cell.method)
+    configs = {}
+    for key, methods in runs.items():
+        suite, quality, delayed, length = key
+        fields = dict(suite=suite, methods=tuple(methods), prompt_length=length,
+                      quality=quality, delayed_rewards=delayed, data_dir=data_dir)
+        configs[key] = validate(DTConfig(**{**fields, **(overrides or {})}))
+    return configs
+
+
+def _score(run: RunDir, cell: Cell) -> dict | None:
+    metrics = json.loads(run.metrics.read_text())
+    return metrics["aggregate"].get(cell.method, {}).get(cell.split)
+
+
+def _write(path: Path, title: str, rows: list[str], columns: list[str],
+           values: dict[tuple[str, str], str]) -> None:
+    header = ["Problem" if title != "B.2" else "Quality", *columns]
+    lines = [f"Table {title} (normalised score, mean +- std over seeds)", "",
+             "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    body = [[r, *[values.get((r, c), "") for c in columns]] for r in rows]
+    lines += ["| " + " | ".join(b) + " |" for b in body]
+    path.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    with path.with_suffix(".csv").open("w", newline="") as f:
+        csv.writer(f).writerows([header, *body])
+
+
+def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
+              overrides: dict[str, Any] | None = None, progress_only: bool = False) -> list[Path]:
+    """Runs (or resumes, or reuses) every run of ``table`` and writes it.
+
+    Args:
+        table: one of :data:`TABLES`.
+        out: directory for the runs and the table files.
+        data_dir: where the datasets live.
+        overrides: :class:`DTConfig` fields for every run (e.g. ``iterations``, ``seeds``).
+        progress_only: only write the table from the runs already finished.
+
+    Returns:
+        The files written.
+    """
+    table_cells = cells(table)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    configs = run_configs(table_cells, data_dir=data_dir, overrides=overrides)
+    runs: dict[tuple, RunDir] = {}
+    for key, config in configs.items():
+        run = RunDir(out / run_name(key))
+        if not run.metrics.exists() and not progress_only:
+            run = run_study(config, out=str(run.path), resume=run.config.exists())
+        if run.metrics.exists():
+            runs[key] = run
+    stem = out / f"table_{table.replace('.', '_')}"
+    if table == "fig2.2":
+        from jaxthesis.dt import figures
+
+        written = []
+        for key, run in runs.items():
+            path = out / f"fig2_2_{key[0]}.png"
+            figures.curves(path, read_curves(run), members_of(configs[key]),
+                           title=f"{key[0]}: zero-shot score through training")
+            written.append(path)
+        return written
+    scores = {cell: _score(runs[cell.run_key], cell) for cell in table_cells
+              if cell.run_key in runs}
+    rows = list(dict.fromkeys(c.row for c in table_cells))
+    if table == "2.2":
+        columns = ["max(Task-DT, Task-Learned-DT) - Trajectory-DT", "Task-Learned-DT - Task-DT"]
+        mean = {(c.row, c.method): s["mean"] for c, s in scores.items() if s}
+        values = {}
+        for r in rows:
+            got = {m: mean.get((r, m)) for m in ("task", "task-learned", "trajectory")}
+            if all(v is not None for v in got.values()):
+                best = max(got["task"], got["task-learned"])
+                values[(r, columns[0])] = f"{best - got['trajectory']:.2f}"
+                values[(r, columns[1])] = f"{got['task-learned'] - got['task']:.2f}"
+    else:
+        columns = list(dict.fromkeys(c.column for c in table_cells))
+        values = {(c.row, c.column): f"{s['mean']:.2f} ± {s['std']:.2f}"
+                  for c, s in scores.items() if s}
+    _write(stem, table, rows, columns, values)
+    return [stem.with_suffix(".md"), stem.with_suffix(".csv")]

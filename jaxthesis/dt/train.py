@@ -1,0 +1,196 @@
+"""Algorithm 1: training a (prompted) decision transformer on every training task at once.
+
+    trainer = make_train(model_config, settings, data)      # data: TrainData on the device
+    state = jax.vmap(trainer.init)(keys, hypers)            # members: seeds x methods
+    state, metrics = jax.jit(jax.vmap(trainer.chunk))(state)
+
+Each gradient step draws ``per_task`` (16) K-step segments from every training task (so a batch
+spans all tasks, each segment paired with its task's parameter c and, for Trajectory-DT, a
+prompt from that task's prompt episodes), and takes one AdamW step on the masked action loss
+(eq. 2.4) with table B.9's settings: weight decay 1e-4 (on every parameter, as torch's AdamW
+in the reference code), 10^4 linear warmup steps (Prompt-DT's ``min((step + 1) / warmup, 1)``),
+global gradient-norm clip 0.25. The learning rate is a per-member array (1e-3 for a 30-token
+learned prompt, else 1e-4), so members of different methods share one program.
+
+The batch is sampled inside the step from :class:`TrainData` passed as an argument (not a
+closed-over constant), so a dataset of hundreds of MB stays a device buffer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxthesis.core.trainer import Trainer
+from jaxthesis.dt.data import Episodes, sample_prompts, sample_segments
+from jaxthesis.dt.losses import action_loss
+from jaxthesis.dt.model import DecisionTransformer, ModelConfig, PromptInputs, PromptSwitch
+from jaxthesis.dt.model import init_params as init_model_params
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainSettings:
+    """Static settings of the training loop (defaults: table B.9, B.11).
+
+    Attributes:
+        steps_per_chunk: gradient steps per jitted chunk (iterations per eval x 10).
+        num_chunks: chunks in a whole run.
+        per_task: segments per training task per step (16).
+        weight_decay: AdamW's decoupled weight decay.
+        warmup_steps: linear learning-rate warmup.
+        grad_clip: global gradient-norm clip.
+        prompt_episodes, prompt_steps: J and H of the trajectory prompt.
+        prompt_crop: ``last`` or ``random`` (:func:`jaxthesis.dt.data.sample_prompts`).
+    """
+
+    steps_per_chunk: int
+    num_chunks: int
+    per_task: int = 16
+    weight_decay: float = 1e-4
+    warmup_steps: int = 10_000
+    grad_clip: float = 0.25
+    prompt_episodes: int = 1
+    prompt_steps: int = 2
+    prompt_crop: str = "last"
+
+
+@struct.dataclass
+class TrainData:
+    """The training tasks' data on the device.
+
+    Attributes:
+        episodes: training episodes, [n_train, N, T, ...].
+        task: [n_train, d] task parameters.
+        prompts: the training tasks' prompt episodes, [n_train, N_prompt, T, ...].
+    """
+
+    episodes: Episodes
+    task: jax.Array
+    prompts: Episodes
+
+
+@struct.dataclass
+class Hypers:
+    """Per-member settings that vary within one program.
+
+    Attributes:
+        learning_rate: peak AdamW learning rate.
+        switch: the member's method (:class:`~jaxthesis.dt.model.PromptSwitch`).
+    """
+
+    learning_rate: jax.Array
+    switch: PromptSwitch
+
+
+@struct.dataclass
+class TrainState:
+    """One member's training state.
+
+    Attributes:
+        params: model parameters (the learned prompt included).
+        opt_state: Adam moments.
+        step: gradient steps taken.
+        key: the member's PRNG key; step i's batch and dropout come from ``fold_in(key, i)``.
+        hypers: the member's :class:`Hypers`.
+    """
+
+    params: Any
+    opt_state: Any
+    step: jax.Array
+    key: jax.Array
+    hypers: Hypers
+
+
+def optimizer(settings: TrainSettings) -> optax.GradientTransformation:
+    """Clip, Adam and decoupled weight decay; the (per-member) learning rate comes after."""
+    return optax.chain(optax.clip_by_global_norm(settings.grad_clip),
+                       optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8),
+                       optax.add_decayed_weights(settings.weight_decay))
+
+
+def learning_rate(hypers: Hypers, step: jax.Array, warmup: int) -> jax.Array:
+    """Linear warmup to the member's peak: ``lr * min((step + 1) / warmup, 1)``."""
+    return hypers.learning_rate * jnp.minimum((step + 1.0) / max(warmup, 1), 1.0)
+
+
+def make_batch(config: ModelConfig, settings: TrainSettings, data: TrainData,
+               key: jax.Array):
+    """(segments, prompt inputs) of one step: ``per_task`` segments from every task."""
+    key_segments, key_prompts = jax.random.split(key)
+    segments, task = sample_segments(data.episodes, key_segments, settings.per_task,
+                                     config.context)
+    trajectory = None
+    if config.trajectory_steps:
+        trajectory = sample_prompts(data.prompts, key_prompts, task,
+                                    episodes=settings.prompt_episodes,
+                                    steps=settings.prompt_steps, crop=settings.prompt_crop)
+    return segments, PromptInputs(task=data.task[task], trajectory=trajectory)
+
+
+def make_loss(config: ModelConfig) -> Callable:
+    """``loss(params, segments, prompt, switch, dropout_key) -> scalar`` (eq. 2.4)."""
+    model = DecisionTransformer(config)
+
+    def loss(params, segments, prompt, switch, dropout_key):
+        predicted = model.apply({"params": params}, segments, prompt, switch,
+                                deterministic=config.dropout == 0.0,
+                                rngs={"dropout": dropout_key})
+        return action_loss(predicted, segments.actions, segments.mask)
+
+    return loss
+
+
+def make_chunk(config: ModelConfig, settings: TrainSettings) -> Callable:
+    """``chunk(state, data) -> (state, metrics)``: ``steps_per_chunk`` scanned steps.
+
+    Metrics hold ``loss`` and ``learning_rate`` with a leading [steps] axis.
+    """
+    loss_fn = make_loss(config)
+    tx = optimizer(settings)
+
+    def step(state: TrainState, data: TrainData) -> tuple[TrainState, dict]:
+        key_batch, key_dropout = jax.random.split(jax.random.fold_in(state.key, state.step))
+        segments, prompt = make_batch(config, settings, data, key_batch)
+        loss, grads = jax.value_and_grad(loss_fn)(state.params, segments, prompt,
+                                                  state.hypers.switch, key_dropout)
+        updates, opt_state = tx.update(grads, state.opt_state, state.params)
+        lr = learning_rate(state.hypers, state.step, settings.warmup_steps)
+        params = jax.tree.map(lambda p, u: p - lr * u, state.params, updates)
+        state = state.replace(params=params, opt_state=opt_state, step=state.step + 1)
+        return state, {"loss": loss, "learning_rate": lr}
+
+    def chunk(state: TrainState, data: TrainData) -> tuple[TrainState, dict]:
+        return jax.lax.scan(lambda s, _: step(s, data), state, None,
+                            length=settings.steps_per_chunk)
+
+    return chunk
+
+
+def make_init(config: ModelConfig, settings: TrainSettings) -> Callable:
+    """``init(key, hypers) -> TrainState``: fresh parameters from ``key``."""
+    tx = optimizer(settings)
+
+    def init(key: jax.Array, hypers: Hypers) -> TrainState:
+        key_params, key_train = jax.random.split(key)
+        params = init_model_params(config, key_params)
+        return TrainState(params=params, opt_state=tx.init(params), step=jnp.int32(0),
+                          key=key_train, hypers=hypers)
+
+    return init
+
+
+def make_train(config: ModelConfig, settings: TrainSettings, data: TrainData) -> Trainer:
+    """The :class:`~jaxthesis.core.trainer.Trainer` of one member on ``data``.
+
+    Calling it (``trainer(key, hypers)``) trains the whole run as one pure function; the study
+    instead jits :func:`make_chunk` with the data as an argument and runs it chunk by chunk.
+    """
+    chunk = make_chunk(config, settings)
+    return Trainer(init=make_init(config, settings), chunk=lambda state: chunk(state, data),
+                   num_chunks=settings.num_chunks)

@@ -1,0 +1,180 @@
+"""The decision transformer and its prompts: causality, token layouts, masking, the loss."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxthesis.dt import model as M
+from jaxthesis.dt.losses import action_loss
+
+SIZES = dict(state_dim=3, act_dim=2, task_dim=2, max_timestep=30, context=5, layers=1,
+             width=16, inner=32, dropout=0.0)
+N_LEARNED, TRAJ_STEPS = 2, 3
+
+
+def init(config, seed=0):
+    return jax.jit(functools.partial(M.init_params, config))(jax.random.PRNGKey(seed))
+
+
+def apply(config):
+    """The model's jitted apply (``deterministic`` and ``rngs`` static / keyword)."""
+    return jax.jit(M.DecisionTransformer(config).apply, static_argnames="deterministic")
+
+
+def inputs(config, key, batch=2):
+    k = jax.random.split(key, 8)
+    seg = M.Segment(states=jax.random.normal(k[0], (batch, config.context, 3)),
+                    actions=jax.random.uniform(k[1], (batch, config.context, 2), minval=-1),
+                    returns=jax.random.normal(k[2], (batch, config.context)),
+                    timesteps=jnp.broadcast_to(jnp.arange(config.context) + 4,
+                                               (batch, config.context)),
+                    mask=jnp.ones((batch, config.context), bool))
+    traj = None
+    if config.trajectory_steps:
+        traj = M.Segment(states=jax.random.normal(k[3], (batch, TRAJ_STEPS, 3)),
+                         actions=jax.random.normal(k[4], (batch, TRAJ_STEPS, 2)),
+                         returns=jax.random.normal(k[5], (batch, TRAJ_STEPS)),
+                         timesteps=jnp.broadcast_to(jnp.arange(TRAJ_STEPS), (batch, TRAJ_STEPS)),
+                         mask=jnp.ones((batch, TRAJ_STEPS), bool))
+    return seg, M.PromptInputs(task=jax.random.normal(k[6], (batch, 2)), trajectory=traj)
+
+
+@pytest.fixture(scope="module")
+def union():
+    """A model with every prompt part (all five methods) and its parameters."""
+    config = M.config_for(M.METHODS, learned=N_LEARNED, trajectory_steps=TRAJ_STEPS, **SIZES)
+    return config, init(config)
+
+
+def test_no_output_depends_on_a_later_input(union):
+    """For every method at once (switches vmapped): d a_t / d x_u is 0 for every later input u
+    (R_u, s_u for u > t; a_u for u >= t) and nonzero for every earlier one."""
+    config, params = union
+    seg, prompt = inputs(config, jax.random.PRNGKey(1), batch=1)
+    switches = jax.tree.map(lambda *x: jnp.stack(x),
+                            *[M.switch_for(m, N_LEARNED) for m in M.METHODS])
+
+    def out(states, actions, returns, switch):
+        s = seg.replace(states=states, actions=actions, returns=returns)
+        return M.DecisionTransformer(config).apply({"params": params}, s, prompt, switch)[0]
+
+    jac = jax.jit(jax.vmap(jax.jacobian(out, argnums=(0, 1, 2)), (None, None, None, 0)))(
+        seg.states, seg.actions, seg.returns, switches)
+    # |d a_t / d x_u| summed over every dimension but (method, t, u): [methods, K out, K in]
+    dep = [np.abs(np.asarray(j)).reshape(len(M.METHODS), 5, 2, 1, 5, -1).sum(axis=(2, 3, 5))
+           for j in jac]
+    t, u = np.meshgrid(np.arange(5), np.arange(5), indexing="ij")
+    for name, d, later in zip(("states", "actions", "returns"), dep, (u > t, u >= t, u > t)):
+        for i, method in enumerate(M.METHODS):
+            assert np.all(d[i][later] == 0), f"{method}: a_t depends on a later {name}"
+            assert np.all(d[i][~later] > 0), f"{method}: a_t ignores an earlier {name}"
+
+
+@pytest.mark.parametrize("method, tokens", [
+    ("dt", 0), ("task", 3), ("pure-learned", 3 * N_LEARNED),
+    ("task-learned", 3 * (1 + N_LEARNED)), ("trajectory", 3 * TRAJ_STEPS)])
+def test_each_method_alone_has_its_prompt_size(method, tokens):
+    config = M.config_for((method,), learned=N_LEARNED, trajectory_steps=TRAJ_STEPS, **SIZES)
+    assert config.prompt_tokens == tokens
+    shapes = jax.eval_shape(functools.partial(M.init_params, config), jax.random.PRNGKey(0))
+    prompt = shapes.get("prompt", {})
+    assert ("embed_task" in prompt) == (method in ("task", "task-learned"))
+    assert ("learned_prompt" in prompt) == (method in ("pure-learned", "task-learned"))
+    if "learned_prompt" in prompt:
+        assert prompt["learned_prompt"].shape == (3, N_LEARNED, 16)  # [z_R, z_s, z_a]
+    assert ("prompt_embed_state" in prompt) == (method == "trajectory")
+
+
+def test_token_layout_of_every_method(union):
+    """The union's prompt: [c, z_R (n), c, z_s (n), c, z_a (n), (R, s, a) x J H]; each method's
+    switch turns on exactly its tokens."""
+    config, params = union
+    _, prompt = inputs(config, jax.random.PRNGKey(2))
+    switches = jax.tree.map(lambda *x: jnp.stack(x),
+                            *[M.switch_for(m, N_LEARNED) for m in M.METHODS])
+    run = jax.jit(jax.vmap(lambda sw: M.Prompt(config).apply(
+        {"params": params["prompt"]}, prompt, sw, 2)))
+    toks, mask = run(switches)  # [methods, B, P, width], [methods, B, P]
+    n, p = 1 + N_LEARNED, 3 * (1 + N_LEARNED) + 3 * TRAJ_STEPS
+    assert toks.shape == (5, 2, p, 16) and mask.shape == (5, 2, p)
+    task = np.zeros(p, bool)
+    task[[0, n, 2 * n]] = True
+    learned = np.zeros(p, bool)
+    learned[:3 * n] = True
+    learned &= ~task
+    traj = np.arange(p) >= 3 * n
+    want = {"dt": 0 * task, "task": task, "pure-learned": learned, "task-learned": task | learned,
+            "trajectory": traj}
+    for i, method in enumerate(M.METHODS):
+        np.testing.assert_array_equal(mask[i], np.broadcast_to(want[method], (2, p)), method)
+    pp = params["prompt"]
+    c = prompt.task @ pp["embed_task"]["kernel"] + pp["embed_task"]["bias"]
+    z = pp["learned_prompt"]
+    assert float(jnp.abs(z).max()) <= 0.5  # U(-0.5, 0.5)
+    for i in range(3):
+        np.testing.assert_allclose(toks[3, :, i * n], c, rtol=1e-5, atol=1e-6)
+        np.testing.assert_array_equal(toks[3, 0, i * n + 1:(i + 1) * n], z[i])
+
+
+@pytest.mark.parametrize("method", M.METHODS)
+def test_a_switched_union_model_is_exactly_the_method(union, method):
+    """Members of different methods share one program: masking the union's extra parts gives
+    the same actions as a model built for the method alone (with the shared parameters)."""
+    config, params = union
+    alone = M.config_for((method,), learned=N_LEARNED, trajectory_steps=TRAJ_STEPS, **SIZES)
+    own = jax.eval_shape(functools.partial(M.init_params, alone), jax.random.PRNGKey(5))
+    shared = jax.tree_util.tree_map_with_path(
+        lambda path, _: _get(params, path), own)  # the union's values, the method's structure
+    seg, prompt = inputs(config, jax.random.PRNGKey(3))
+    switch = M.switch_for(method, N_LEARNED)
+    full = apply(config)({"params": params}, seg, prompt, switch)
+    prompt_alone = prompt if alone.trajectory_steps else prompt.replace(trajectory=None)
+    mine = apply(alone)({"params": shared}, seg, prompt_alone, switch)
+    np.testing.assert_allclose(full, mine, rtol=2e-5, atol=2e-6)
+
+
+def _get(tree, path):
+    for p in path:
+        tree = tree[p.key]
+    return tree
+
+
+def test_left_padding_is_invisible(union):
+    """A segment left-padded to K predicts the same actions as its valid part alone."""
+    config, params = union
+    seg, prompt = inputs(config, jax.random.PRNGKey(4))
+    switch = M.switch_for("task-learned", N_LEARNED)
+    padded = seg.replace(mask=seg.mask.at[:, :2].set(False),
+                         states=seg.states.at[:, :2].set(7.0))  # garbage in the padding
+    short = jax.tree.map(lambda x: x[:, 2:], seg)
+    a = apply(config)({"params": params}, padded, prompt, switch)[:, 2:]
+    b = apply(config)({"params": params}, short, prompt, switch)
+    np.testing.assert_allclose(a, b, rtol=2e-5, atol=2e-6)
+
+
+def test_dropout_only_in_training(union):
+    config, params = union
+    config = M.ModelConfig(**{**config.__dict__, "dropout": 0.5})
+    seg, prompt = inputs(config, jax.random.PRNGKey(4))
+    switch = M.switch_for("task", N_LEARNED)
+    run = apply(config)
+    det = [run({"params": params}, seg, prompt, switch) for _ in range(2)]
+    np.testing.assert_array_equal(det[0], det[1])
+    drop = run({"params": params}, seg, prompt, switch, deterministic=False,
+               rngs={"dropout": jax.random.PRNGKey(0)})
+    assert float(jnp.abs(drop - det[0]).max()) > 1e-3
+    assert float(jnp.abs(det[0]).max()) <= 1.0  # the tanh head
+
+
+def test_action_loss_masks_padding():
+    pred = jnp.array([[[1.0, 2.0], [0.0, 0.0], [5.0, 5.0]]])  # [B=1, K=3, A=2]
+    target = jnp.array([[[0.0, 0.0], [1.0, -1.0], [0.0, 0.0]]])
+    mask = jnp.array([[True, True, False]])
+    # valid squared errors: (1 + 4) + (1 + 1) = 7 over 2 steps x 2 dims = 1.75; step 3 ignored
+    np.testing.assert_allclose(jax.jit(action_loss)(pred, target, mask), 1.75)
+    np.testing.assert_allclose(action_loss(pred, target, jnp.zeros((1, 3), bool)), 0.0)
+    grad = jax.grad(action_loss)(pred, target, mask)
+    np.testing.assert_array_equal(grad[0, 2], 0.0)  # padding gets no gradient

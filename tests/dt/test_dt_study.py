@@ -1,0 +1,177 @@
+"""A tiny end-to-end ``run_study`` on a tiny Maze2D dataset, its resume, and config errors."""
+
+import argparse
+import csv
+import dataclasses
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from jaxthesis.core import config as config_lib
+from jaxthesis.core.config import ConfigError, validate
+from jaxthesis.datasets.generate import generate
+from jaxthesis.dt.config import DTConfig
+from jaxthesis.dt.study import run_study, summary_lines
+
+# The generation of tests/datasets/test_dataset_maze.py (shared compiled rollout).
+DATA = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, progress=False)
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    generate("maze2d", "expert", 1, root, 3, **DATA)
+    return root
+
+
+@pytest.fixture(scope="module")
+def tiny(data_dir):
+    return validate(DTConfig(
+        suite="maze2d", methods=("dt", "task-learned", "trajectory"), prompt_length=2,
+        seeds=(1, 2), data_dir=str(data_dir), iterations=4, steps_per_iteration=5, eval_every=2,
+        batch_per_task=2, context=4, layers=1, width=16, learning_rate=1e-3, warmup_steps=1,
+        eval_episodes=1, eval_horizon=60))
+
+
+@pytest.fixture(scope="module")
+def finished(tiny, tmp_path_factory):
+    return run_study(tiny, out=str(tmp_path_factory.mktemp("dt") / "run"))
+
+
+def test_run_directory_holds_everything(finished):
+    names = {p.name for p in finished.path.iterdir()}
+    assert {"config.json", "metrics.json", "metrics.jsonl", "figures", "checkpoints"} <= names
+    assert (finished.figures / "curves.png").stat().st_size > 0
+    rows = [json.loads(line) for line in finished.curves.read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [2, 4]  # one line per evaluation point
+    metrics = json.loads(finished.metrics.read_text())
+    assert metrics["test_tasks"] == [1, 6, 10, 12, 25] and len(metrics["train_tasks"]) == 21
+    assert len(metrics["members"]) == 6
+    for method in ("dt", "task-learned", "trajectory"):
+        for split in ("test", "train"):
+            score = metrics["aggregate"][method][split]
+            assert score["seeds"] == 2 and np.isfinite(score["mean"]) and score["std"] >= 0
+    assert len(metrics["task_scores"]["test"]["dt,seed=1"]) == 5
+    lines = summary_lines(finished)
+    assert "maze2d (expert), 4 iterations" in lines[0]
+    assert any(line.strip().startswith("task-learned  test") for line in lines)
+
+
+def test_the_tiny_run_learns(finished):
+    """The action loss falls over 20 steps for every member (a broken step does not)."""
+    rows = [json.loads(line) for line in finished.curves.read_text().splitlines()]
+    first, last = rows[0]["loss"], rows[-1]["loss"]
+    assert all(last[m] < first[m] for m in first), (first, last)
+
+
+def test_interrupted_run_resumes_to_the_same_results(tiny, finished, tmp_path):
+    class Killed(Exception):
+        pass
+
+    def kill(index, state):
+        if index == 0:
+            raise Killed
+
+    out = str(tmp_path / "run")
+    with pytest.raises(Killed):
+        run_study(tiny, out=out, make_figures=False, after_chunk=kill)
+    resumed = run_study(tiny, out=out, resume=True, make_figures=False)
+    a = json.loads(resumed.metrics.read_text())
+    b = json.loads(finished.metrics.read_text())
+    assert a["members"] == b["members"]
+    rows = [json.loads(line) for line in resumed.curves.read_text().splitlines()]
+    assert [r["chunk"] for r in rows] == [1, 2]
+    ref = json.loads(finished.curves.read_text().splitlines()[-1])
+    np.testing.assert_allclose(list(rows[-1]["loss"].values()), list(ref["loss"].values()),
+                               rtol=1e-6)
+
+
+@pytest.mark.parametrize("fields, message", [
+    (dict(methods=("dt", "prompt-dt")), "methods: 'prompt-dt' is not allowed"),
+    (dict(suite="cheetah"), "suite: 'cheetah' is not allowed"),
+    (dict(prompt_length=-1), "prompt_length: -1 is out of range"),
+    (dict(prompt_length=0, methods=("pure-learned",)), "prompt_length: 0 leaves pure-learned"),
+    (dict(iterations=10, eval_every=3), "eval_every: 3 does not divide iterations = 10"),
+    (dict(seeds=(1, 1)), "seeds: [1, 1] repeats a value"),
+])
+def test_bad_values_are_refused_by_validate(fields, message):
+    with pytest.raises(ConfigError) as err:
+        validate(DTConfig(**fields))
+    assert message in str(err.value)
+
+
+def test_missing_inputs_are_refused_before_any_work(tiny, data_dir, tmp_path):
+    out = tmp_path / "never"
+    no_prompts = tmp_path / "no_prompts"
+    shutil.copytree(data_dir, no_prompts)
+    manifest = no_prompts / "maze2d" / "expert" / "dataset.json"
+    record = json.loads(manifest.read_text())
+    record["prompt_trajectories_per_task"] = 0
+    manifest.write_text(json.dumps(record))
+    cases = [
+        (dict(data_dir=str(no_prompts)), "methods: 'trajectory' needs prompt episodes"),
+        (dict(data_dir=str(tmp_path / "nothing")), "data_dir: no usable maze2d/expert dataset"),
+        (dict(suite="ml1-reach"), "data_dir: no usable ml1-reach/expert dataset"),
+        (dict(train_episodes=5), "train_episodes: 5 exceeds the dataset's 1 per task"),
+    ]
+    for fields, message in cases:
+        with pytest.raises(ConfigError) as err:
+            run_study(validate(dataclasses.replace(tiny, **fields)), out=str(out))
+        assert message in str(err.value)
+        assert not out.exists()
+
+
+def test_config_round_trips_through_the_command_line():
+    parser = argparse.ArgumentParser()
+    config_lib.add_arguments(parser, DTConfig)
+    args = parser.parse_args(["--suite", "maze2d", "--methods", "task", "trajectory",
+                              "--seeds", "1", "8", "--prompt-length", "3", "--no-eval-train-tasks"])
+    config = config_lib.from_args(DTConfig, args)
+    assert config.methods == ("task", "trajectory") and config.seeds == (1, 8)
+    assert config.learned_tokens == 3 and config.eval_train_tasks is False
+    assert config.num_iterations == 6000 and config.trajectory_prompt == (1, 2)
+    assert config.learning_rate_of("task-learned") == 1e-4
+    assert DTConfig(suite="ml10").num_iterations == 15500
+    assert DTConfig(suite="maze2d").learning_rate_of("task-learned") == 1e-3  # 30 tokens
+    assert DTConfig(suite="cheetah-velocity").trajectory_prompt == (1, 5)  # table B.11
+    text = parser.format_help()
+    for field in dataclasses.fields(DTConfig):
+        assert "--" + field.name.replace("_", "-") in text
+
+
+def test_table_specs_group_cells_into_runs():
+    from jaxthesis.dt import tables
+
+    assert len(tables.cells("2.1")) == 25
+    assert len(tables.run_configs(tables.cells("2.1"), data_dir="d")) == 5  # one run a suite
+    runs = tables.run_configs(tables.cells("2.3"), data_dir="d")
+    assert len(runs) == 12  # 3 suites x (Task-DT, n = 3, 15, 30)
+    lengths = sorted({c.prompt_length for c in runs.values() if c.prompt_length is not None})
+    assert lengths == [3, 15, 30]
+    b3 = tables.run_configs(tables.cells("B.3"), data_dir="d")
+    assert sum(c.delayed_rewards for c in b3.values()) == 3
+    assert {c.quality for c in tables.run_configs(tables.cells("B.2"), data_dir="d").values()} \
+        == {"expert", "medium", "random"}
+    with pytest.raises(ConfigError, match="table: '9.9'"):
+        tables.cells("9.9")
+
+
+def test_reproduce_writes_markdown_and_csv_from_finished_runs(finished, data_dir, tmp_path):
+    """Table B.1 from a finished maze2d run (run_study itself is tested above): finished runs
+    are reused, not retrained, and every method the run holds becomes a cell."""
+    from jaxthesis.dt import tables
+
+    shutil.copytree(finished.path, tmp_path / "maze2d-expert")
+    before = (tmp_path / "maze2d-expert" / "metrics.json").stat().st_mtime
+    md, csv_path = tables.reproduce("B.1", out=tmp_path, data_dir=str(data_dir))
+    assert (tmp_path / "maze2d-expert" / "metrics.json").stat().st_mtime == before
+    text = md.read_text()
+    metrics = json.loads(finished.metrics.read_text())["aggregate"]
+    want = f"{metrics['dt']['test']['mean']:.2f} ± {metrics['dt']['test']['std']:.2f}"
+    assert "| maze2d |" in text and text.count("±") == 3 and want in text
+    rows = list(csv.reader(csv_path.open()))
+    assert rows[0] == ["Problem", "Task-Learned-DT", "Task-DT", "Trajectory-DT",
+                       "Pure-Learned-DT", "DT"]
+    assert rows[1][0] == "maze2d" and rows[1][2] == "" and rows[1][5] == want  # no Task-DT run

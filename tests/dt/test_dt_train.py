@@ -1,0 +1,121 @@
+"""Data on the device, segment and prompt sampling, and Algorithm 1 overfitting a tiny dataset."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxthesis.dt import data as D
+from jaxthesis.dt import model as M
+from jaxthesis.dt import train as T
+
+
+def test_returns_to_go_by_hand():
+    rewards = np.array([[1.0, 2.0, 3.0, 0.0]])  # the last step is padding
+    np.testing.assert_array_equal(D.returns_to_go(rewards), [[6.0, 5.0, 3.0, 0.0]])
+
+
+def toy_episodes(n_tasks=2, n_episodes=3, horizon=12, seed=0) -> D.Episodes:
+    """Steps numbered in their data: state[..., 0] = task, [..., 1] = episode, [..., 2] = t."""
+    rng = np.random.default_rng(seed)
+    lengths = rng.integers(3, horizon + 1, (n_tasks, n_episodes)).astype(np.int32)
+    lengths[0, 0] = horizon
+    task, ep, t = np.meshgrid(np.arange(n_tasks), np.arange(n_episodes), np.arange(horizon),
+                              indexing="ij")
+    valid = t < lengths[..., None]
+    states = np.stack([task, ep, t], -1).astype(np.float32) * valid[..., None]
+    actions = np.stack([t / horizon, -t / horizon], -1).astype(np.float32) * valid[..., None]
+    returns = (horizon - t).astype(np.float32) * valid
+    return D.Episodes(states=states, actions=actions, returns=returns, lengths=lengths)
+
+
+def test_segments_are_left_padded_windows_inside_one_episode():
+    eps = toy_episodes()
+    seg, task = jax.jit(D.sample_segments, static_argnums=(2, 3))(
+        jax.tree.map(jnp.asarray, eps), jax.random.PRNGKey(0), 64, 5)
+    seg, task = jax.tree.map(np.asarray, (seg, task))
+    assert seg.states.shape == (128, 5, 3) and task.shape == (128,)
+    np.testing.assert_array_equal(task, np.repeat([0, 1], 64))  # 64 from every task
+    for i in range(128):
+        on = seg.mask[i]
+        k = on.sum()
+        assert k >= 1 and np.all(on[5 - k:]) and not np.any(on[:5 - k])  # left padding
+        s = seg.states[i, on]
+        assert np.all(s[:, 0] == task[i]) and np.all(s[:, 1] == s[0, 1])  # one episode
+        np.testing.assert_array_equal(s[:, 2], np.arange(s[0, 2], s[0, 2] + k))  # consecutive
+        np.testing.assert_array_equal(seg.timesteps[i, on], s[:, 2])
+        assert s[-1, 2] < eps.lengths[task[i], int(s[0, 1])]  # never past the episode's end
+        assert np.all(seg.states[i, ~on] == 0) and np.all(seg.returns[i, ~on] == 0)
+    assert seg.mask.sum(1).min() < 5 < seg.mask.sum(1).max() + 1  # some cut at the end
+
+
+def test_trajectory_prompts_take_the_steps_before_the_end():
+    eps = jax.tree.map(jnp.asarray, toy_episodes())
+    task = jnp.array([0, 1, 1])
+    seg = jax.jit(D.sample_prompts, static_argnames=("episodes", "steps", "crop"))(
+        eps, jax.random.PRNGKey(1), task, episodes=2, steps=2)
+    assert seg.states.shape == (3, 4, 3)
+    s = np.asarray(seg.states).reshape(3, 2, 2, 3)
+    for b in range(3):
+        for j in range(2):
+            length = int(eps.lengths[int(task[b]), int(s[b, j, 1, 1])])
+            # Prompt-DT's last_few: steps len - H - 1 .. len - 2
+            np.testing.assert_array_equal(s[b, j, :, 2], [length - 3, length - 2])
+            assert np.all(s[b, j, :, 0] == task[b])
+
+
+def test_state_normalisation_uses_training_tasks_only(tmp_path):
+    from jaxthesis.datasets.dataset import Dataset, TaskData
+    from jaxthesis.datasets.storage import Episodes
+
+    def task(index, split, offset):
+        obs = np.full((2, 4, 1), offset, np.float32)
+        obs[:, :, 0] += np.arange(4)  # 0..3 + offset
+        rew = np.ones((2, 4), np.float32)
+        ep = Episodes(observations=obs, actions=np.zeros((2, 4, 1), np.float32), rewards=rew,
+                      terminals=np.zeros((2, 4), bool), timeouts=np.zeros((2, 4), bool),
+                      lengths=np.full(2, 4, np.int32), final_observations=obs[:, -1])
+        return TaskData(index=index, split=split, param=np.array([offset], np.float32),
+                        episodes=ep, prompt=np.array([False, True]), expert_return=4.0 + index,
+                        random_return=0.0, record={})
+
+    manifest = {"suite": "toy", "quality": "expert", "train": [0, 1], "test": [2],
+                "episode_length": 4, "tasks": [{"param": [0.0]}, {"param": [0.0]},
+                                               {"param": [1000.0]}]}
+    ds = Dataset(path=tmp_path, manifest=manifest,
+                 tasks=(task(0, "train", 0.0), task(1, "train", 0.0), task(2, "test", 1000.0)))
+    data = D.suite_data(ds, return_scale=2.0)
+    np.testing.assert_allclose(data.state_mean, [1.5])  # 0..3: the test task's 1000 is unseen
+    np.testing.assert_allclose(data.state_std, [np.sqrt(1.25) + 1e-6], rtol=1e-6)
+    np.testing.assert_allclose(data.train.returns[0, 0], [2.0, 1.5, 1.0, 0.5])  # (4..1) / 2
+    np.testing.assert_allclose(data.targets, [4.0, 4.0, 4.0])  # the highest episode return
+    delayed = D.suite_data(ds, return_scale=2.0, delayed=True)
+    np.testing.assert_allclose(delayed.train.returns[0, 0], [2.0, 2.0, 2.0, 2.0])
+    assert data.train.states.shape == (2, 1, 4, 1) and data.prompts.states.shape == (3, 1, 4, 1)
+
+
+def test_training_overfits_a_tiny_dataset():
+    """Actions that are a fixed function of the state and the task parameter: Algorithm 1 must
+    fit them (a broken loss, mask, optimiser or batch pipeline does not)."""
+    rng = np.random.default_rng(0)
+    n, n_ep, horizon = 2, 4, 16
+    states = rng.normal(size=(n, n_ep, horizon, 3)).astype(np.float32)
+    c = np.array([[1.0], [-1.0]], np.float32)
+    actions = np.tanh(states[..., :2] * c[:, None, None, :]).astype(np.float32)
+    eps = D.Episodes(states=states, actions=actions,
+                     returns=np.zeros((n, n_ep, horizon), np.float32),
+                     lengths=np.full((n, n_ep), horizon, np.int32))
+    data = jax.device_put(T.TrainData(episodes=eps, task=jnp.asarray(c), prompts=eps))
+    config = M.config_for(("task",), learned=0, trajectory_steps=0, state_dim=3, act_dim=2,
+                          task_dim=1, max_timestep=horizon, context=4, layers=1, width=32,
+                          inner=64, dropout=0.0)
+    settings = T.TrainSettings(steps_per_chunk=150, num_chunks=2, per_task=8, warmup_steps=10)
+    trainer = T.make_train(config, settings, data)
+    hypers = T.Hypers(learning_rate=jnp.float32(3e-3), switch=M.switch_for("task", 0))
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hypers)
+    chunk = jax.jit(trainer.chunk)
+    state, first = chunk(state)
+    state, second = chunk(state)
+    assert int(state.step) == 300
+    start, end = float(first["loss"][0]), float(second["loss"][-20:].mean())
+    assert end < 0.02 and end < start / 10, (start, end)
+    np.testing.assert_allclose(first["learning_rate"][:2], [3e-4, 6e-4], rtol=1e-6)  # warmup

@@ -123,17 +123,11 @@ class AntDirection(LocomotionEnv):
 
     xml = "ant.xml"
     torso = "torso"
+    observation_size = OBSERVATION_SIZE
+    action_size = ACTION_SIZE
 
     def __init__(self, config: AntConfig | None = None):
         super().__init__(validate(config if config is not None else default_config()))
-
-    @property
-    def observation_size(self) -> int:
-        return OBSERVATION_SIZE
-
-    @property
-    def action_size(self) -> int:
-        return ACTION_SIZE
 
     def default_params(self) -> jax.Array:
         """Direction 0 (the +x axis)."""

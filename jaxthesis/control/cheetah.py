@@ -68,17 +68,11 @@ class CheetahVelocity(LocomotionEnv):
 
     xml = "half_cheetah.xml"
     torso = "torso"
+    observation_size = OBSERVATION_SIZE
+    action_size = ACTION_SIZE
 
     def __init__(self, config: CheetahConfig | None = None):
         super().__init__(validate(config if config is not None else default_config()))
-
-    @property
-    def observation_size(self) -> int:
-        return OBSERVATION_SIZE
-
-    @property
-    def action_size(self) -> int:
-        return ACTION_SIZE
 
     def default_params(self) -> jax.Array:
         """Task 0's goal, 0.075 m/s."""

@@ -185,5 +185,5 @@ def load_expert(suite: str, which: str = "expert") -> ExpertPolicy:
     if not path.is_file():
         raise ExpertError(
             f"{path}: no committed {which} policy for {suite}; train one with "
-            f"`jaxthesis expert {suite}` and copy <run>/expert_params/{path.name} here")
+            f"`jaxthesis expert --suite {suite}` and copy <run>/expert_params/{path.name} here")
     return load_expert_file(path, suite=suite)

@@ -15,8 +15,11 @@ The driver is suite-agnostic (suites come from :mod:`jaxthesis.datasets.registry
 3. When every task is complete it writes the manifest ``dataset.json`` (storage layout:
    :mod:`jaxthesis.datasets.storage`).
 
-A tqdm bar counts tasks. Data depend only on (seed, task), so a resumed run writes the same
-data as an uninterrupted one.
+A tqdm bar counts tasks. Every episode's randomness depends only on (seed, task), and the same
+command writes the same bytes again. A resumed run batches its pending tasks from another
+offset, though, and in chaotic dynamics (the locomotion suites) float rounding that depends on
+an episode's place in the batch (about 1e-7) grows over an episode: its data are then equally
+valid draws, not the same numbers as an uninterrupted run's (Maze2D's and Meta-World's are).
 """
 
 from __future__ import annotations
@@ -53,7 +56,8 @@ class MakeConfig:
     reference_episodes: int = param(
         100, "episodes of each reference policy (expert, random) per task, for eq. (2.2)", low=1)
     episode_length: int | None = param(None, "steps per episode (unset: the suite's)", low=1)
-    seed: int = param(0, "generation seed: data depend only on (seed, task)", low=0)
+    seed: int = param(0, "generation seed: each episode's randomness depends on (seed, task)",
+                      low=0)
     data_dir: str = param("data", "where datasets live: DATA_DIR/<suite>/<quality>/")
     workers: int | None = param(
         None, "CPU suites: worker processes (unset: every core this process may use)", low=1)

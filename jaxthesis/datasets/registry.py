@@ -17,15 +17,21 @@ runs Meta-World's scripted policy fed the true target (plus N(0, 0.1^2) action n
 reports success rates in ``stats``; every task is stored, and its ``kept`` stat records whether
 its expert succeeded (:func:`jaxthesis.metaworld.collect.kept_split` gives the tasks to use).
 Their task suites (:func:`jaxthesis.metaworld.tasks.task_suite`) need Meta-World
-(``pip install 'jaxthesis[metaworld]'``); listing the names does not. To come, each one entry
-here (issue 4):
+(``pip install 'jaxthesis[metaworld]'``); listing the names does not.
 
-- ``cheetah-velocity`` (batched; 999 + 5 per task; qualities expert, medium, random): the MJX
-  half-cheetah from :mod:`jaxthesis.control.registry`, and as policies the committed
-  task-conditioned PPO expert (its parameters loaded into a pure ``Policy`` that reads the goal
-  velocity), an earlier checkpoint for ``medium`` (say which return that is), uniform actions.
-- ``ant-direction`` (batched; 1000 + 5; expert): the MJX ant and its PPO expert likewise; its
-  episodes terminate, which the rollout's masking and ``lengths`` already handle.
+The locomotion suites (batched; :mod:`jaxthesis.datasets.locomotion`) roll out the committed
+task-conditioned PPO experts of :mod:`jaxthesis.control.experts` in MJX, each reading the goal
+from the env state's task parameter:
+
+- ``cheetah-velocity`` (999 + 5 per task, 200 steps; qualities expert, medium, random): the
+  expert, the medium snapshot (the one nearest a normalised score of 50, table B.2) or uniform
+  actions;
+- ``ant-direction`` (1000 + 5; expert): the ant's expert; its episodes terminate, which the
+  rollout's masking and ``lengths`` handle.
+
+Building either suite's entry loads its expert files (``jaxthesis/control/expert_params/``, or
+``$JAXTHESIS_EXPERT_PARAMS``) and refuses, before any directory is made, when they are not
+committed yet, naming the ``jaxthesis expert`` command that produces them.
 """
 
 from __future__ import annotations
@@ -103,6 +109,23 @@ def _toy_reach() -> DatasetSuite:
         backend="process", collect_task=toy.collect_task)
 
 
+def _locomotion(name: str) -> DatasetSuite:
+    from jaxthesis.control.registry import get_default_config, task_suite
+    from jaxthesis.datasets import locomotion
+
+    experts = locomotion.load_experts(name)
+    return DatasetSuite(
+        name=name, task_suite=functools.partial(task_suite, name),
+        qualities=locomotion.QUALITIES[name],
+        trajectories_per_task=locomotion.TRAJECTORIES_PER_TASK[name],
+        prompt_trajectories=locomotion.PROMPT_TRAJECTORIES,
+        episode_length=get_default_config(name).episode_length,
+        observation_size=locomotion.OBSERVATION_SIZE[name],
+        action_size=locomotion.ACTION_SIZE[name],
+        generator_version=locomotion.generator_version(experts), backend="batched",
+        make_collector=functools.partial(locomotion.make_collector, name, experts))
+
+
 def _metaworld(name: str) -> DatasetSuite:
     from jaxthesis.metaworld import collect, tasks
 
@@ -118,6 +141,8 @@ def _metaworld(name: str) -> DatasetSuite:
 _SUITES: dict[str, Callable[[], DatasetSuite]] = {
     "maze2d": _maze2d,
     "toy-reach": _toy_reach,
+    **{name: functools.partial(_locomotion, name)
+       for name in ("cheetah-velocity", "ant-direction")},
     **{name: functools.partial(_metaworld, name)
        for name in ("ml1-reach", "ml1-push", "ml1-pick-place", "ml10")},
 }

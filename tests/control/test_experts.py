@@ -97,7 +97,7 @@ def test_corrupt_truncated_missing_and_foreign_files_are_refused(tmp_path, monke
     with pytest.raises(expert_policy.ExpertError, match="not 'ant-direction'"):
         expert_policy.load_expert_file(path, suite="ant-direction")
     monkeypatch.setattr(expert_policy, "package_path", lambda s, w: tmp_path / f"{s}_{w}.npz")
-    with pytest.raises(expert_policy.ExpertError, match="jaxthesis expert ant-direction"):
+    with pytest.raises(expert_policy.ExpertError, match="jaxthesis expert --suite ant-direction"):
         expert_policy.load_expert("ant-direction", "medium")
     with pytest.raises(expert_policy.ExpertError, match="which"):
         expert_policy.load_expert("ant-direction", "random")

@@ -47,6 +47,7 @@ from jaxthesis.control.locomotion import LocomotionEnv
 from jaxthesis.core.checkpoint import NonEmptyLeaves
 from jaxthesis.core.config import ConfigError, param, validate
 from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.sharding import batch_mesh
 from jaxthesis.rl import ppo
 from jaxthesis.rl.env import Env, State
 
@@ -137,6 +138,8 @@ class ExpertConfig:
     eval_every: int = param(5, "evaluate and snapshot the policy every this many chunks "
                             "(and after the last)", low=1)
     eval_episodes: int = param(2, "deterministic evaluation episodes per task", low=1)
+    data_parallel: bool = param(False, "split the envs over every visible device (one run, "
+                                "gradients all-reduced); num_envs must divide the device count")
     final_eval_rounds: int = param(5, "evaluation rounds of the final expert, medium and random "
                                    "policies (each eval_episodes per task)", low=1)
     medium_score: float = param(50.0, "normalised score (eq. 2.2) the medium snapshot is "
@@ -284,6 +287,10 @@ def _block(tree):
 def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = False) -> RunDir:
     """Trains the expert, snapshots it, evaluates expert / medium / random, writes the run."""
     validate(config)
+    devices = jax.device_count()
+    if config.data_parallel and config.num_envs % devices:
+        raise ConfigError(f"num_envs: {config.num_envs} does not split over the {devices} "
+                          f"devices of --data-parallel; use a multiple of {devices}")
     run = prepare_run_dir(out, f"expert-{config.suite}", config, resume=resume)
     env = make_env(config)
     suite = registry.task_suite(config.suite)
@@ -329,11 +336,23 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
              "mean_return": float(per_task.mean()), "per_task_return": per_task.tolist(),
              "eval_episodes": config.eval_episodes})
 
-    kept = jax.device_put(layout.pack(state), jax.devices()[0])
-    kept = run_chunks(state=kept, chunk=chunk, num_chunks=config.num_chunks, run=run,
+    if config.data_parallel:
+        mesh = batch_mesh()
+
+        def place(kept: list) -> list:
+            return layout.pack(ppo.shard_envs(layout.unpack(kept), mesh))
+    else:
+        # Committed to the device, as a restored checkpoint is: a resumed run then reuses the
+        # compiled chunk instead of lowering a second one for differently committed inputs.
+        def place(kept: list) -> list:
+            return jax.device_put(kept, jax.devices()[0])
+
+    kept = run_chunks(state=place(layout.pack(state)), chunk=chunk,
+                      num_chunks=config.num_chunks, run=run,
                       checkpoint_every=config.checkpoint_every, resume=resume,
                       summarize=summarize(suite.split_array()),
-                      desc=f"expert {config.suite}", after_chunk=after_chunk)
+                      desc=f"expert {config.suite}", after_chunk=after_chunk,
+                      to_saved=jax.device_get, from_saved=place)
     state = layout.unpack(kept)
     write_json(run.metrics, final_report(config, run, evaluate, eval_key, state))
     return run

@@ -1,4 +1,5 @@
-"""Sweep members sharded over every visible device, as the same program that runs on one.
+"""Sweep members sharded over every visible device, as the same program that runs on one; and
+data parallelism: one large batch split over the devices.
 
 A sweep's state has a leading member axis (seeds x hyperparameters, ``jax.vmap``-ed). Placing
 that axis on a one-dimensional ``Mesh`` with a ``NamedSharding`` lets ``jax.jit`` partition the
@@ -6,6 +7,12 @@ vmapped program over the devices, each running its own members; nothing else cha
 count that does not divide the device count is padded by repeating the last member; the
 padding is dropped again before anything is saved or evaluated, so checkpoints hold exactly the
 real members and restore on any number of devices.
+
+Data parallelism (:func:`shard_batch`): the leading axis of a batch (the envs of one PPO run,
+the segments of one decision-transformer step) is split over a 1-D ``batch`` mesh and every
+other array is replicated; ``jax.jit`` then partitions the step (GSPMD), and the reductions
+over the batch (the loss means, hence the gradients) become all-reduces. The batch must divide
+the device count: padding would change the loss.
 """
 
 from __future__ import annotations
@@ -18,11 +25,41 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 MEMBER_AXIS = "members"
+BATCH_AXIS = "batch"
 
 
 def member_mesh(devices: list | None = None) -> Mesh:
     """A 1-D mesh over ``devices`` (default: all visible devices) named ``members``."""
     return Mesh(np.array(devices if devices is not None else jax.devices()), (MEMBER_AXIS,))
+
+
+def batch_mesh(devices: list | None = None) -> Mesh:
+    """A 1-D mesh over ``devices`` (default: all visible devices) named ``batch``."""
+    return Mesh(np.array(devices if devices is not None else jax.devices()), (BATCH_AXIS,))
+
+
+def shard_batch(tree: Any, mesh: Mesh, *, field: str = "batch") -> Any:
+    """Splits the leading axis of every leaf of ``tree`` over ``mesh``'s devices.
+
+    Raises:
+        ValueError: naming ``field`` when a leading axis does not divide the device count.
+    """
+    size = mesh.devices.size
+    sharding = NamedSharding(mesh, PartitionSpec(mesh.axis_names[0]))
+
+    def place(x):
+        x = jnp.asarray(x)
+        if x.ndim == 0 or x.shape[0] % size:
+            raise ValueError(f"{field}: a batch of {x.shape[:1] or 'scalar'} does not split "
+                             f"over {size} devices; use a multiple of {size}")
+        return jax.device_put(x, sharding)
+
+    return jax.tree.map(place, tree)
+
+
+def replicate(tree: Any, mesh: Mesh) -> Any:
+    """Every leaf of ``tree`` copied whole to each of ``mesh``'s devices."""
+    return jax.device_put(tree, NamedSharding(mesh, PartitionSpec()))
 
 
 def padded_size(count: int, mesh: Mesh) -> int:

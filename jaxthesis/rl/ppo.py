@@ -36,8 +36,10 @@ import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
+from jax.sharding import Mesh
 
 from jaxthesis.core.config import ConfigError, param, validate
+from jaxthesis.core.sharding import replicate, shard_batch
 from jaxthesis.core.trainer import Trainer, scan_steps
 from jaxthesis.rl import losses
 from jaxthesis.rl.env import is_discrete
@@ -183,6 +185,19 @@ class _SGDCarry:
     params: dict
     opt_state: optax.OptState
     key: jax.Array
+
+
+def shard_envs(state: TrainState, mesh: Mesh) -> TrainState:
+    """Data parallelism for one run: its envs split over ``mesh``'s devices, everything else
+    (networks, optimiser, key) replicated. ``jax.jit(trainer.chunk)`` on the result runs the
+    rollouts of each device's envs there and all-reduces the gradients; the numbers are those
+    of the one-device run up to the order of the reductions.
+
+    Raises:
+        ValueError: when ``num_envs`` does not divide the device count.
+    """
+    return replicate(state, mesh).replace(
+        env_state=shard_batch(state.env_state, mesh, field="num_envs"))
 
 
 def make_ppo_networks(config: PPOConfig, env: Any) -> PPONetworks:

@@ -162,3 +162,45 @@ def test_tiny_run_resumes_to_the_same_result(tiny_run):
     np.testing.assert_allclose(after["expert"]["per_task_return"],
                                before["expert"]["per_task_return"], rtol=1e-5)
     assert after["env_steps"] == before["env_steps"]
+
+
+FOUR_DEVICES = """
+import dataclasses, json, sys, jax
+assert len(jax.devices()) == 4, jax.devices()
+from jaxthesis.control import experts
+from jaxthesis.core.config import from_dict
+config = from_dict(experts.ExpertConfig, json.loads(sys.argv[2]))
+run = experts.run_study(config, out=sys.argv[1])
+try:
+    experts.run_study(dataclasses.replace(config, num_envs=6, minibatch_size=24),
+                      out=sys.argv[1] + "-bad")
+except experts.ConfigError as err:
+    print("refused:", err)
+"""
+
+
+def test_data_parallel_expert_run_resumes_on_one_device(tiny_run, tmp_path):
+    """--data-parallel on 4 forced devices (issue 6): the tiny run's 8 envs split 2 a device;
+    its checkpoints hold whole arrays, so the run resumes on one device; 6 envs are refused
+    before any work."""
+    import os
+    import subprocess
+    import sys
+
+    config = experts.ExpertConfig(**{**config_lib.to_dict(TINY), "data_parallel": True})
+    out = tmp_path / "four"
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu", JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
+               JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
+    done = subprocess.run([sys.executable, "-c", FOUR_DEVICES, str(out),
+                           json.dumps(config_lib.to_dict(config))], env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "refused: num_envs: 6 does not split over the 4 devices" in done.stdout
+    assert not (tmp_path / "four-bad").exists()
+    four = json.loads((out / "metrics.json").read_text())
+    ref = json.loads(tiny_run.metrics.read_text())
+    assert four.keys() == ref.keys()
+    # the last checkpoint restores on this one-device process and finishes (nothing left to do)
+    run = experts.run_study(config, out=str(out), resume=True)
+    assert json.loads(run.metrics.read_text()).keys() == ref.keys()

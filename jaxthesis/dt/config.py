@@ -80,6 +80,9 @@ class DTConfig:
     eval_horizon: int | None = param(
         None, "steps per evaluation episode (unset: the dataset's episode length)", low=1)
     eval_train_tasks: bool = param(True, "also evaluate the seen training tasks (table B.4)")
+    data_parallel: bool = param(False, "split each step's segments over every visible device "
+                                "(members then run on every device together); the batch, "
+                                "batch_per_task x training tasks, must divide the device count")
 
     # --- derived values ---------------------------------------------------------------------
     @property

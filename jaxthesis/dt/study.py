@@ -23,10 +23,18 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import NamedSharding, PartitionSpec
 
 from jaxthesis.core.config import ConfigError
 from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
-from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
+from jaxthesis.core.sharding import (
+    BATCH_AXIS,
+    batch_mesh,
+    member_mesh,
+    replicate,
+    shard_members,
+    unshard_members,
+)
 from jaxthesis.datasets import storage
 from jaxthesis.datasets.dataset import load_dataset, normalized_score, read_manifest
 from jaxthesis.datasets.storage import DatasetError
@@ -269,6 +277,11 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
         raise ConfigError(f"data_dir: task {int(flat[0])} of {dataset_path(config)} has equal "
                           "expert and random reference returns, so eq. (2.2) is undefined; "
                           "regenerate it with more --reference-episodes or longer episodes")
+    batch = len(data.train_tasks) * config.batch_per_task
+    if config.data_parallel and batch % jax.device_count():
+        raise ConfigError(f"batch_per_task: {config.batch_per_task} x {len(data.train_tasks)} "
+                          f"training tasks = {batch} segments do not split over the "
+                          f"{jax.device_count()} devices of data_parallel")
     run = prepare_run_dir(out, "dt", config, resume=resume)
     members = members_of(config)
     mcfg = model_config(config, data)
@@ -278,11 +291,22 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
         episodes=data.train, task=jnp.asarray(data.params[train]),
         prompts=data.prompts.take(train)))
     keys, hypers = stack_hypers(config, members)
-    mesh = member_mesh()
     count = len(members)
+    if config.data_parallel:  # one batch split over the devices, every member on each
+        mesh = batch_mesh()
+        settings = dataclasses.replace(
+            settings, batch_sharding=NamedSharding(mesh, PartitionSpec(BATCH_AXIS)))
+
+        def place(state):
+            return replicate(state, mesh)
+    else:  # members sharded over the devices
+        mesh = member_mesh()
+
+        def place(state):
+            return shard_members(state, mesh)
     init, train_chunk = _training_programs(mcfg, settings)
     # placed exactly as a restored checkpoint is, so a resumed run reuses the compiled chunk
-    state = shard_members(init(keys, hypers), mesh)
+    state = place(init(keys, hypers))
     evaluator = Evaluator(config, data, mcfg)
 
     def chunk(state):
@@ -300,7 +324,7 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
     run_chunks(state=state, chunk=chunk, num_chunks=settings.num_chunks, run=run,
                resume=resume, summarize=lambda row: row, desc=f"dt {config.suite} x{count}",
                after_chunk=after_chunk, to_saved=lambda s: unshard_members(s, count),
-               from_saved=lambda s: shard_members(s, mesh))
+               from_saved=place)
     curves = read_curves(run)
     last = curves[-1]
     write_json(run.metrics, {

@@ -47,6 +47,8 @@ class TrainSettings:
         grad_clip: global gradient-norm clip.
         prompt_episodes, prompt_steps: J and H of the trajectory prompt.
         prompt_crop: ``last`` or ``random`` (:func:`jaxthesis.dt.data.sample_prompts`).
+        batch_sharding: data parallelism: a ``NamedSharding`` that splits each step's segments
+            over the devices (:mod:`jaxthesis.core.sharding`); None keeps the batch whole.
     """
 
     steps_per_chunk: int
@@ -58,6 +60,7 @@ class TrainSettings:
     prompt_episodes: int = 1
     prompt_steps: int = 2
     prompt_crop: str = "last"
+    batch_sharding: Any = None
 
 
 @struct.dataclass
@@ -157,6 +160,9 @@ def make_chunk(config: ModelConfig, settings: TrainSettings) -> Callable:
     def step(state: TrainState, data: TrainData) -> tuple[TrainState, dict]:
         key_batch, key_dropout = jax.random.split(jax.random.fold_in(state.key, state.step))
         segments, prompt = make_batch(config, settings, data, key_batch)
+        if settings.batch_sharding is not None:  # the loss mean becomes an all-reduce
+            segments, prompt = jax.lax.with_sharding_constraint((segments, prompt),
+                                                                settings.batch_sharding)
         loss, grads = jax.value_and_grad(loss_fn)(state.params, segments, prompt,
                                                   state.hypers.switch, key_dropout)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)

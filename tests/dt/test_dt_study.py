@@ -175,3 +175,57 @@ def test_reproduce_writes_markdown_and_csv_from_finished_runs(finished, data_dir
     assert rows[0] == ["Problem", "Task-Learned-DT", "Task-DT", "Trajectory-DT",
                        "Pure-Learned-DT", "DT"]
     assert rows[1][0] == "maze2d" and rows[1][2] == "" and rows[1][5] == want  # no Task-DT run
+
+
+FOUR_DEVICES = """
+import json, sys, jax
+assert len(jax.devices()) == 4, jax.devices()
+from jaxthesis.core.config import from_dict
+from jaxthesis.dt.config import DTConfig
+from jaxthesis.dt.study import run_study
+import dataclasses
+from jaxthesis.core.config import ConfigError
+config = from_dict(DTConfig, json.loads(sys.argv[2]))
+run_study(config, out=sys.argv[1], make_figures=False)
+try:  # 21 tasks x 1 segment = 21 do not split over 4 devices
+    run_study(dataclasses.replace(config, batch_per_task=1), out=sys.argv[1] + "-bad")
+except ConfigError as err:
+    print("refused:", err)
+"""
+
+
+def test_data_parallel_on_four_devices_matches_one(data_dir, tmp_path):
+    """data_parallel (issue 6): each step's 84 segments (21 tasks x 4) split over 4 forced
+    devices train to the one-device run's losses; the device count is fixed when JAX starts,
+    hence the subprocess."""
+    import os
+    import subprocess
+    import sys
+
+    import jax
+
+    base = validate(DTConfig(
+        suite="maze2d", methods=("dt", "task"), seeds=(1,), data_dir=str(data_dir),
+        iterations=2, steps_per_iteration=3, eval_every=2, batch_per_task=4, context=4,
+        layers=1, width=16, learning_rate=1e-3, warmup_steps=1, eval_episodes=1,
+        eval_horizon=20, eval_train_tasks=False))
+    parallel = dataclasses.replace(base, data_parallel=True)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu", JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
+               JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
+    done = subprocess.run([sys.executable, "-c", FOUR_DEVICES, str(tmp_path / "four"),
+                           json.dumps(config_lib.to_dict(parallel))], env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    one = run_study(base, out=str(tmp_path / "one"), make_figures=False)
+
+    def losses(path):
+        return [json.loads(line)["loss"] for line in (path / "metrics.jsonl").read_text()
+                .splitlines()]
+
+    four, ref = losses(tmp_path / "four"), losses(one.path)
+    assert len(four) == len(ref) == 1
+    for label in ref[0]:
+        np.testing.assert_allclose(four[0][label], ref[0][label], rtol=1e-4)
+    assert "refused: batch_per_task: 1 x 21 training tasks = 21 segments" in done.stdout
+    assert not (tmp_path / "four-bad").exists()

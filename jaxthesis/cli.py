@@ -19,6 +19,7 @@ Every subcommand validates its whole config before any work and writes a run dir
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
 from jaxthesis.core import config as config_lib
@@ -33,40 +34,38 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
                         help="continue the run in --out from its last checkpoint")
 
 
-def _run_study(config_cls: type, study, args: argparse.Namespace) -> None:
-    """Validates the config, runs ``study.run_study`` and prints its summary."""
-    config = config_lib.from_args(config_cls, args)
-    run = study.run_study(config, out=args.out, resume=args.resume)
-    print(f"run directory: {run.path.resolve()}")
-    for line in study.summary_lines(run):
-        print(line)
+# A study command -> (its study module, the module and name of its config class). A study
+# module has ``run_study(config, out=, resume=) -> RunDir`` and ``summary_lines(run)``.
+_STUDY_MODULES = {
+    "reachability": ("jaxthesis.reachability.study", "jaxthesis.reachability.config",
+                     "ReachabilityConfig"),
+    "pushing": ("jaxthesis.pushing.study", "jaxthesis.pushing.train", "PushingConfig"),
+    "expert": ("jaxthesis.control.experts", "jaxthesis.control.experts", "ExpertConfig"),
+    "dt": ("jaxthesis.dt.study", "jaxthesis.dt.config", "DTConfig"),
+}
 
 
-def _reachability(args: argparse.Namespace) -> None:
-    from jaxthesis.reachability import study
-    from jaxthesis.reachability.config import ReachabilityConfig
+def _study_options(name: str):
+    """Adds study ``name``'s config options and run options; its handler validates the config,
+    runs ``run_study`` and prints the summary."""
+    study_module, config_module, config_name = _STUDY_MODULES[name]
 
-    _run_study(ReachabilityConfig, study, args)
+    def add(parser: argparse.ArgumentParser) -> None:
+        config_cls = getattr(importlib.import_module(config_module), config_name)
+        config_lib.add_arguments(parser, config_cls)
+        _add_run_options(parser)
 
+        def handler(args: argparse.Namespace) -> None:
+            study = importlib.import_module(study_module)
+            run = study.run_study(config_lib.from_args(config_cls, args), out=args.out,
+                                  resume=args.resume)
+            print(f"run directory: {run.path.resolve()}")
+            for line in study.summary_lines(run):
+                print(line)
 
-def _pushing(args: argparse.Namespace) -> None:
-    from jaxthesis.pushing import study
-    from jaxthesis.pushing.train import PushingConfig
+        parser.set_defaults(handler=handler)
 
-    _run_study(PushingConfig, study, args)
-
-
-def _expert(args: argparse.Namespace) -> None:
-    from jaxthesis.control import experts
-
-    _run_study(experts.ExpertConfig, experts, args)
-
-
-def _dt(args: argparse.Namespace) -> None:
-    from jaxthesis.dt import study
-    from jaxthesis.dt.config import DTConfig
-
-    _run_study(DTConfig, study, args)
+    return add
 
 
 def _table(args: argparse.Namespace) -> None:
@@ -117,38 +116,6 @@ def _data_info(args: argparse.Namespace) -> None:
         raise SystemExit(1)
 
 
-def _add_reachability(reach: argparse.ArgumentParser) -> None:
-    from jaxthesis.reachability.config import ReachabilityConfig
-
-    config_lib.add_arguments(reach, ReachabilityConfig)
-    _add_run_options(reach)
-    reach.set_defaults(handler=_reachability)
-
-
-def _add_pushing(push: argparse.ArgumentParser) -> None:
-    from jaxthesis.pushing.train import PushingConfig
-
-    config_lib.add_arguments(push, PushingConfig)
-    _add_run_options(push)
-    push.set_defaults(handler=_pushing)
-
-
-def _add_expert(expert: argparse.ArgumentParser) -> None:
-    from jaxthesis.control.experts import ExpertConfig
-
-    config_lib.add_arguments(expert, ExpertConfig)
-    _add_run_options(expert)
-    expert.set_defaults(handler=_expert)
-
-
-def _add_dt(dt: argparse.ArgumentParser) -> None:
-    from jaxthesis.dt.config import DTConfig
-
-    config_lib.add_arguments(dt, DTConfig)
-    _add_run_options(dt)
-    dt.set_defaults(handler=_dt)
-
-
 def _add_table(table: argparse.ArgumentParser) -> None:
     from jaxthesis.dt.tables import TABLES
 
@@ -195,26 +162,26 @@ STUDIES = {
         "Train phi and psi by conditional binary NCE on random walks (chapter 3), then score "
         "them against the exact C-step reachability, find subgoals with DBSCAN under d_r, "
         "plan, and draw figures 3.1-3.6. List options are sweep axes trained together as one "
-        "vmapped program.", _add_reachability),
+        "vmapped program.", _study_options("reachability")),
     "pushing": (
         "chapter 1: physics-aware pushing in MJX with PPO (needs .[physics])",
         "Train PPO agents on the variable-friction or variable-mass pushing task (chapter 1) "
         "with the basic and physics-aware rewards, evaluate them (success, physical cost, "
         "alpha, heavy boxes) and draw figures 1.3-1.7. List options are sweep axes trained "
-        "together as one vmapped program.", _add_pushing),
+        "together as one vmapped program.", _study_options("pushing")),
     "expert": (
         "chapter 2: task-conditioned PPO experts for the locomotion suites (needs .[physics])",
         "Train one goal-conditioned PPO expert for Cheetah-Velocity or Ant-Direction in MJX, "
         "snapshot it through training, score the expert, a medium snapshot and a uniform "
         "policy on every task, and export their small parameter files for `jaxthesis data "
-        "make`.", _add_expert),
+        "make`.", _study_options("expert")),
     "dt": (
         "chapter 2: decision transformers with minimalist prompts (needs .[physics])",
         "Train prompt methods (DT, Task-DT, Pure-Learned-DT, Task-Learned-DT, Trajectory-DT) "
         "on one suite's offline dataset (Algorithm 1), evaluate them zero-shot on the unseen "
         "test tasks and on the training tasks (Algorithm 2, eq. 2.2) through training, and draw "
         "figures 2.2 and B.1. Seeds and methods train together as one vmapped program.",
-        _add_dt),
+        _study_options("dt")),
     "table": (
         "chapter 2: run a whole table (2.1-2.4, B.1-B.4, figure 2.2) and write it",
         "Run, resume or reuse every run of one of chapter 2's tables and write it as Markdown "

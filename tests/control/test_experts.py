@@ -169,6 +169,12 @@ import dataclasses, json, sys, jax
 assert len(jax.devices()) == 4, jax.devices()
 from jaxthesis.control import experts
 from jaxthesis.core.config import from_dict
+shard_envs = experts.ppo.shard_envs
+def spy(state, mesh):  # the envs really are split: report over how many devices
+    state = shard_envs(state, mesh)
+    print("envs over", len(state.env_state.obs.sharding.device_set), "devices")
+    return state
+experts.ppo.shard_envs = spy
 config = from_dict(experts.ExpertConfig, json.loads(sys.argv[2]))
 run = experts.run_study(config, out=sys.argv[1])
 try:
@@ -196,6 +202,7 @@ def test_data_parallel_expert_run_resumes_on_one_device(tiny_run, tmp_path):
                            json.dumps(config_lib.to_dict(config))], env=env,
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
+    assert "envs over 4 devices" in done.stdout
     assert "refused: num_envs: 6 does not split over the 4 devices" in done.stdout
     assert not (tmp_path / "four-bad").exists()
     four = json.loads((out / "metrics.json").read_text())

@@ -185,8 +185,15 @@ from jaxthesis.dt.config import DTConfig
 from jaxthesis.dt.study import run_study
 import dataclasses
 from jaxthesis.core.config import ConfigError
+constrained = []  # the device counts each traced step's batch was split over
+original = jax.lax.with_sharding_constraint
+def spy(x, sharding):
+    constrained.append(len(sharding.device_set))
+    return original(x, sharding)
+jax.lax.with_sharding_constraint = spy
 config = from_dict(DTConfig, json.loads(sys.argv[2]))
 run_study(config, out=sys.argv[1], make_figures=False)
+print("batch split over", sorted(set(constrained)), "devices")
 try:  # 21 tasks x 1 segment = 21 do not split over 4 devices
     run_study(dataclasses.replace(config, batch_per_task=1), out=sys.argv[1] + "-bad")
 except ConfigError as err:
@@ -217,6 +224,7 @@ def test_data_parallel_on_four_devices_matches_one(data_dir, tmp_path):
                            json.dumps(config_lib.to_dict(parallel))], env=env,
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
+    assert "batch split over [4] devices" in done.stdout  # the data-parallel step ran
     one = run_study(base, out=str(tmp_path / "one"), make_figures=False)
 
     def losses(path):

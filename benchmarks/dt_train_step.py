@@ -207,7 +207,12 @@ def main() -> None:
     parser.add_argument("--eval-suites", nargs="*", default=["maze2d", "cheetah-velocity"])
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--eval-horizon", type=int, default=None)
+    parser.add_argument("--peer", action=argparse.BooleanOptionalAction, default=True,
+                        help="also time the PyTorch peer")
+    parser.add_argument("--prng", default="threefry2x32", choices=("threefry2x32", "rbg"),
+                        help="jax's PRNG (dropout masks, batch sampling); rbg is cheaper on GPU")
     args = parser.parse_args()
+    jax.config.update("jax_default_prng_impl", args.prng)
     args.per_task, args.context, args.layers, args.width, args.learned = 16, 20, 3, 128, 15
     state_dim, act_dim, task_dim, n_tasks, horizon = SUITE_SIZES[args.suite]
     episodes = 50
@@ -219,7 +224,8 @@ def main() -> None:
     data = synthetic_data(state_dim, act_dim, task_dim, n_tasks, episodes, horizon)
     dims = (state_dim, act_dim, task_dim, horizon)
     device = jax.devices()[0].device_kind
-    results = {"device": device, "jax": jax.__version__, "suite": args.suite, "batch": batch,
+    results = {"device": device, "jax": jax.__version__, "prng": args.prng,
+               "suite": args.suite, "batch": batch,
                "context": args.context, "train": [], "eval": [], "full": None}
     out = os.environ.get("OUT")
 
@@ -234,7 +240,7 @@ def main() -> None:
         print(row, flush=True)
         results["train"].append(row)
         save()
-    peer = time_torch(args, batch, state_dim, act_dim, horizon)
+    peer = time_torch(args, batch, state_dim, act_dim, horizon) if args.peer else None
     if peer is not None:
         peer["batch"] = batch
         print(peer, flush=True)
@@ -250,8 +256,8 @@ def main() -> None:
         results["full"] = time_full_training(args, data, dims)
         print(results["full"], flush=True)
         save()
-    print(f"\n### {device}, jax {jax.__version__}: {args.suite}, batch {batch} x K = "
-          f"{args.context}\n")
+    print(f"\n### {device}, jax {jax.__version__}, PRNG {args.prng}: {args.suite}, batch "
+          f"{batch} x K = {args.context}\n")
     print("| implementation | method | members | tokens | steps/s | member-steps/s | ms/step |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in results["train"]:

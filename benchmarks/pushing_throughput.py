@@ -70,8 +70,9 @@ def _timed(fn, state, repeats: int) -> tuple[float, float, object]:
     return first, (time.perf_counter() - start) / repeats, state
 
 
-def bench_raw(task: str, batch: int, unroll: int, repeats: int) -> dict:
-    env = registry.make_env(task, batch_axis=BATCH_AXIS, reward="physics")
+def bench_raw(task: str, batch: int, unroll: int, repeats: int, **overrides) -> dict:
+    """Raw stepping; ``overrides`` are task config fields (physics_dt, solver_iterations...)."""
+    env = registry.make_env(task, batch_axis=BATCH_AXIS, reward="physics", **overrides)
     step = jax.vmap(env.step, axis_name=BATCH_AXIS)
     reset_done = jax.vmap(env.reset_done)
 

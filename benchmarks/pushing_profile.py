@@ -1,0 +1,76 @@
+"""What bounds raw MJX stepping of the pushing scenes: one knob at a time, at two batch sizes.
+
+    python benchmarks/pushing_profile.py [--tasks friction mass] [--batch-sizes 4096 16384]
+        [--unroll-length 10] [--repeats 2] [--tiny]
+
+Each row is :func:`pushing_throughput.bench_raw` (``jax.vmap(env.step)`` plus resets under
+random discrete actions, no policy) of one task config that differs from the default in one
+field:
+
+- ``default``: 1/240 s physics (24 substeps per action), Newton 8 iterations / 16 line
+  search, the 32 deepest contacts kept;
+- ``contacts 16`` / ``contacts all``: ``max_contact_points`` 16 or 0 (every candidate);
+- ``solver 4/8`` / ``solver 2/4``: fewer Newton and line-search iterations;
+- ``physics 1/120``: a coarser physics step, 12 substeps per action (the study may use it only
+  where its outcomes are shown unchanged).
+
+Env steps/s count actions; physics steps/s multiply by the substeps. Prints a markdown table;
+writes ``$OUT/pushing_profile.json`` after every row when ``OUT`` is set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+import jax
+from pushing_throughput import bench_raw
+
+VARIANTS = {
+    "default": {},
+    "contacts 16": {"max_contact_points": 16},
+    "contacts all": {"max_contact_points": 0},
+    "solver 4/8": {"solver_iterations": 4, "ls_iterations": 8},
+    "solver 2/4": {"solver_iterations": 2, "ls_iterations": 4},
+    "physics 1/120": {"physics_dt": 1 / 120},
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tasks", nargs="+", default=["friction", "mass"])
+    parser.add_argument("--batch-sizes", nargs="+", type=int, default=[4096, 16384])
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--unroll-length", type=int, default=10, help="actions per timed call")
+    parser.add_argument("--repeats", type=int, default=2, help="timed calls after compiling")
+    parser.add_argument("--tiny", action="store_true", help="CPU size: B = 4, 2 actions")
+    args = parser.parse_args()
+    if args.tiny:
+        args.batch_sizes, args.unroll_length, args.repeats = [4], 2, 1
+    device = jax.devices()[0]
+    print(f"device: {device.device_kind} ({device.platform}), jax {jax.__version__}\n")
+    print("| task | B | variant | env steps/s | physics steps/s | vs default | compile s |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    rows = []
+    for task in args.tasks:
+        for batch in args.batch_sizes:
+            base = None
+            for name in args.variants:
+                row = bench_raw(task, batch, args.unroll_length, args.repeats,
+                                **VARIANTS[name])
+                sps = row["env_steps_per_s"]
+                base = sps if name == "default" else base
+                rel = "-" if base is None else f"{sps / base:.2f}"
+                rows.append({"task": task, "batch": batch, "variant": name, **row})
+                print(f"| {task} | {batch} | {name} | {sps:,.0f} | {sps * row['substeps']:,.0f} "
+                      f"| {rel} | {row['compile_s']:.0f} |", flush=True)
+                out = os.environ.get("OUT")
+                if out:
+                    with open(os.path.join(out, "pushing_profile.json"), "w") as f:
+                        json.dump({"device": device.device_kind, "jax": jax.__version__,
+                                   "settings": vars(args), "rows": rows}, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -11,6 +11,8 @@ field:
   search, the 32 deepest contacts kept;
 - ``contacts 16`` / ``contacts all``: ``max_contact_points`` 16 or 0 (every candidate);
 - ``solver 4/8`` / ``solver 2/4``: fewer Newton and line-search iterations;
+- ``line search 4``: Newton 8 with 4 line-search iterations (within 9 cm of 16/32 after a 4 s
+  push, like the default: ``pushing_solver_check.py``);
 - ``physics 1/120``: a coarser physics step, 12 substeps per action (the study may use it only
   where its outcomes are shown unchanged).
 
@@ -33,6 +35,7 @@ VARIANTS = {
     "contacts all": {"max_contact_points": 0},
     "solver 4/8": {"solver_iterations": 4, "ls_iterations": 8},
     "solver 2/4": {"solver_iterations": 2, "ls_iterations": 4},
+    "line search 4": {"ls_iterations": 4},
     "physics 1/120": {"physics_dt": 1 / 120},
 }
 

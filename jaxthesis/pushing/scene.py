@@ -84,9 +84,10 @@ WALL_FRICTION = 0.5
 # --- Physics ---
 PHYSICS_DT = 1.0 / 240.0  # s, table A.1
 ACTION_DT = 0.1  # s, table A.1
-# The Newton solver bounds the scene's stepping (4 / 8 runs 2.6x faster on an H100), but 8 / 16 is
-# the cheapest converged setting: after a 4 s push it leaves the box within 9 cm of a 16 / 32
-# run, where 6 / 12 and 4 / 8 put it 0.4-1.4 m off (benchmarks/pushing_solver_check.py).
+# The Newton solver bounds the scene's stepping (4 / 8 runs 2.6x faster on an H100), but fewer
+# than 8 Newton iterations are not converged: after a 4 s push 8 / 16 leaves the box within 9 cm
+# of a 16 / 32 run, where 6 / 12 and 4 / 8 put it 0.4-1.4 m off; 8 / 4 is as close as 8 / 16
+# (benchmarks/pushing_solver_check.py), and whether it is faster is not measured yet.
 SOLVER_ITERATIONS = 8
 SOLVER_LS_ITERATIONS = 16
 # MJX builds solver rows for every candidate contact (48 in the friction scene, 72 in the mass

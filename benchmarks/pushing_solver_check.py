@@ -1,6 +1,7 @@
 """Does a cheaper solver setting change the pushing physics? The box's path under a fixed push.
 
     python benchmarks/pushing_solver_check.py [--actions 40] [--settings 16/32 8/16 6/12 4/8]
+        [--settings 16/32 8/16/120]    # a third field: physics steps per second (default 240)
 
 The friction task's robot drives straight into the box for ``--actions`` actions (0.1 s each)
 in env 0; envs 1 and 2 do the same but turn left / right for the second half. Each Newton
@@ -21,9 +22,9 @@ import numpy as np
 from jaxthesis.pushing import registry
 
 
-def final_box_xy(iterations: int, ls_iterations: int, actions: jax.Array) -> np.ndarray:
+def final_box_xy(iterations: int, ls_iterations: int, hz: int, actions: jax.Array) -> np.ndarray:
     env = registry.make_env("friction", reward="physics", solver_iterations=iterations,
-                            ls_iterations=ls_iterations)
+                            ls_iterations=ls_iterations, physics_dt=1 / hz)
     batch = actions.shape[1]
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
 
@@ -45,13 +46,14 @@ def main() -> None:
     actions = jnp.asarray(actions)
     print(f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}; {args.actions} "
           "actions\n")
-    print("| Newton / line search | box xy: straight | turn | other turn | distance from "
-          f"{args.settings[0]} (m) |")
+    print("| Newton / line search [/ physics Hz] | box xy: straight | turn | other turn | "
+          f"distance from {args.settings[0]} (m) |")
     print("| --- | --- | --- | --- | --- |")
     reference = None
     for setting in args.settings:
-        iterations, ls_iterations = (int(v) for v in setting.split("/"))
-        xy = final_box_xy(iterations, ls_iterations, actions)
+        fields = [int(v) for v in setting.split("/")]
+        iterations, ls_iterations, hz = (fields + [240])[:3]
+        xy = final_box_xy(iterations, ls_iterations, hz, actions)
         reference = xy if reference is None else reference
         dist = np.linalg.norm(xy - reference, axis=-1)
         cells = " | ".join(f"({x:.3f}, {y:.3f})" for x, y in xy)

@@ -109,7 +109,11 @@ class PushConfig:
         cost_lib.H_MAX, "actions per episode before truncation (table A.1)", low=1
     )
     physics_dt: float = param(
-        scene_lib.PHYSICS_DT, "physics step in s (table A.1: 1/240)", low=0, low_inclusive=False
+        scene_lib.PHYSICS_DT,
+        "physics step in s (table A.1: 1/240); 1/120 needs solver_iterations 16 to keep the "
+        "pushing physics (benchmarks/pushing_solver_check.py)",
+        low=0,
+        low_inclusive=False,
     )
     action_dt: float = param(
         scene_lib.ACTION_DT,
@@ -117,7 +121,10 @@ class PushConfig:
         low=0,
         low_inclusive=False,
     )
-    solver_iterations: int = param(scene_lib.SOLVER_ITERATIONS, "Newton solver iterations", low=1)
+    solver_iterations: int = param(
+        scene_lib.SOLVER_ITERATIONS, "Newton solver iterations (fewer than 8 change the physics)",
+        low=1,
+    )
     ls_iterations: int = param(
         scene_lib.SOLVER_LS_ITERATIONS, "solver line-search iterations", low=1
     )

@@ -29,6 +29,7 @@ from jaxthesis.core.config import ConfigError, param, validate
 from jaxthesis.core.trainer import Trainer
 from jaxthesis.pushing import mass as mass_lib
 from jaxthesis.pushing import registry
+from jaxthesis.pushing import scene as scene_lib
 from jaxthesis.pushing.rewards import REWARD_VARIANTS
 from jaxthesis.pushing.training_env import TrainingEnv
 from jaxthesis.rl import ppo
@@ -51,7 +52,7 @@ _TASK_FIELDS = {
     "friction": ("box_mass", "mu_low", "mu_high", "init_noise"),
     "mass": ("light_mass", "heavy_mass"),
 }
-_SHARED_TASK_FIELDS = ("action_space", "physics_dt", "action_dt")
+_SHARED_TASK_FIELDS = ("action_space", "physics_dt", "action_dt", "solver_iterations")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,8 +79,12 @@ class PushingConfig:
                                 low=1)
     action_space: str = param("discrete", "discrete: the 4 actions of section 1.5.2; "
                               "continuous: 2 wheel velocities", choices=("discrete", "continuous"))
-    physics_dt: float = param(1 / 240, "physics step in s (table A.1)", low=0,
-                              low_inclusive=False)
+    physics_dt: float = param(scene_lib.PHYSICS_DT, "physics step in s (table A.1); 1/120 needs "
+                              "--solver-iterations 16 to keep the pushing physics "
+                              "(benchmarks/pushing_solver_check.py)", low=0, low_inclusive=False)
+    solver_iterations: int = param(scene_lib.SOLVER_ITERATIONS, "Newton solver iterations "
+                                   "per physics step (fewer than 8 change the physics at "
+                                   "1/240 s)", low=1)
     action_dt: float = param(0.1, "time between actions in s (table A.1)", low=0,
                              low_inclusive=False)
     box_mass: float = param(10.0, "friction task: box mass in kg (table A.4)", low=0,

@@ -27,6 +27,7 @@ from jaxthesis.core.checkpoint import NonEmptyLeaves
 from jaxthesis.pushing import cost as cost_lib
 from jaxthesis.pushing import friction as friction_lib
 from jaxthesis.pushing import mass as mass_lib
+from jaxthesis.pushing import registry
 from jaxthesis.pushing import scene as scene_lib
 from jaxthesis.pushing.evaluate import Episodes, score
 from jaxthesis.pushing.train import (
@@ -343,6 +344,7 @@ def no_scene(monkeypatch):
     (["--minibatch-size", "100000"], "minibatch_size"),
     (["--num-iterations", "7", "--iterations-per-chunk", "2"], "num_iterations"),
     (["--kl-coeff", "-0.1"], "kl_coeff"),
+    (["--solver-iterations", "0"], "solver_iterations"),
 ])
 def test_bad_config_fails_before_any_work(args, field, no_scene, tmp_path, capsys):
     out = tmp_path / "run"
@@ -350,3 +352,10 @@ def test_bad_config_fails_before_any_work(args, field, no_scene, tmp_path, capsy
     err = capsys.readouterr().err
     assert f"error: {field}:" in err, err
     assert not out.exists()
+
+
+def test_solver_iterations_reach_the_scene():
+    config = PushingConfig(task="friction", solver_iterations=16)
+    env = registry.make_env(config.task, **config.task_overrides())
+    assert env.mjx_model.opt.iterations == 16
+    assert env.mj_model.opt.iterations == 16

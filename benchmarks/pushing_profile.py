@@ -13,8 +13,8 @@ field:
 - ``solver 4/8`` / ``solver 2/4``: fewer Newton and line-search iterations;
 - ``line search 4``: Newton 8 with 4 line-search iterations (within 9 cm of 16/32 after a 4 s
   push, like the default: ``pushing_solver_check.py``);
-- ``physics 1/120``: a coarser physics step, 12 substeps per action (the study may use it only
-  where its outcomes are shown unchanged).
+- ``physics 1/120``: a coarser physics step, 12 substeps per action (at 8 Newton iterations it
+  leaves the converged path; it needs 16: ``pushing_solver_check.py``).
 
 Env steps/s count actions; physics steps/s multiply by the substeps. Prints a markdown table;
 writes ``$OUT/pushing_profile.json`` after every row when ``OUT`` is set.

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxthesis.pushing import registry
+from jaxthesis.pushing.env import ACTION_NAMES
 
 
 def final_box_xy(iterations: int, ls_iterations: int, hz: int, actions: jax.Array) -> np.ndarray:
@@ -32,8 +33,7 @@ def final_box_xy(iterations: int, ls_iterations: int, hz: int, actions: jax.Arra
         return jax.vmap(env.step)(state, action), None
 
     state, _ = jax.jit(lambda s: jax.lax.scan(one, s, actions))(state)
-    xy, _ = jax.vmap(env._box_xy_yaw)(state.data.qpos)
-    return np.asarray(xy[:, 0])  # [envs, 2]: the (only) box
+    return np.asarray(state.obs[:, 6:8])  # [envs, 2]: the box's x, y (observation layout)
 
 
 def main() -> None:
@@ -41,12 +41,13 @@ def main() -> None:
     parser.add_argument("--actions", type=int, default=40)
     parser.add_argument("--settings", nargs="+", default=["16/32", "8/16", "6/12", "4/8"])
     args = parser.parse_args()
-    actions = np.zeros((args.actions, 3), int)  # 0: forward
-    actions[args.actions // 2:, 1], actions[args.actions // 2:, 2] = 1, 2  # turn right, left
+    forward, left, right = (ACTION_NAMES.index(n) for n in ("forward", "turn_left", "turn_right"))
+    actions = np.full((args.actions, 3), forward)
+    actions[args.actions // 2:, 1], actions[args.actions // 2:, 2] = left, right
     actions = jnp.asarray(actions)
     print(f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}; {args.actions} "
           "actions\n")
-    print("| Newton / line search [/ physics Hz] | box xy: straight | turn | other turn | "
+    print("| Newton / line search [/ physics Hz] | box xy: straight | turn left | turn right | "
           f"distance from {args.settings[0]} (m) |")
     print("| --- | --- | --- | --- | --- |")
     reference = None

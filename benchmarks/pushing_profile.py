@@ -7,12 +7,12 @@ Each row is :func:`pushing_throughput.bench_raw` (``jax.vmap(env.step)`` plus re
 random discrete actions, no policy) of one task config that differs from the default in one
 field:
 
-- ``default``: 1/240 s physics (24 substeps per action), Newton 8 iterations / 16 line
+- ``default``: 1/240 s physics (24 substeps per action), Newton 8 iterations / 4 line
   search, the 32 deepest contacts kept;
 - ``contacts 16`` / ``contacts all``: ``max_contact_points`` 16 or 0 (every candidate);
 - ``solver 4/8`` / ``solver 2/4``: fewer Newton and line-search iterations;
-- ``line search 4``: Newton 8 with 4 line-search iterations (within 9 cm of 16/32 after a 4 s
-  push, like the default: ``pushing_solver_check.py``);
+- ``line search 16``: Newton 8 with 16 line-search iterations (the default until 2026-12-15;
+  no closer to 16/32 after a 4 s push than 8/4: ``pushing_solver_check.py``);
 - ``physics 1/120``: a coarser physics step, 12 substeps per action (at 8 Newton iterations it
   leaves the converged path; it needs 16: ``pushing_solver_check.py``).
 
@@ -35,7 +35,7 @@ VARIANTS = {
     "contacts all": {"max_contact_points": 0},
     "solver 4/8": {"solver_iterations": 4, "ls_iterations": 8},
     "solver 2/4": {"solver_iterations": 2, "ls_iterations": 4},
-    "line search 4": {"ls_iterations": 4},
+    "line search 16": {"ls_iterations": 16},
     "physics 1/120": {"physics_dt": 1 / 120},
 }
 

@@ -1,6 +1,6 @@
 """Does a cheaper solver setting change the pushing physics? The box's path under a fixed push.
 
-    python benchmarks/pushing_solver_check.py [--actions 40] [--settings 16/32 8/16 6/12 4/8]
+    python benchmarks/pushing_solver_check.py [--actions 40] [--settings 16/32 8/4 8/16 4/8]
         [--settings 16/32 8/16/120]    # a third field: physics steps per second (default 240)
 
 The friction task's robot drives straight into the box for ``--actions`` actions (0.1 s each)
@@ -39,7 +39,7 @@ def final_box_xy(iterations: int, ls_iterations: int, hz: int, actions: jax.Arra
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--actions", type=int, default=40)
-    parser.add_argument("--settings", nargs="+", default=["16/32", "8/16", "6/12", "4/8"])
+    parser.add_argument("--settings", nargs="+", default=["16/32", "8/4", "8/16", "4/8"])
     args = parser.parse_args()
     forward, left, right = (ACTION_NAMES.index(n) for n in ("forward", "turn_left", "turn_right"))
     actions = np.full((args.actions, 3), forward)

@@ -63,7 +63,8 @@ class TaskRollouts:
         expert_returns: [R] returns of the expert reference episodes.
         random_returns: [R] returns of the uniform-policy reference episodes.
         stats: suite-specific figures (maze2d: success rates).
-        seconds: wall time spent on this task (a batch's time split evenly).
+        seconds: the worker's time on this task (a batch's time split evenly); the dataset's
+            wall time is counted by :func:`jaxthesis.datasets.generate.generate`.
     """
 
     episodes: Episodes

@@ -245,7 +245,8 @@ def summary_lines(path: str | Path) -> tuple[list[str], bool]:
         f"returns    dataset {mean('returns'):.2f} (train {mean('returns', 'train'):.2f}, "
         f"test {mean('returns', 'test'):.2f}); reference expert {mean('expert'):.2f}, "
         f"random {mean('random'):.2f} over {m['reference_episodes']} episodes per task",
-        f"generated  in {m['generation_seconds']:.1f} s ({m['created']})",
+        f"generated  in {m['generation_seconds']:.1f} s wall, {m['worker_seconds']:.1f} s of "
+        f"worker time ({m['created']})",
         f"checksums  {len(checks) - len(bad)}/{len(checks)} files ok"
         + "".join(f"\n  {f}: {p}" for f, p in bad),
         "task  split  param              return   expert   random   "

@@ -28,6 +28,7 @@ import dataclasses
 import datetime
 import multiprocessing
 import os
+import time
 from collections.abc import Iterator, Sequence
 from importlib import metadata
 from pathlib import Path
@@ -118,6 +119,8 @@ def _task_complete(task_dir: Path, task: int, settings: dict[str, Any]) -> bool:
         record = storage.read_json(record_path, "task record")
     except DatasetError:
         return False  # a record cut short: collect the task again
+    if "wall_seconds" not in record:
+        return False  # written before format version 2: collect the task again
     stored = record.get("settings", {})
     for key in settings:
         if stored.get(key) != settings[key]:
@@ -145,7 +148,8 @@ def _summary(x: np.ndarray) -> dict[str, float]:
 
 
 def _write_task(task_dir: Path, task: int, tasks: TaskSuite, settings: dict[str, Any],
-                sizes: dict[str, int], rollouts: TaskRollouts) -> dict[str, Any]:
+                sizes: dict[str, int], rollouts: TaskRollouts,
+                wall_seconds: float) -> dict[str, Any]:
     n_main = settings["trajectories_per_task"]
     prompt = _prompt_mask(n_main, settings["prompt_trajectories_per_task"])
     path = task_dir / f"{storage.task_stem(task)}.npz"
@@ -170,6 +174,7 @@ def _write_task(task_dir: Path, task: int, tasks: TaskSuite, settings: dict[str,
         },
         "stats": rollouts.stats,
         "seconds": rollouts.seconds,
+        "wall_seconds": wall_seconds,
     }
     storage.write_record(task_dir / f"{storage.task_stem(task)}.json", record)
     return record
@@ -193,6 +198,19 @@ def _collect(suite: registry.DatasetSuite, request: CollectRequest, tasks: TaskS
                    for t in pending}
         for future in as_completed(futures):
             yield futures[future], future.result()
+
+
+def _with_wall_time(items: Iterator) -> Iterator[tuple[Any, float]]:
+    """Yields ``(item, seconds)``: the wall time since the previous item (or the start).
+
+    Summed over the items, the seconds are the loop's wall time, however many workers produced
+    the items in parallel (their own times add up to more).
+    """
+    last = time.perf_counter()
+    for item in items:
+        now = time.perf_counter()
+        yield item, now - last
+        last = now
 
 
 def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
@@ -252,8 +270,9 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
                disable=not progress)
     generated = []
     with bar:
-        for task, rollouts in _collect(spec, request, tasks, pending, workers):
-            _write_task(task_dir, task, tasks, settings, sizes, rollouts)
+        for (task, rollouts), wall in _with_wall_time(
+                _collect(spec, request, tasks, pending, workers)):
+            _write_task(task_dir, task, tasks, settings, sizes, rollouts, wall)
             generated.append(task)
             bar.update(1)
     records = [storage.read_json(task_dir / f"{storage.task_stem(t)}.json", "task record")
@@ -270,7 +289,10 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
         "train": list(tasks.train),
         "test": list(tasks.test),
         "created": datetime.datetime.now().isoformat(timespec="seconds"),
-        "generation_seconds": float(sum(r["seconds"] for r in records)),
+        # wall time over every run that generated a task (resumed runs add up); the workers'
+        # own times sum to more when several ran at once
+        "generation_seconds": float(sum(r["wall_seconds"] for r in records)),
+        "worker_seconds": float(sum(r["seconds"] for r in records)),
         "tasks": [{k: v for k, v in r.items() if k != "settings"} for r in records],
     }
     storage.write_record(manifest_path, manifest)

@@ -37,7 +37,8 @@ field                        dtype     shape / meaning
 Exactly one of ``terminals``/``timeouts`` is set on each episode's last valid step and none
 before it. The manifest records the format version, the generator version, the seed, the sizes,
 the task parameters and split, each task's mean return and its expert and random reference
-returns (the 100 and 0 of the normalised score, eq. 2.2), and every file's size and SHA-256.
+returns (the 100 and 0 of the normalised score, eq. 2.2), every file's size and SHA-256, and
+the generation's wall time (summed over resumed runs) beside its workers' own time.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ import numpy as np
 from jaxthesis.core.run import write_json
 
 FORMAT = "jaxthesis-offline-trajectories"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: task records and the manifest hold the wall time
 MANIFEST = "dataset.json"
 TASK_DIR = "tasks"
 # field -> (dtype, shape in terms of N, T, obs, act, d)

@@ -126,7 +126,8 @@ class PushConfig:
         low=1,
     )
     ls_iterations: int = param(
-        scene_lib.SOLVER_LS_ITERATIONS, "solver line-search iterations", low=1
+        scene_lib.SOLVER_LS_ITERATIONS,
+        "solver line-search iterations (fewer than 4 change the physics at 1/240 s)", low=1
     )
     max_contact_points: int = param(
         scene_lib.MAX_CONTACT_POINTS,

@@ -84,12 +84,13 @@ WALL_FRICTION = 0.5
 # --- Physics ---
 PHYSICS_DT = 1.0 / 240.0  # s, table A.1
 ACTION_DT = 0.1  # s, table A.1
-# The Newton solver bounds the scene's stepping (4 / 8 runs 2.6x faster on an H100), but fewer
-# than 8 Newton iterations are not converged: after a 4 s push 8 / 16 leaves the box within 9 cm
-# of a 16 / 32 run, where 6 / 12 and 4 / 8 put it 0.4-1.4 m off; 8 / 4 is as close as 8 / 16
-# (benchmarks/pushing_solver_check.py), and whether it is faster is not measured yet.
+# The Newton solver bounds the scene's stepping. Fewer than 8 Newton iterations are not
+# converged: after a 4 s push 8 / 16 leaves the box within 9 cm of a 16 / 32 run, where 6 / 12
+# and 4 / 8 put it 0.4-1.4 m off; the line search matters less: 8 / 4 stays as close as 8 / 16
+# (benchmarks/pushing_solver_check.py) and steps 2.08x faster on an H100 (58.1k against 28.0k
+# env steps/s at 16,384 envs, benchmarks/RESULTS.md), so 8 / 4 is the default.
 SOLVER_ITERATIONS = 8
-SOLVER_LS_ITERATIONS = 16
+SOLVER_LS_ITERATIONS = 4
 # MJX builds solver rows for every candidate contact (48 in the friction scene, 72 in the mass
 # scene, most of them against far walls). Keeping the 32 deepest per step (MJX's
 # max_contact_points) leaves every touching contact in (at most about 25 touch at once: wheels,

@@ -3,6 +3,7 @@ that stopped, the CPU suites' process pool, and the normalised score of eq. (2.2
 
 import json
 import shutil
+import time
 
 import numpy as np
 import pytest
@@ -132,9 +133,16 @@ def test_resume_skips_complete_tasks_and_redoes_the_rest(dataset):
 
 
 def test_cpu_suite_in_a_process_pool_with_terminations(tmp_path):
+    start = time.perf_counter()
     report = generate("toy-reach", "expert", 3, tmp_path, 1, prompt_trajectories=1,
                       reference_episodes=2, workers=2, progress=False)
+    wall = time.perf_counter() - start
     assert report.generated == tuple(range(8))
+    # the manifest's generation time is the wall time (the pool's start-up included), not the
+    # sum of the workers' own times
+    manifest = storage.read_json(report.path / storage.MANIFEST, "manifest")
+    assert 0.5 * wall <= manifest["generation_seconds"] <= wall
+    assert manifest["worker_seconds"] < manifest["generation_seconds"]
     ds = load_dataset(report.path)
     for task in ds.tasks:
         ep = task.episodes

@@ -1,6 +1,7 @@
 """The task-conditioned expert study: the goal-conditioned wrapper, the exported policy file
 (round trip, same actions as the PPO network, corrupt and missing files refused), the config,
-and one tiny end-to-end run that writes its run directory, exports policies and resumes.
+one tiny end-to-end run that writes its run directory, exports policies and resumes, and the
+committed Cheetah-Velocity expert (it tracks a trained goal on CPU MJX).
 
 The end-to-end run is tiny (8 envs, 4 iterations, 16-unit nets), far too short to learn the
 cheetah, so it checks the plumbing; learning with the same PPO options (observation
@@ -211,3 +212,20 @@ def test_data_parallel_expert_run_resumes_on_one_device(tiny_run, tmp_path):
     # the last checkpoint restores on this one-device process and finishes (nothing left to do)
     run = experts.run_study(config, out=str(out), resume=True)
     assert json.loads(run.metrics.read_text()).keys() == ref.keys()
+
+
+# --- the committed expert ---------------------------------------------------------------------
+def test_committed_cheetah_expert_tracks_its_goal_and_beats_the_uniform_policy():
+    # the file in jaxthesis/control/expert_params (checksum verified on load) is the trained
+    # policy of cheetah-velocity.json: on CPU MJX it holds 1.5 m/s (trained goal 19; the H100
+    # evaluation gave |v - 1.5| = 0.18 over the second half) and scores far above uniform actions
+    expert = expert_policy.load_expert("cheetah-velocity", "expert")
+    env = make_env("cheetah-velocity")
+    evaluate = jax.jit(experts.make_evaluate(env, "cheetah-velocity", np.array([[1.5]]),
+                                             episodes=1))
+    key = jax.random.PRNGKey(0)
+    trained = evaluate(expert.params, key, jnp.bool_(False))
+    uniform = evaluate(expert.params, key, jnp.bool_(True))
+    error = float(trained.late["velocity_error"][0, 0])
+    assert error <= experts.SUCCESS_VELOCITY_ERROR + 0.1, error
+    assert float(trained.returns[0, 0]) > float(uniform.returns[0, 0]) + 100

@@ -3,6 +3,7 @@
 
     python benchmarks/dt_train_step.py                  # GPU: the paper's sizes
     python benchmarks/dt_train_step.py --tiny           # CPU smoke run, tiny sizes
+    python benchmarks/dt_train_step.py --no-train       # only the evaluation rounds
 
 Training: table B.9's model (3 layers, 1 head, width 128, inner 512, ReLU, dropout 0.1, K = 20)
 at the paper's batch, 16 segments x the suite's training tasks (cheetah-velocity: 35 -> 560),
@@ -207,6 +208,8 @@ def main() -> None:
     parser.add_argument("--eval-suites", nargs="*", default=["maze2d", "cheetah-velocity"])
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--eval-horizon", type=int, default=None)
+    parser.add_argument("--train", action=argparse.BooleanOptionalAction, default=True,
+                        help="time the training steps (--no-train: only the evaluation rounds)")
     parser.add_argument("--peer", action=argparse.BooleanOptionalAction, default=True,
                         help="also time the PyTorch peer")
     parser.add_argument("--prng", default="threefry2x32", choices=("threefry2x32", "rbg"),
@@ -235,12 +238,15 @@ def main() -> None:
                 json.dump(results, fh, indent=2)
 
     for method, members in (("dt", 1), ("task-learned", 1), ("task-learned", 3)):
+        if not args.train:
+            break
         row = time_jax(args, method, members, data, dims)
         row["batch"] = batch
         print(row, flush=True)
         results["train"].append(row)
         save()
-    peer = time_torch(args, batch, state_dim, act_dim, horizon) if args.peer else None
+    peer = (time_torch(args, batch, state_dim, act_dim, horizon)
+            if args.peer and args.train else None)
     if peer is not None:
         peer["batch"] = batch
         print(peer, flush=True)

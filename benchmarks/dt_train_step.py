@@ -237,9 +237,8 @@ def main() -> None:
             with open(os.path.join(out, "dt_train_step.json"), "w") as fh:
                 json.dump(results, fh, indent=2)
 
-    for method, members in (("dt", 1), ("task-learned", 1), ("task-learned", 3)):
-        if not args.train:
-            break
+    rows = (("dt", 1), ("task-learned", 1), ("task-learned", 3)) if args.train else ()
+    for method, members in rows:
         row = time_jax(args, method, members, data, dims)
         row["batch"] = batch
         print(row, flush=True)

@@ -16,8 +16,11 @@ warmup, clip 0.25 and the masked MSE; steps/s over ``--torch-steps`` steps after
 
 Evaluation: one round of Algorithm 2 (5 test tasks x 20 episodes, the suite's horizon) of an
 untrained Task-Learned-DT through :func:`jaxthesis.dt.evaluate.make_evaluate`, first call
-(with compilation) and a second call, on each MJX suite registered. ``--full`` also times a
-whole Cheetah-Velocity training (60,000 steps, 3 seeds vmapped) in chunks of ``--chunk``.
+(with compilation) and a second call, on each MJX suite registered; on a Meta-World suite
+(``--eval-suites ml1-pick-place``) through :func:`~jaxthesis.dt.evaluate.evaluate_vector`
+over a VectorEnv of CPU workers, beside one env stepped alone as the reference does. ``--full``
+also times a whole Cheetah-Velocity training (60,000 steps, 3 seeds vmapped) in chunks of
+``--chunk``.
 
 Prints a Markdown table; writes ``$OUT/dt_train_step.json`` when ``OUT`` is set.
 """
@@ -35,7 +38,14 @@ import numpy as np
 
 from jaxthesis.dt import model as M
 from jaxthesis.dt.data import Episodes
-from jaxthesis.dt.evaluate import EvalSettings, EvalTasks, make_evaluate
+from jaxthesis.dt.evaluate import (
+    EvalSettings,
+    EvalTasks,
+    episode_key,
+    evaluate_vector,
+    make_evaluate,
+    make_policy,
+)
 from jaxthesis.dt.train import Hypers, TrainData, TrainSettings, make_chunk, make_init
 
 SUITE_SIZES = {  # state, action, task dims; training tasks; horizon
@@ -175,6 +185,58 @@ def time_eval(args, suite) -> dict | None:
             "returns_finite": bool(np.isfinite(np.asarray(result.returns)).all())}
 
 
+def time_eval_metaworld(args, suite) -> dict | None:
+    """One round of Algorithm 2 on a Meta-World suite: the untrained Task-Learned-DT batched over
+    a VectorEnv of 5 test tasks x ``--eval-episodes`` CPU envs, then one env stepped alone (the
+    reference evaluation's way) for ``--eval-horizon`` steps, for its ms per step."""
+    try:
+        from jaxthesis.metaworld import tasks as mw
+        from jaxthesis.metaworld.vector_env import VectorEnv
+    except ImportError as err:
+        print(f"Meta-World evaluation skipped: {err}")
+        return None
+    if suite not in mw.SUITES:
+        return None
+    tsuite = mw.task_suite(suite)
+    test = np.asarray(tsuite.test)[:5]
+    horizon = args.eval_horizon or mw.EPISODE_LENGTH
+    state_dim, act_dim, task_dim = mw.OBSERVATION_SIZE, mw.ACTION_SIZE, tsuite.params.shape[1]
+    config = model_config(args, "task-learned", state_dim, act_dim, task_dim, horizon)
+    params = M.init_params(config, jax.random.PRNGKey(0))
+    switch = M.switch_for("task-learned", args.learned)
+    goals = jnp.asarray(tsuite.params[test])
+    tasks = EvalTasks(task=goals, env_params=goals, targets=jnp.ones(len(test)),
+                      prompts=synthetic_data(state_dim, act_dim, task_dim, len(test), 2, 8).prompts,
+                      state_mean=jnp.zeros(state_dim), state_std=jnp.ones(state_dim))
+    settings = EvalSettings(episodes=args.eval_episodes, horizon=horizon, return_scale=500.0)
+    act = jax.jit(make_policy(config))
+    out = {}
+    for rows, name in ((np.repeat(np.arange(len(test)), args.eval_episodes), "round"),
+                       (np.zeros(1, int), "one_env")):
+        keys = jax.vmap(episode_key, (None, 0, 0))(jax.random.PRNGKey(1), jnp.asarray(rows),
+                                                    jnp.zeros(len(rows), jnp.int32))
+        env = VectorEnv([(suite, int(test[r])) for r in rows], episode_length=horizon)
+        try:
+            start = time.perf_counter()  # the first call compiles the policy and the update
+            evaluate_vector(env, config, settings, params, switch, tasks, rows, keys, act=act)
+            out[f"{name}_first"] = time.perf_counter() - start
+            start = time.perf_counter()
+            result = evaluate_vector(env, config, settings, params, switch, tasks, rows, keys,
+                                     act=act)
+            out[name] = time.perf_counter() - start
+            out[f"{name}_workers"] = env.num_workers
+        finally:
+            env.close()
+    episodes = len(test) * args.eval_episodes
+    return {"suite": suite, "tasks": len(test), "episodes": episodes, "horizon": horizon,
+            "workers": out["round_workers"], "first_call_s": out["round_first"],
+            "second_call_s": out["round"],
+            "env_steps_per_s": episodes * horizon / out["round"],
+            "one_env_ms_per_step": 1e3 * out["one_env"] / horizon,
+            "one_env_round_s": episodes * out["one_env"],
+            "returns_finite": bool(np.isfinite(np.asarray(result.returns)).all())}
+
+
 def time_full_training(args, data, dims) -> dict:
     """The whole Cheetah-Velocity training: 60,000 steps, 3 seeds vmapped, Task-Learned-DT."""
     config = model_config(args, "task-learned", *dims)
@@ -252,7 +314,7 @@ def main() -> None:
         results["train"].append(peer)
         save()
     for suite in args.eval_suites:
-        row = time_eval(args, suite)
+        row = time_eval(args, suite) or time_eval_metaworld(args, suite)
         if row is not None:
             print(row, flush=True)
             results["eval"].append(row)
@@ -273,11 +335,18 @@ def main() -> None:
         ours = results["train"][0]["steps_per_s"]
         print(f"\nplain DT vs the peer: {ours / peer['steps_per_s']:.1f}x")
     if results["eval"]:
-        print("\n| eval round | episodes x horizon | first call (s) | second call (s) |")
-        print("| --- | --- | --- | --- |")
+        print("\n| eval round | episodes x horizon | first call (s) | second call (s) | "
+              "env steps/s |")
+        print("| --- | --- | --- | --- | --- |")
         for r in results["eval"]:
             print(f"| {r['suite']} | {r['episodes']} x {r['horizon']} | "
-                  f"{r['first_call_s']:.2f} | {r['second_call_s']:.2f} |")
+                  f"{r['first_call_s']:.2f} | {r['second_call_s']:.2f} | "
+                  f"{r['env_steps_per_s']:,.0f} |")
+        for r in results["eval"]:
+            if "one_env_ms_per_step" in r:
+                print(f"\n{r['suite']}: {r['workers']} workers; one env stepped alone "
+                      f"{r['one_env_ms_per_step']:.2f} ms/step, so the round one env at a time "
+                      f"would take {r['one_env_round_s']:.0f} s")
     if results["full"]:
         f = results["full"]
         print(f"\nwhole training: {f['steps']:,} steps x {f['members']} seeds in "

@@ -7,7 +7,8 @@
                      [--resume]
     jaxthesis dt [--suite maze2d] [--methods task-learned task ...] [--seeds 1 6 8] [--out DIR]
                  [--resume]
-    jaxthesis table NAME [--out DIR] [--data-dir DIR] [--iterations N] [--seeds 1 6 8]
+    jaxthesis table NAME [--out DIR] [--data-dir DIR] [--iterations N] [--eval-every N]
+                    [--seeds 1 6 8]
     jaxthesis data make SUITE [--quality expert|medium|random] [--trajectories-per-task N]
                               [--data-dir DIR] [--seed S]
     jaxthesis data info PATH
@@ -72,6 +73,7 @@ def _table(args: argparse.Namespace) -> None:
     from jaxthesis.dt import tables
 
     overrides = {k: v for k, v in (("iterations", args.iterations),
+                                   ("eval_every", args.eval_every),
                                    ("seeds", tuple(args.seeds) if args.seeds else None))
                  if v is not None}
     for path in tables.reproduce(args.name, out=args.out, data_dir=args.data_dir,
@@ -125,6 +127,9 @@ def _add_table(table: argparse.ArgumentParser) -> None:
     table.add_argument("--data-dir", default="data", help="where the datasets live")
     table.add_argument("--iterations", type=int, default=None,
                        help="training iterations of every run (default: the paper's)")
+    table.add_argument("--eval-every", type=int, default=None,
+                       help="evaluate every this many iterations (default: 500; it must divide "
+                            "--iterations)")
     table.add_argument("--seeds", type=int, nargs="+", default=None,
                        help="seeds of every run (default: 1 6 8)")
     table.add_argument("--progress-only", action="store_true",

@@ -141,6 +141,18 @@ def test_config_round_trips_through_the_command_line():
         assert "--" + field.name.replace("_", "-") in text
 
 
+def test_table_command_takes_an_evaluation_spacing_that_divides_its_iterations(tmp_path, capsys):
+    from jaxthesis import cli
+
+    args = ["table", "B.1", "--iterations", "30", "--data-dir", str(tmp_path / "none"),
+            "--out", str(tmp_path / "out")]
+    assert cli.main(args) == 2
+    assert "eval_every: 500 does not divide iterations = 30" in capsys.readouterr().err
+    assert cli.main([*args, "--eval-every", "10"]) == 2  # the spacing passes; the data is next
+    assert "data_dir: no usable maze2d/expert dataset" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "maze2d").exists()
+
+
 def test_table_specs_group_cells_into_runs():
     from jaxthesis.dt import tables
 

@@ -11,8 +11,11 @@ on synthetic data already on the device. Ours samples each batch inside the jitt
 real pipeline: segment gather, masks, prompts) and runs ``--chunk`` steps per call as a
 ``lax.scan``; rows: plain DT (60 tokens, the peer's layout) and Task-Learned-DT (n = 15,
 48 prompt tokens more), one member and three seeds vmapped (the paper's 3 seeds in one
-program). The peer runs the same model size and batch, fixed tensors on the GPU, AdamW with
-warmup, clip 0.25 and the masked MSE; steps/s over ``--torch-steps`` steps after a warmup.
+program). ``--methods-row`` adds the other three methods alone and all five as one vmapped
+program in their union layout (every member pays for the longest prompt; what a table's run
+does), to weigh that against one program per method. The peer runs the same model size and
+batch, fixed tensors on the GPU, AdamW with warmup, clip 0.25 and the masked MSE; steps/s over
+``--torch-steps`` steps after a warmup.
 
 Evaluation: one round of Algorithm 2 (5 test tasks x 20 episodes, the suite's horizon) of an
 untrained Task-Learned-DT through :func:`jaxthesis.dt.evaluate.make_evaluate`, first call
@@ -66,19 +69,24 @@ def synthetic_data(state_dim, act_dim, task_dim, tasks, episodes, horizon, seed=
         rng.normal(size=(tasks, task_dim)), jnp.float32), prompts=eps))
 
 
-def model_config(args, method, state_dim, act_dim, task_dim, horizon):
-    return M.config_for((method,), learned=args.learned, trajectory_steps=5,
+def model_config(args, methods, state_dim, act_dim, task_dim, horizon):
+    methods = (methods,) if isinstance(methods, str) else methods
+    return M.config_for(methods, learned=args.learned, trajectory_steps=5,
                         state_dim=state_dim, act_dim=act_dim, task_dim=task_dim,
                         max_timestep=horizon, context=args.context, layers=args.layers,
                         width=args.width, inner=4 * args.width, dropout=0.1)
 
 
 def time_jax(args, method, members, data, dims) -> dict:
-    config = model_config(args, method, *dims)
+    """``method``: one method trained as ``members`` seeds, or a tuple of methods trained as one
+    member each in their union layout (what ``jaxthesis dt --methods ...`` runs)."""
+    methods = (method,) * members if isinstance(method, str) else method
+    config = model_config(args, tuple(dict.fromkeys(methods)), *dims)
     settings = TrainSettings(steps_per_chunk=args.chunk, num_chunks=1, per_task=args.per_task)
-    hypers = Hypers(learning_rate=jnp.float32(1e-4), switch=M.switch_for(method, args.learned))
+    hypers = [Hypers(learning_rate=jnp.float32(1e-4), switch=M.switch_for(m, args.learned))
+              for m in methods]
+    hypers = jax.tree.map(lambda *x: jnp.stack(x), *hypers)
     keys = jax.random.split(jax.random.PRNGKey(0), members)
-    hypers = jax.tree.map(lambda x: jnp.broadcast_to(x, (members, *x.shape)), hypers)
     state = jax.jit(jax.vmap(make_init(config, settings)))(keys, hypers)
     chunk = jax.jit(jax.vmap(make_chunk(config, settings), (0, None)))
     start = time.perf_counter()
@@ -92,7 +100,8 @@ def time_jax(args, method, members, data, dims) -> dict:
         jax.block_until_ready(metrics)
         runs.append(time.perf_counter() - start)
     best = min(runs)
-    return {"impl": "jaxthesis", "method": method, "members": members,
+    return {"impl": "jaxthesis", "method": method if isinstance(method, str) else
+            " + ".join(method), "members": members,
             "tokens": config.prompt_tokens + 3 * args.context, "compile_and_first_s": first,
             "steps_per_s": args.chunk / best, "member_steps_per_s": members * args.chunk / best,
             "ms_per_step": 1e3 * best / args.chunk,
@@ -274,6 +283,9 @@ def main() -> None:
                         help="time the training steps (--no-train: only the evaluation rounds)")
     parser.add_argument("--peer", action=argparse.BooleanOptionalAction, default=True,
                         help="also time the PyTorch peer")
+    parser.add_argument("--methods-row", action="store_true",
+                        help="also time every other method alone, and all five methods as one "
+                             "vmapped program in their union layout (a table's run)")
     parser.add_argument("--prng", default="threefry2x32", choices=("threefry2x32", "rbg"),
                         help="jax's PRNG (dropout masks, batch sampling); rbg is cheaper on GPU")
     args = parser.parse_args()
@@ -300,6 +312,9 @@ def main() -> None:
                 json.dump(results, fh, indent=2)
 
     rows = (("dt", 1), ("task-learned", 1), ("task-learned", 3)) if args.train else ()
+    if args.train and args.methods_row:
+        rows += tuple((m, 1) for m in M.METHODS if m not in ("dt", "task-learned"))
+        rows += ((M.METHODS, len(M.METHODS)),)
     for method, members in rows:
         row = time_jax(args, method, members, data, dims)
         row["batch"] = batch
@@ -331,6 +346,13 @@ def main() -> None:
         print(f"| {r['impl']} | {r['method']} | {r['members']} | {r['tokens']} | "
               f"{r['steps_per_s']:,.0f} | {r['member_steps_per_s']:,.0f} | "
               f"{r['ms_per_step']:.2f} |")
+    single = {r["method"]: r["ms_per_step"] for r in results["train"]
+              if r["impl"] == "jaxthesis" and r["members"] == 1}
+    union = [r for r in results["train"] if " + " in r["method"]]
+    if union and all(m in single for m in M.METHODS):
+        alone = sum(single[m] for m in M.METHODS)
+        print(f"\nfive methods, one seed each: {union[0]['ms_per_step']:.2f} ms/step as one "
+              f"union program, {alone:.2f} ms/step as one program per method")
     if peer is not None:
         ours = results["train"][0]["steps_per_s"]
         print(f"\nplain DT vs the peer: {ours / peer['steps_per_s']:.1f}x")

@@ -218,7 +218,8 @@ def test_data_parallel_expert_run_resumes_on_one_device(tiny_run, tmp_path):
 def test_committed_cheetah_expert_tracks_its_goal_and_beats_the_uniform_policy():
     # the file in jaxthesis/control/expert_params (checksum verified on load) is the trained
     # policy of cheetah-velocity.json: on CPU MJX it holds 1.5 m/s (trained goal 19; the H100
-    # evaluation gave |v - 1.5| = 0.18 over the second half) and scores far above uniform actions
+    # evaluation gave |v - 1.5| = 0.013 over the second half and return -19.5, CPU MJX gives
+    # 0.012 and -22.4) and scores far above uniform actions (-275 here)
     expert = expert_policy.load_expert("cheetah-velocity", "expert")
     env = make_env("cheetah-velocity")
     evaluate = jax.jit(experts.make_evaluate(env, "cheetah-velocity", np.array([[1.5]]),
@@ -227,5 +228,6 @@ def test_committed_cheetah_expert_tracks_its_goal_and_beats_the_uniform_policy()
     trained = evaluate(expert.params, key, jnp.bool_(False))
     uniform = evaluate(expert.params, key, jnp.bool_(True))
     error = float(trained.late["velocity_error"][0, 0])
-    assert error <= experts.SUCCESS_VELOCITY_ERROR + 0.1, error
-    assert float(trained.returns[0, 0]) > float(uniform.returns[0, 0]) + 100
+    assert error <= 0.05, error  # a quarter of the success threshold (0.2 m/s)
+    assert float(trained.returns[0, 0]) > -40
+    assert float(trained.returns[0, 0]) > float(uniform.returns[0, 0]) + 200

@@ -1,0 +1,73 @@
+#!/usr/bin/env bash
+# The paper-scale runs, one job after another on one GPU.
+#
+#   scripts/paper_runs.sh JOB...                      # e.g. friction ant-expert table-B.1
+#   RUNS=runs/paper DATA=data BUDGET=560 scripts/paper_runs.sh friction mass
+#   DRY_RUN=1 scripts/paper_runs.sh all               # print the commands, run nothing
+#
+# Jobs: friction mass ant-expert cheetah-data ant-data maze-data metaworld-data
+#       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
+#       bench-pushing bench-dt-methods, or `all` for every one in that order.
+# Jobs run in sequence, never side by side: sharing one H100 slowed each training 5-12x.
+# Every run resumes where it stopped, so the same command continues an interrupted sequence.
+# BUDGET (seconds, optional) bounds the whole sequence: each job is stopped when it runs out
+# (it resumes next time) and no job starts with less than a minute left.
+set -u
+RUNS=${RUNS:-runs/paper}
+DATA=${DATA:-data}
+JAXTHESIS=${JAXTHESIS:-jaxthesis}
+START=$(date +%s)
+
+resume() { [ -f "$1/config.json" ] && echo --resume; }
+
+job() {  # job NAME COMMAND...: run COMMAND under what is left of BUDGET
+  local name=$1; shift
+  if [ -n "${DRY_RUN:-}" ]; then echo "$*"; return 0; fi
+  local limit=()
+  if [ -n "${BUDGET:-}" ]; then
+    local left=$(( BUDGET - ($(date +%s) - START) ))
+    if [ "$left" -lt 60 ]; then echo "== $name: skipped, ${left} s of the budget left"; return 0; fi
+    limit=(timeout -k 10 "$left")
+  fi
+  echo "== $name $(date +%T): $*"
+  "${limit[@]}" "$@"
+  echo "== $name: exit status $? at $(date +%T)"
+}
+
+run_job() {
+  case $1 in
+    friction) job "$1" $JAXTHESIS pushing --task friction \
+        --reward basic physics physics-fixed-bound robot-energy --seeds 1 4 8 \
+        --num-envs 200 --unroll-length 20 --num-iterations 250 \
+        --out "$RUNS/friction" $(resume "$RUNS/friction") ;;
+    mass) job "$1" $JAXTHESIS pushing --task mass \
+        --reward basic physics physics-fixed-bound robot-energy \
+        --num-envs 200 --unroll-length 20 --num-iterations 250 \
+        --out "$RUNS/mass" $(resume "$RUNS/mass") ;;
+    ant-expert) job "$1" $JAXTHESIS expert --suite ant-direction --checkpoint-every 1 \
+        --out "$RUNS/ant-expert" $(resume "$RUNS/ant-expert") ;;
+    cheetah-data) for quality in expert medium random; do
+        job "$1" $JAXTHESIS data make cheetah-velocity --quality $quality --data-dir "$DATA"
+      done ;;
+    ant-data) job "$1" $JAXTHESIS data make ant-direction --data-dir "$DATA" ;;
+    maze-data) job "$1" $JAXTHESIS data make maze2d --data-dir "$DATA" ;;
+    metaworld-data) for suite in ml1-reach ml1-push ml1-pick-place ml10; do
+        job "$1" $JAXTHESIS data make $suite --data-dir "$DATA"
+      done ;;
+    table-*) job "$1" $JAXTHESIS table "${1#table-}" --data-dir "$DATA" --out "$RUNS/tables" ;;
+    bench-pushing) job "$1" python benchmarks/pushing_throughput.py --tasks friction mass \
+        --batch-sizes 4096 16384 --iterations 3 --repeats 1 ;;
+    bench-dt-methods) job "$1" python benchmarks/dt_train_step.py --methods-row --no-peer \
+        --eval-suites --chunk 200 --repeats 2 ;;
+    *) echo "paper_runs.sh: unknown job '$1' (see the header of $0)" >&2; return 2 ;;
+  esac
+}
+
+ALL="friction mass ant-expert cheetah-data ant-data maze-data metaworld-data table-B.1 \
+table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 \
+bench-pushing bench-dt-methods"
+[ $# -gt 0 ] || { sed -n 2,14p "$0"; exit 2; }
+for name in "$@"; do
+  [ "$name" = all ] && set -- $ALL && break
+done
+for name in "$@"; do run_job "$name" || exit $?; done

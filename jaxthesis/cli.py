@@ -74,6 +74,7 @@ def _table(args: argparse.Namespace) -> None:
 
     overrides = {k: v for k, v in (("iterations", args.iterations),
                                    ("eval_every", args.eval_every),
+                                   ("microbatches", args.microbatches),
                                    ("seeds", tuple(args.seeds) if args.seeds else None))
                  if v is not None}
     for path in tables.reproduce(args.name, out=args.out, data_dir=args.data_dir,
@@ -132,6 +133,9 @@ def _add_table(table: argparse.ArgumentParser) -> None:
                             "--iterations)")
     table.add_argument("--seeds", type=int, nargs="+", default=None,
                        help="seeds of every run (default: 1 6 8)")
+    table.add_argument("--microbatches", type=int, default=None,
+                       help="gradient pieces per step of every run (default: per suite, sized "
+                            "for one 80 GB card; more pieces, less memory, same gradient)")
     table.add_argument("--progress-only", action="store_true",
                        help="only write the table from the runs already finished")
     table.set_defaults(handler=_table)

@@ -83,6 +83,9 @@ class DTConfig:
     data_parallel: bool = param(False, "split each step's segments over every visible device "
                                 "(members then run on every device together); the batch, "
                                 "batch_per_task x training tasks, must divide the device count")
+    microbatches: int = param(
+        1, "compute each step's gradient in this many sequential pieces of the batch (the same "
+        "gradient, ~1/m of the activation memory); the batch must divide by it", low=1)
 
     # --- derived values ---------------------------------------------------------------------
     @property

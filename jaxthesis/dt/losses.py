@@ -21,7 +21,16 @@ def action_loss(predicted: jax.Array, target: jax.Array, mask: jax.Array) -> jax
     Returns:
         A float32 scalar (0 when nothing is valid).
     """
+    return squared_error_sum(predicted, target, mask) / jnp.maximum(
+        error_count(mask, predicted.shape[-1]), 1.0)
+
+
+def squared_error_sum(predicted: jax.Array, target: jax.Array, mask: jax.Array) -> jax.Array:
+    """The numerator of :func:`action_loss`: squared errors summed over the valid steps."""
     on = mask.astype(predicted.dtype)[..., None]
-    squared = jnp.square(predicted - target) * on
-    count = jnp.maximum(on.sum() * predicted.shape[-1], 1.0)
-    return squared.sum() / count
+    return (jnp.square(predicted - target) * on).sum()
+
+
+def error_count(mask: jax.Array, act_dim: int) -> jax.Array:
+    """The denominator of :func:`action_loss` before its floor of 1: valid steps x act_dim."""
+    return mask.sum().astype(jnp.float32) * act_dim

@@ -130,7 +130,7 @@ def train_settings(config: DTConfig) -> TrainSettings:
         num_chunks=config.num_iterations // config.eval_every, per_task=config.batch_per_task,
         weight_decay=config.weight_decay, warmup_steps=config.warmup_steps,
         grad_clip=config.grad_clip, prompt_episodes=j, prompt_steps=h,
-        prompt_crop=config.prompt_crop)
+        prompt_crop=config.prompt_crop, microbatches=config.microbatches)
 
 
 def eval_settings(config: DTConfig, data: SuiteData) -> EvalSettings:
@@ -278,10 +278,15 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
                           "expert and random reference returns, so eq. (2.2) is undefined; "
                           "regenerate it with more --reference-episodes or longer episodes")
     batch = len(data.train_tasks) * config.batch_per_task
-    if config.data_parallel and batch % jax.device_count():
+    if batch % config.microbatches:
+        raise ConfigError(f"microbatches: {config.microbatches} does not divide the batch of "
+                          f"{config.batch_per_task} x {len(data.train_tasks)} training tasks = "
+                          f"{batch} segments")
+    if config.data_parallel and (batch // config.microbatches) % jax.device_count():
         raise ConfigError(f"batch_per_task: {config.batch_per_task} x {len(data.train_tasks)} "
-                          f"training tasks = {batch} segments do not split over the "
-                          f"{jax.device_count()} devices of data_parallel")
+                          f"training tasks = {batch} segments in {config.microbatches} "
+                          f"microbatches do not split over the {jax.device_count()} devices "
+                          "of data_parallel")
     run = prepare_run_dir(out, "dt", config, resume=resume)
     members = members_of(config)
     mcfg = model_config(config, data)

@@ -29,6 +29,13 @@ METHOD_ORDER = ("task-learned", "task", "trajectory", "pure-learned", "dt")
 NAMES = {"task-learned": "Task-Learned-DT", "task": "Task-DT", "trajectory": "Trajectory-DT",
          "pure-learned": "Pure-Learned-DT", "dt": "DT"}
 TABLES = ("2.1", "2.2", "2.3", "2.4", "B.1", "B.2", "B.3", "B.4", "fig2.2")
+# Gradient pieces per step (DTConfig.microbatches) of a suite's table runs, so that the largest
+# run (every method x 3 seeds in one program) fits one 80 GB card. From XLA:CPU's buffer
+# assignment (benchmarks/dt_memory.py, RESULTS.md): the 9-member ML10 run needs 513 GiB as one
+# batch, the 15-member ML1 reach and push runs 85 GiB, pick-place 59 GiB (over the 0.75 of
+# the card JAX takes by default). Other suites' runs fit whole.
+MICROBATCHES = {"ml10": 16, "ml1-reach": 2, "ml1-push": 2, "ml1-pick-place": 2,
+                "ant-direction": 2}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,7 +98,8 @@ def run_configs(table_cells: list[Cell], *, data_dir: str,
     for key, methods in runs.items():
         suite, quality, delayed, length = key
         fields = dict(suite=suite, methods=tuple(methods), prompt_length=length,
-                      quality=quality, delayed_rewards=delayed, data_dir=data_dir)
+                      quality=quality, delayed_rewards=delayed, data_dir=data_dir,
+                      microbatches=MICROBATCHES.get(suite, 1))
         configs[key] = validate(DTConfig(**{**fields, **(overrides or {})}))
     return configs
 

@@ -29,7 +29,7 @@ from flax import struct
 
 from jaxthesis.core.trainer import Trainer
 from jaxthesis.dt.data import Episodes, sample_prompts, sample_segments
-from jaxthesis.dt.losses import action_loss
+from jaxthesis.dt.losses import action_loss, error_count, squared_error_sum
 from jaxthesis.dt.model import DecisionTransformer, ModelConfig, PromptInputs, PromptSwitch
 from jaxthesis.dt.model import init_params as init_model_params
 
@@ -47,6 +47,10 @@ class TrainSettings:
         grad_clip: global gradient-norm clip.
         prompt_episodes, prompt_steps: J and H of the trajectory prompt.
         prompt_crop: ``last`` or ``random`` (:func:`jaxthesis.dt.data.sample_prompts`).
+        microbatches: the step's segments are split into this many equal pieces whose
+            gradients are summed one after another (gradient accumulation): the same loss and
+            gradient as the whole batch (dropout aside: each piece draws its own masks), with
+            about 1/microbatches of the activation memory.
         batch_sharding: data parallelism: a ``NamedSharding`` that splits each step's segments
             over the devices (:mod:`jaxthesis.core.sharding`); None keeps the batch whole.
     """
@@ -60,6 +64,7 @@ class TrainSettings:
     prompt_episodes: int = 1
     prompt_steps: int = 2
     prompt_crop: str = "last"
+    microbatches: int = 1
     batch_sharding: Any = None
 
 
@@ -136,17 +141,54 @@ def make_batch(config: ModelConfig, settings: TrainSettings, data: TrainData,
     return segments, PromptInputs(task=data.task[task], trajectory=trajectory)
 
 
-def make_loss(config: ModelConfig) -> Callable:
-    """``loss(params, segments, prompt, switch, dropout_key) -> scalar`` (eq. 2.4)."""
+def make_loss(config: ModelConfig, reduce: Callable = action_loss) -> Callable:
+    """``loss(params, segments, prompt, switch, dropout_key) -> scalar``: eq. (2.4) by default;
+    ``reduce(predicted, target, mask)`` replaces the mean (e.g. by the sum of a microbatch)."""
     model = DecisionTransformer(config)
 
     def loss(params, segments, prompt, switch, dropout_key):
         predicted = model.apply({"params": params}, segments, prompt, switch,
                                 deterministic=config.dropout == 0.0,
                                 rngs={"dropout": dropout_key})
-        return action_loss(predicted, segments.actions, segments.mask)
+        return reduce(predicted, segments.actions, segments.mask)
 
     return loss
+
+
+def make_loss_and_grad(config: ModelConfig, settings: TrainSettings) -> Callable:
+    """``(params, segments, prompt, switch, dropout_key) -> (loss, grads)`` of eq. (2.4) over
+    the whole batch, computed in ``settings.microbatches`` sequential pieces."""
+    pieces = settings.microbatches
+
+    def constrain(segments, prompt):  # data parallelism: the sums become all-reduces
+        if settings.batch_sharding is None:
+            return segments, prompt
+        return jax.lax.with_sharding_constraint((segments, prompt), settings.batch_sharding)
+
+    if pieces == 1:
+        mean = jax.value_and_grad(make_loss(config))
+        return lambda params, segments, prompt, *rest: mean(
+            params, *constrain(segments, prompt), *rest)
+    error_sum = jax.value_and_grad(make_loss(config, squared_error_sum))
+
+    def split(tree):  # [B, ...] -> [pieces, B / pieces, ...]
+        return jax.tree.map(lambda x: x.reshape(pieces, x.shape[0] // pieces, *x.shape[1:]),
+                            tree)
+
+    def loss_and_grad(params, segments, prompt, switch, dropout_key):
+        count = jnp.maximum(error_count(segments.mask, config.act_dim), 1.0)
+
+        def piece(total, xs):
+            seg, pr, key = xs
+            value, grads = error_sum(params, *constrain(seg, pr), switch, key)
+            return jax.tree.map(jnp.add, total, (value, grads)), None
+
+        zero = (jnp.float32(0), jax.tree.map(jnp.zeros_like, params))
+        keys = jax.random.split(dropout_key, pieces)
+        (value, grads), _ = jax.lax.scan(piece, zero, (split(segments), split(prompt), keys))
+        return value / count, jax.tree.map(lambda g: g / count, grads)
+
+    return loss_and_grad
 
 
 def make_chunk(config: ModelConfig, settings: TrainSettings) -> Callable:
@@ -154,17 +196,14 @@ def make_chunk(config: ModelConfig, settings: TrainSettings) -> Callable:
 
     Metrics hold ``loss`` and ``learning_rate`` with a leading [steps] axis.
     """
-    loss_fn = make_loss(config)
+    loss_and_grad = make_loss_and_grad(config, settings)
     tx = optimizer(settings)
 
     def step(state: TrainState, data: TrainData) -> tuple[TrainState, dict]:
         key_batch, key_dropout = jax.random.split(jax.random.fold_in(state.key, state.step))
         segments, prompt = make_batch(config, settings, data, key_batch)
-        if settings.batch_sharding is not None:  # the loss mean becomes an all-reduce
-            segments, prompt = jax.lax.with_sharding_constraint((segments, prompt),
-                                                                settings.batch_sharding)
-        loss, grads = jax.value_and_grad(loss_fn)(state.params, segments, prompt,
-                                                  state.hypers.switch, key_dropout)
+        loss, grads = loss_and_grad(state.params, segments, prompt, state.hypers.switch,
+                                    key_dropout)
         updates, opt_state = tx.update(grads, state.opt_state, state.params)
         lr = learning_rate(state.hypers, state.step, settings.warmup_steps)
         params = jax.tree.map(lambda p, u: p - lr * u, state.params, updates)

@@ -115,6 +115,8 @@ def test_missing_inputs_are_refused_before_any_work(tiny, data_dir, tmp_path):
         (dict(data_dir=str(tmp_path / "nothing")), "data_dir: no usable maze2d/expert dataset"),
         (dict(suite="ml1-reach"), "data_dir: no usable ml1-reach/expert dataset"),
         (dict(train_episodes=5), "train_episodes: 5 exceeds the dataset's 1 per task"),
+        (dict(microbatches=4), "microbatches: 4 does not divide the batch of 2 x 21 training "
+                               "tasks = 42 segments"),
     ]
     for fields, message in cases:
         with pytest.raises(ConfigError) as err:
@@ -168,6 +170,20 @@ def test_table_specs_group_cells_into_runs():
         == {"expert", "medium", "random"}
     with pytest.raises(ConfigError, match="table: '9.9'"):
         tables.cells("9.9")
+    ml10 = tables.run_configs(tables.cells("2.4"), data_dir="d")
+    assert [c.microbatches for c in ml10.values()] == [16]
+    assert [c.microbatches for c in tables.run_configs(
+        tables.cells("B.1"), data_dir="d", overrides={"microbatches": 3}).values()] == [3]
+
+
+def test_table_microbatches_divide_their_suites_batches():
+    from jaxthesis.control.registry import task_suite
+    from jaxthesis.dt import tables
+    from jaxthesis.metaworld import tasks
+
+    for suite, pieces in tables.MICROBATCHES.items():
+        split = (tasks.task_suite(suite) if suite.startswith("ml") else task_suite(suite)).train
+        assert (16 * len(split)) % pieces == 0, suite
 
 
 def test_reproduce_writes_markdown_and_csv_from_finished_runs(finished, data_dir, tmp_path):

@@ -1,5 +1,7 @@
 """Data on the device, segment and prompt sampling, and Algorithm 1 overfitting a tiny dataset."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -119,3 +121,29 @@ def test_training_overfits_a_tiny_dataset():
     start, end = float(first["loss"][0]), float(second["loss"][-20:].mean())
     assert end < 0.02 and end < start / 10, (start, end)
     np.testing.assert_allclose(first["learning_rate"][:2], [3e-4, 6e-4], rtol=1e-6)  # warmup
+
+
+def test_microbatches_give_the_whole_batch_gradient_in_less_memory():
+    """Gradient accumulation over 4 pieces of a padded batch equals the whole batch's eq. (2.4)
+    loss and gradient (a mean of the pieces' means would not: their valid counts differ), and
+    the compiled step holds fewer temporary bytes."""
+    eps = jax.tree.map(jnp.asarray, toy_episodes(n_tasks=2, n_episodes=3, horizon=12))
+    data = T.TrainData(episodes=eps, task=jnp.array([[1.0], [-1.0]]), prompts=eps)
+    config = M.config_for(("task-learned", "trajectory"), learned=2, trajectory_steps=2,
+                          state_dim=3, act_dim=2, task_dim=1, max_timestep=12, context=5,
+                          layers=2, width=32, inner=128, dropout=0.0)
+    whole = T.TrainSettings(steps_per_chunk=1, num_chunks=1, per_task=128, prompt_steps=2)
+    pieces = dataclasses.replace(whole, microbatches=4)
+    segments, prompt = T.make_batch(config, whole, data, jax.random.PRNGKey(0))
+    counts = segments.mask.reshape(4, -1).sum(1)
+    assert len(set(np.asarray(counts).tolist())) > 1  # the pieces hold unequal valid steps
+    params = M.init_params(config, jax.random.PRNGKey(1))
+    switch = M.switch_for("task-learned", 2)
+    args = (params, segments, prompt, switch, jax.random.PRNGKey(2))
+    programs = [jax.jit(T.make_loss_and_grad(config, s)) for s in (whole, pieces)]
+    (loss, grads), (loss4, grads4) = (p(*args) for p in programs)
+    np.testing.assert_allclose(loss4, loss, rtol=1e-5)
+    for g, g4 in zip(jax.tree.leaves(grads), jax.tree.leaves(grads4)):
+        np.testing.assert_allclose(g4, g, rtol=1e-4, atol=1e-7)
+    temp = [p.lower(*args).compile().memory_analysis().temp_size_in_bytes for p in programs]
+    assert temp[1] < 0.5 * temp[0], temp

@@ -13,7 +13,8 @@ real pipeline: segment gather, masks, prompts) and runs ``--chunk`` steps per ca
 48 prompt tokens more), one member and three seeds vmapped (the paper's 3 seeds in one
 program). ``--methods-row`` adds the other three methods alone and all five as one vmapped
 program in their union layout (every member pays for the longest prompt; what a table's run
-does), to weigh that against one program per method. The peer runs the same model size and
+does), to weigh that against one program per method; ``--microbatches M`` times every row
+with each step's gradient in M pieces (what ``jaxthesis table`` runs for ML1, ML10 and Ant). The peer runs the same model size and
 batch, fixed tensors on the GPU, AdamW with warmup, clip 0.25 and the masked MSE; steps/s over
 ``--torch-steps`` steps after a warmup.
 
@@ -82,7 +83,8 @@ def time_jax(args, method, members, data, dims) -> dict:
     member each in their union layout (what ``jaxthesis dt --methods ...`` runs)."""
     methods = (method,) * members if isinstance(method, str) else method
     config = model_config(args, tuple(dict.fromkeys(methods)), *dims)
-    settings = TrainSettings(steps_per_chunk=args.chunk, num_chunks=1, per_task=args.per_task)
+    settings = TrainSettings(steps_per_chunk=args.chunk, num_chunks=1, per_task=args.per_task,
+                             microbatches=args.microbatches)
     hypers = [Hypers(learning_rate=jnp.float32(1e-4), switch=M.switch_for(m, args.learned))
               for m in methods]
     hypers = jax.tree.map(lambda *x: jnp.stack(x), *hypers)
@@ -283,6 +285,8 @@ def main() -> None:
                         help="time the training steps (--no-train: only the evaluation rounds)")
     parser.add_argument("--peer", action=argparse.BooleanOptionalAction, default=True,
                         help="also time the PyTorch peer")
+    parser.add_argument("--microbatches", type=int, default=1,
+                        help="gradient pieces per step of every row (DTConfig.microbatches)")
     parser.add_argument("--methods-row", action="store_true",
                         help="also time every other method alone, and all five methods as one "
                              "vmapped program in their union layout (a table's run)")
@@ -302,6 +306,7 @@ def main() -> None:
     dims = (state_dim, act_dim, task_dim, horizon)
     device = jax.devices()[0].device_kind
     results = {"device": device, "jax": jax.__version__, "prng": args.prng,
+               "microbatches": args.microbatches,
                "suite": args.suite, "batch": batch,
                "context": args.context, "train": [], "eval": [], "full": None}
     out = os.environ.get("OUT")

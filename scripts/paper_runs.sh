@@ -57,8 +57,10 @@ run_job() {
     table-*) job "$1" $JAXTHESIS table "${1#table-}" --data-dir "$DATA" --out "$RUNS/tables" ;;
     bench-pushing) job "$1" python benchmarks/pushing_throughput.py --tasks friction mass \
         --batch-sizes 4096 16384 --iterations 3 --repeats 1 ;;
-    bench-dt-methods) job "$1" python benchmarks/dt_train_step.py --methods-row --no-peer \
-        --eval-suites --chunk 200 --repeats 2 ;;
+    bench-dt-methods) for pieces in 1 2; do
+        job "$1" python benchmarks/dt_train_step.py --methods-row --no-peer --eval-suites \
+          --chunk 200 --repeats 2 --microbatches $pieces
+      done ;;
     *) echo "paper_runs.sh: unknown job '$1' (see the header of $0)" >&2; return 2 ;;
   esac
 }

@@ -265,3 +265,19 @@ def test_data_parallel_on_four_devices_matches_one(data_dir, tmp_path):
         np.testing.assert_allclose(four[0][label], ref[0][label], rtol=1e-4)
     assert "refused: batch_per_task: 1 x 21 training tasks = 21 segments" in done.stdout
     assert not (tmp_path / "four-bad").exists()
+
+
+def test_microbatched_run_trains_as_the_whole_batch(data_dir, tmp_path):
+    """A run in 3 gradient pieces (42 segments: 21 tasks x 2) logs the whole-batch run's losses
+    (dropout off, so the pieces draw no masks of their own)."""
+    base = validate(DTConfig(
+        suite="maze2d", methods=("task",), seeds=(1,), data_dir=str(data_dir), iterations=2,
+        steps_per_iteration=3, eval_every=2, batch_per_task=2, context=4, layers=1, width=16,
+        dropout=0.0, learning_rate=1e-3, warmup_steps=1, eval_episodes=1, eval_horizon=20,
+        eval_train_tasks=False))
+    losses = []
+    for pieces in (1, 3):
+        run = run_study(dataclasses.replace(base, microbatches=pieces),
+                        out=str(tmp_path / f"m{pieces}"), make_figures=False)
+        losses.append(json.loads(run.curves.read_text().splitlines()[-1])["loss"])
+    np.testing.assert_allclose(losses[1]["task,seed=1"], losses[0]["task,seed=1"], rtol=1e-5)

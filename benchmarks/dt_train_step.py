@@ -14,9 +14,9 @@ real pipeline: segment gather, masks, prompts) and runs ``--chunk`` steps per ca
 program). ``--methods-row`` adds the other three methods alone and all five as one vmapped
 program in their union layout (every member pays for the longest prompt; what a table's run
 does), to weigh that against one program per method; ``--microbatches M`` times every row
-with each step's gradient in M pieces (what ``jaxthesis table`` runs for ML1, ML10 and Ant). The peer runs the same model size and
-batch, fixed tensors on the GPU, AdamW with warmup, clip 0.25 and the masked MSE; steps/s over
-``--torch-steps`` steps after a warmup.
+with each step's gradient in M pieces (what ``jaxthesis table`` runs for ML1, ML10 and Ant).
+The peer runs the same model size and batch, fixed tensors on the GPU, AdamW with warmup, clip
+0.25 and the masked MSE; steps/s over ``--torch-steps`` steps after a warmup.
 
 Evaluation: one round of Algorithm 2 (5 test tasks x 20 episodes, the suite's horizon) of an
 untrained Task-Learned-DT through :func:`jaxthesis.dt.evaluate.make_evaluate`, first call

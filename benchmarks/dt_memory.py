@@ -8,8 +8,9 @@ training chunk that ``jaxthesis dt`` compiles is lowered on abstract inputs of t
 shapes (table B.7 sizes: the suite's episodes, horizon and prompt episodes) and compiled for
 the local backend: all the run's members in one program (methods x seeds in the union prompt
 layout, in the table's microbatches: what a table run trains), the same with the whole batch
-at once, one program per method (its seeds vmapped), and one member alone. It prints the arguments (dataset, train state), the temporary
-buffers (activations, gradients) and the total, in GiB, and whether each fits ``--card-gib``.
+at once, one program per method (its seeds vmapped), and one member alone. It prints the
+arguments (dataset, train state), the temporary buffers (activations, gradients) and the total,
+in GiB, and whether each fits ``--card-gib``.
 On a CPU the figures are XLA:CPU's buffer assignment, an estimate of the GPU's (its fusions
 differ); on a GPU they are that GPU compiler's own.
 

@@ -182,7 +182,7 @@ def alpha_histogram(path: Path, alphas: dict[str, np.ndarray], *, title: str) ->
         ax.hist(values, bins=bins, alpha=0.5, color=_color(group, i),
                 label=f"{_label(group, names)} (n={len(values)})")
     ax.set_xlabel("alpha(tau): share of the box path on the low-friction band")
-    ax.set_ylabel("evaluation episodes")
+    ax.set_ylabel("successful evaluation episodes")
     ax.legend(fontsize=7)
     ax.set_title(title)
     _save(fig, path)

@@ -13,7 +13,8 @@ first axis the members in ``metrics.json["member_order"]``:
 ``metrics.json`` holds every member's scores (:func:`jaxthesis.pushing.evaluate.score`), the
 running cost bounds each member ended with, and, per group (a reward variant with its KL and
 clip), the mean and standard deviation over seeds or configurations, the pooled alpha
-histogram (friction) and the heavy-box histogram over configurations (mass).
+histogram of the successful episodes (friction) and the heavy-box histogram over
+configurations (mass).
 """
 
 from __future__ import annotations
@@ -133,6 +134,18 @@ def _member_episodes(episodes: Episodes, i: int) -> Episodes:
     return jax.tree.map(lambda x: np.asarray(x)[i], episodes)
 
 
+def success_alphas(members: list[Member], episodes: Episodes, scores: list[dict],
+                   group: str) -> np.ndarray:
+    """alpha(tau) of a group's successful evaluation episodes, pooled over its members.
+
+    Figure 1.6 counts these only: a failed episode's box often never leaves the slippery band
+    (alpha 1), which would read as the preference the figure is there to show.
+    """
+    success = np.asarray(episodes.success) > 0
+    return np.concatenate([np.asarray(s["alpha"])[success[i]]
+                           for i, (m, s) in enumerate(zip(members, scores)) if m.group == group])
+
+
 def draw_figures(config: PushingConfig, run: RunDir, members: list[Member],
                  episodes: Episodes, scores: list[dict]) -> None:
     """Figures 1.3-1.7 and A.1/A.2 into ``run.figures``."""
@@ -172,10 +185,9 @@ def draw_figures(config: PushingConfig, run: RunDir, members: list[Member],
                                 title=f"heavy boxes pushed per agent ({solved} of "
                                 f"{len(scores)} agents succeed in all 4 directions)")
     else:
-        alphas = {g: np.concatenate([s["alpha"] for m, s in zip(members, scores)
-                                     if m.group == g]) for g in dict.fromkeys(groups)}
+        alphas = {g: success_alphas(members, episodes, scores, g) for g in dict.fromkeys(groups)}
         figures.alpha_histogram(run.figures / "fig1_6_alpha.png", alphas,
-                                title="alpha(tau) of the evaluation episodes")
+                                title="alpha(tau) of the successful evaluation episodes")
 
 
 def run_study(config: PushingConfig, *, out: str | None = None, resume: bool = False,
@@ -203,9 +215,10 @@ def run_study(config: PushingConfig, *, out: str | None = None, resume: bool = F
                                  "agents_solving_all_directions":
                                  sum(s["solved_directions"] == 4 for s in mine)}
         else:
-            values = np.concatenate([s["alpha"] for s in mine])
+            values = success_alphas(members, episodes, scores, group)
             counts, edges = np.histogram(values, bins=10, range=(0.0, 1.0))
-            histograms[group] = {"alpha_counts": counts.tolist(), "alpha_edges": edges.tolist()}
+            histograms[group] = {"alpha_success_counts": counts.tolist(),
+                                 "alpha_edges": edges.tolist()}
     env_steps = int(np.asarray(state.env_steps)[0])
     write_json(run.metrics, {
         "task": config.task,
@@ -229,7 +242,7 @@ def summary_lines(run: RunDir) -> list[str]:
              f"{data['env_steps_per_member']:,} env steps each"]
     for group, scores in data["aggregate"].items():
         parts = []
-        for name in ("success_rate", "episode_cost", "alpha_mean", "heavy_boxes"):
+        for name in ("success_rate", "episode_cost", "alpha_success_mean", "heavy_boxes"):
             if name in scores and scores[name]["mean"] is not None:
                 parts.append(f"{name} {scores[name]['mean']:.3g} +- {scores[name]['std']:.2g}")
         lines.append(f"  {group}: " + (", ".join(parts) if parts else "no successes"))

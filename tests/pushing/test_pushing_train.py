@@ -74,7 +74,9 @@ def test_tiny_run_writes_its_run_directory(tiny_run):
         assert scores["episodes"] == 2 and 0.0 <= scores["success_rate"] <= 1.0
         assert len(scores["alpha"]) == 2 and all(0.0 <= a <= 1.0 for a in scores["alpha"])
     assert set(metrics["aggregate"]) == {"basic", "physics"}
-    assert sum(metrics["histograms"]["basic"]["alpha_counts"]) == 2
+    # Figure 1.6's histogram counts the successful episodes only.
+    successes = np.load(run / "eval_success.npy")
+    assert sum(metrics["histograms"]["basic"]["alpha_success_counts"]) == successes[0].sum()
     rows = _rows(run)
     assert [r["chunk"] for r in rows] == [1, 2]
     assert [r["env_steps"] for r in rows] == [[16, 16], [32, 32]]

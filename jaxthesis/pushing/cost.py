@@ -3,9 +3,14 @@
 Interpretations of the dissertation (section 1.4.1 leaves them open):
 
 - Delta x in eq. (1.6) is the planar (x-y) l2 distance between the box centre's positions at
-  consecutive actions, and theta in eq. (1.7) the absolute yaw change, wrapped to [-pi, pi]
-  before the absolute value. A box moved along a curve between two actions is charged for the
-  chord; at 0.1 s per action and about 0.5 m/s that is a 5 cm chord.
+  consecutive actions, and theta in eq. (1.7) the box's rotation about the vertical between
+  them (:func:`vertical_rotation`, wrapped to [-pi, pi] before the absolute value). A box moved
+  along a curve between two actions is charged for the chord; at 0.1 s per action and about
+  0.5 m/s that is a 5 cm chord. The rotation is not the change of the box's Euler yaw: the
+  0.72 m box of the friction task can tip onto its side on the mu = 0.8 band, where pitch is
+  pi/2 and the Euler roll and yaw trade places from step to step; their "yaw change" charged
+  up to 45 J for a step whose push costs about 1 J, and such steps set the running bound
+  E_max of eq. (1.11) for the rest of training, squeezing every ordinary step's c(t) to 0.
 - mu in eq. (1.6)-(1.7) is the friction coefficient under the box. When one step's chord
   crosses a band boundary, mu is the length-weighted mean of the two bands' coefficients
   along the chord (:func:`segment_mu`), which is the exact friction work of a uniform-pressure
@@ -53,6 +58,24 @@ def wrap_angle(angle: jax.Array) -> jax.Array:
     return (angle + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
 
+def vertical_rotation(quat0: jax.Array, quat1: jax.Array) -> jax.Array:
+    """The rotation about the world vertical from orientation ``quat0`` to ``quat1``, rad.
+
+    The twist about +z of the world-frame relative rotation q1 q0^-1 (swing-twist
+    decomposition), wrapped to [-pi, pi). For upright boxes it is their yaw change; a box
+    tipping over (a rotation about a horizontal axis) turns by 0, and a box lying on its side
+    turns by the angle it is spun about the vertical, where Euler yaw is undefined.
+
+    Args:
+        quat0, quat1: [..., 4] (w, x, y, z) unit quaternions.
+    """
+    w0, x0, y0, z0 = jnp.moveaxis(quat0, -1, 0)
+    w1, x1, y1, z1 = jnp.moveaxis(quat1, -1, 0)
+    w = w1 * w0 + x1 * x0 + y1 * y0 + z1 * z0  # (q1 q0^-1).w
+    z = w0 * z1 - w1 * z0 - x1 * y0 + y1 * x0  # (q1 q0^-1).z
+    return wrap_angle(2 * jnp.arctan2(z, w))
+
+
 def translation_cost(
     distance: jax.Array, *, mass: jax.Array, mu: jax.Array, g: float = GRAVITY
 ) -> jax.Array:
@@ -80,8 +103,7 @@ def rotation_cost(
 def step_cost(
     pos0: jax.Array,
     pos1: jax.Array,
-    yaw0: jax.Array,
-    yaw1: jax.Array,
+    theta: jax.Array,
     *,
     mass: jax.Array,
     mu: jax.Array,
@@ -93,14 +115,15 @@ def step_cost(
 
     Args:
         pos0, pos1: [..., 2] box-centre x-y positions at actions t and t + 1.
-        yaw0, yaw1: [...] box yaw (rad) at actions t and t + 1.
+        theta: [...] the box's rotation about the vertical between them, rad
+            (:func:`vertical_rotation`; wrapped to [-pi, pi) here).
         mass, mu, size_x, size_y: [...] or scalars (kg, -, m, m).
 
     Returns:
         [...] E(t) in joules.
     """
     distance = jnp.linalg.norm(pos1 - pos0, axis=-1)
-    theta = wrap_angle(yaw1 - yaw0)
+    theta = wrap_angle(theta)
     e_trans = translation_cost(distance, mass=mass, mu=mu, g=g)
     e_rot = rotation_cost(theta, mass=mass, mu=mu, size_x=size_x, size_y=size_y, g=g)
     return e_trans + e_rot

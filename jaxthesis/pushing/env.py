@@ -354,14 +354,13 @@ class PushEnv:
             substep, init, None, length=sc.n_substeps
         )
 
-        xy0, yaw0 = self._box_xy_yaw(state.data.qpos)
-        xy1, yaw1 = self._box_xy_yaw(data.qpos)
+        xy0, quat0 = self._box_xy_quat(state.data.qpos)
+        xy1, quat1 = self._box_xy_quat(data.qpos)
         mu = self._box_mu(xy0, xy1, params)
         box_costs = cost_lib.step_cost(
             xy0,
             xy1,
-            yaw0,
-            yaw1,
+            cost_lib.vertical_rotation(quat0, quat1),
             mass=params.box_mass,
             mu=mu,
             size_x=jnp.asarray(sc.box_size[:, 0], jnp.float32),
@@ -455,11 +454,11 @@ class PushEnv:
             return jnp.asarray(ACTIONS)[action] * v
         return jnp.clip(action, -1.0, 1.0) * v
 
-    def _box_xy_yaw(self, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """[K, 2] box-centre x-y and [K] yaw from qpos."""
+    def _box_xy_quat(self, qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """[K, 2] box-centre x-y and [K, 4] (w, x, y, z) orientations from qpos."""
         idx = self._scene.box_qpos[:, None] + np.arange(7)
         q = qpos[idx]
-        return q[:, :2], quat_to_euler(q[:, 3:])[:, 2]
+        return q[:, :2], q[:, 3:]
 
     def _get_obs(self, data: mjx.Data) -> jax.Array:
         """[6 (K + 1)]: robot x, y, z, roll, pitch, yaw, then the same for each box."""

@@ -31,9 +31,9 @@ def test_step_cost_against_numeric_integral():
     )
     expected = 73.5 + rot
     fn = jax.jit(lambda *a: cost.step_cost(*a, mass=mass, mu=mu, size_x=x, size_y=y))
-    np.testing.assert_allclose(fn(p0, p1, yaw0, yaw1), expected, rtol=1e-5)
+    np.testing.assert_allclose(fn(p0, p1, yaw1 - yaw0), expected, rtol=1e-5)
     # mirrored rotation costs the same
-    np.testing.assert_allclose(fn(p0, p1, yaw1, yaw0), expected, rtol=1e-5)
+    np.testing.assert_allclose(fn(p0, p1, yaw0 - yaw1), expected, rtol=1e-5)
 
 
 def test_step_cost_is_vectorised():
@@ -46,8 +46,7 @@ def test_step_cost_is_vectorised():
     batched = jax.jit(cost.step_cost)(
         pos[..., 0, :],
         pos[..., 1, :],
-        yaw[..., 0],
-        yaw[..., 1],
+        yaw[..., 1] - yaw[..., 0],
         mass=mass,
         mu=mu,
         size_x=size_x,
@@ -58,14 +57,41 @@ def test_step_cost_is_vectorised():
             one = cost.step_cost(
                 pos[b, k, 0],
                 pos[b, k, 1],
-                yaw[b, k, 0],
-                yaw[b, k, 1],
+                yaw[b, k, 1] - yaw[b, k, 0],
                 mass=mass[k],
                 mu=mu[k],
                 size_x=size_x[k],
                 size_y=size_y[k],
             )
             np.testing.assert_allclose(batched[b, k], one, rtol=1e-6)
+
+
+def _quat(axis, angle):
+    axis = np.asarray(axis, np.float64) / np.linalg.norm(axis)
+    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
+
+
+def _mul(a, b):  # Hamilton product of (w, x, y, z) quaternions
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def test_vertical_rotation_is_the_turn_about_the_vertical():
+    fn = jax.jit(cost.vertical_rotation)
+    # Upright boxes: the wrapped yaw change (here across pi).
+    z = (0.0, 0.0, 1.0)
+    np.testing.assert_allclose(fn(_quat(z, np.pi - 0.1), _quat(z, -np.pi + 0.1)), 0.2, atol=1e-6)
+    np.testing.assert_allclose(fn(_quat(z, 0.5), _quat(z, 0.2)), -0.3, atol=1e-6)
+    # Tipping over about a horizontal axis is no turn.
+    lying = _mul(_quat(z, 0.7), _quat((0.0, 1.0, 0.0), np.pi / 2))  # yaw 0.7, then on its side
+    np.testing.assert_allclose(fn(_quat(z, 0.7), lying), 0.0, atol=1e-6)
+    # A box lying on its side (pitch pi/2), spun by 0.3 rad about the vertical, turned 0.3 rad,
+    # although its Euler yaw is undefined there and jumps.
+    spun = _mul(_quat(z, 0.3), lying)
+    np.testing.assert_allclose(fn(lying, spun), 0.3, atol=1e-5)
+    np.testing.assert_allclose(fn(spun, lying), -0.3, atol=1e-5)
 
 
 def test_running_bounds_hand_computed():

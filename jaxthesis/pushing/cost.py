@@ -100,6 +100,15 @@ def rotation_cost(
     return mu * pressure * jnp.abs(theta) * rect_abs_moment(size_x, size_y)
 
 
+def tilt_cos(quat: jax.Array) -> jax.Array:
+    """The cosine of the angle between a body's own z axis and the world vertical, [...].
+
+    1 for an upright box, 0 for one lying on its side. Args: ``quat``, [..., 4] (w, x, y, z).
+    """
+    x, y = quat[..., 1], quat[..., 2]
+    return 1 - 2 * (x * x + y * y)
+
+
 def step_cost(
     pos0: jax.Array,
     pos1: jax.Array,

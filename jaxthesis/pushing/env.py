@@ -51,6 +51,9 @@ from jaxthesis.pushing import scene as scene_lib
 # The discrete actions of section 1.5.2 as fractions of v, wheel order [right, left].
 ACTIONS = np.array([[1.0, 1.0], [0.5, -0.5], [-0.5, 0.5], [0.0, 0.0]], np.float32)
 ACTION_NAMES = ("forward", "turn_left", "turn_right", "stop")
+# A box whose own z axis is more than 45 degrees off the vertical counts as tipped over (the
+# ``box_tipped`` metric: the share of steps with any box tipped).
+TIPPED_COS = float(np.cos(np.pi / 4))
 
 
 @struct.dataclass
@@ -415,6 +418,7 @@ class PushEnv:
             "cost": step_cost,
             "cost_normalized": c_step,
             "robot_energy": energy,
+            "box_tipped": jnp.any(cost_lib.tilt_cos(quat1) < TIPPED_COS).astype(f32),
             # successful-episode figures, 0 on other steps (average them over successes)
             "episode_cost": jnp.where(success, episode_cost, 0.0),
             "episode_cost_normalized": jnp.where(success, c_episode, 0.0),
@@ -475,6 +479,7 @@ class PushEnv:
             "cost",
             "cost_normalized",
             "robot_energy",
+            "box_tipped",
             "episode_cost",
             "episode_cost_normalized",
         ]

@@ -94,6 +94,13 @@ def test_vertical_rotation_is_the_turn_about_the_vertical():
     np.testing.assert_allclose(fn(spun, lying), -0.3, atol=1e-5)
 
 
+def test_tilt_cos_of_upright_tilted_and_lying_boxes():
+    z, y = (0.0, 0.0, 1.0), (0.0, 1.0, 0.0)
+    quats = np.stack([_quat(z, 1.0), _mul(_quat(z, 0.4), _quat(y, np.pi / 3)),
+                      _mul(_quat(z, -2.0), _quat(y, np.pi / 2)), _quat((1.0, 0.0, 0.0), np.pi)])
+    np.testing.assert_allclose(jax.jit(cost.tilt_cos)(quats), [1.0, 0.5, 0.0, -1.0], atol=1e-6)
+
+
 def test_running_bounds_hand_computed():
     # E = 2, 5, 3, 5, 1. Bounds after each step (eq. 1.11) and c (eq. 1.10):
     #   (2, 2) equal -> c = 1;  (2, 5) -> (5-2)/3 = 1;  (2, 5) -> (3-2)/3 = 1/3;

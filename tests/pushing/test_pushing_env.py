@@ -160,6 +160,18 @@ def test_effective_mu_of_each_band(friction):
         assert pairs.sum() >= 4
         np.testing.assert_allclose(np.asarray(contact.friction[..., 0])[pairs], want, rtol=1e-6)
     assert (np.asarray(contact.dist[0])[on_box[0] & (g1[0] == sc.band_geom[0])] < 0).all()
+    # The lying box (pitch pi/2, where Euler yaw is undefined) slides and barely turns (0.05
+    # rad at mu = 0.8): E(t) is its sliding work mu m g dx (eq. 1.6) within 5 %, where its
+    # Euler "yaw change" (2.8 rad on this step) would have added about 40 J; the step counts
+    # as a tipped box.
+    xy0 = np.asarray(state.data.qpos[:, sc.box_qpos[0]:sc.box_qpos[0] + 2])
+    state = run(friction, state, [STOP, STOP], 1)
+    moved = np.linalg.norm(np.asarray(state.data.qpos[:, sc.box_qpos[0]:sc.box_qpos[0] + 2])
+                           - xy0, axis=-1)
+    assert np.all(moved > 0.05)
+    np.testing.assert_allclose(state.metrics["cost"], np.array([0.2, 0.8]) * 10.0 * GRAVITY
+                               * moved, rtol=0.05)
+    np.testing.assert_array_equal(state.metrics["box_tipped"], [1.0, 1.0])
     # other coefficients through params run in the same compiled program
     mu, _ = _slide_mu(friction, friction.state, [0.3, 0.6])
     np.testing.assert_allclose(mu, [0.3, 0.6], rtol=0.02)

@@ -11,6 +11,9 @@ Interpretations of the dissertation (section 1.4.1 leaves them open):
   pi/2 and the Euler roll and yaw trade places from step to step; their "yaw change" charged
   up to 45 J for a step whose push costs about 1 J, and such steps set the running bound
   E_max of eq. (1.11) for the rest of training, squeezing every ordinary step's c(t) to 0.
+  A tipped box is still charged with its upright footprint and its mass on the floor (the
+  dissertation's cost has no tipped state); the env's ``box_tipped`` metric says how often a
+  box lies on its side.
 - mu in eq. (1.6)-(1.7) is the friction coefficient under the box. When one step's chord
   crosses a band boundary, mu is the length-weighted mean of the two bands' coefficients
   along the chord (:func:`segment_mu`), which is the exact friction work of a uniform-pressure

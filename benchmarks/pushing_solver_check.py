@@ -9,6 +9,13 @@ setting (iterations / line-search iterations) runs the same action sequence; the
 each env's final box position and its distance from the first (most converged) setting's. A
 setting whose distances are a few centimetres is physics-neutral; the ones beyond that change
 where the box goes, so they change the study. Runs on the CPU in a few minutes.
+
+A second table pushes at random (``--random-envs`` episodes of ``--random-steps`` actions:
+forward 70 %, each turn 15 %, the same keys for every setting) and counts the solver's
+failures that a straight push does not show: boxes tipped onto their side (own z axis more
+than 45 degrees off vertical), boxes thrown (centre above 0.45 m, the upright box's is 0.36 m,
+or faster than 2 m/s, four times the robot's top speed), and steps whose cost E(t) exceeds
+6 J (an ordinary push costs about 1 J).
 """
 
 from __future__ import annotations
@@ -36,10 +43,36 @@ def final_box_xy(iterations: int, ls_iterations: int, hz: int, actions: jax.Arra
     return np.asarray(state.obs[:, 6:8])  # [envs, 2]: the box's x, y (observation layout)
 
 
+def random_push_failures(iterations: int, ls_iterations: int, hz: int, envs: int,
+                         steps: int) -> dict:
+    env = registry.make_env("friction", reward="physics", solver_iterations=iterations,
+                            ls_iterations=ls_iterations, physics_dt=1 / hz)
+    box = int(env.scene.box_qpos[0])
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), envs))
+
+    def one(s, key):
+        action = jax.random.choice(key, 4, shape=(envs,), p=jnp.array([0.7, 0.15, 0.15, 0.0]))
+        s1 = jax.vmap(env.step)(s, action)
+        q0, q1 = s.data.qpos[:, box:box + 7], s1.data.qpos[:, box:box + 7]
+        speed = jnp.linalg.norm(q1[:, :2] - q0[:, :2], axis=-1) / env.config.action_dt
+        return s1, (s1.metrics["cost"], s1.metrics["box_tipped"], q1[:, 2], speed, s1.done)
+
+    keys = jax.random.split(jax.random.PRNGKey(1), steps)
+    _, out = jax.jit(lambda s: jax.lax.scan(one, s, keys))(state)
+    cost, tipped, z, speed, done = (np.asarray(a) for a in out)
+    live = (np.cumsum(done, 0) - done) == 0  # each env's first episode
+    thrown = live & ((z > 0.45) | (speed > 2.0))
+    return {"tipped": int((live & (tipped > 0)).any(0).sum()), "thrown": int(thrown.any(0).sum()),
+            "big": int((live & (cost > 6.0)).sum()), "max_cost": float(cost[live].max()),
+            "steps": int(live.sum())}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--actions", type=int, default=40)
     parser.add_argument("--settings", nargs="+", default=["16/32", "8/4", "8/16", "4/8"])
+    parser.add_argument("--random-envs", type=int, default=64)
+    parser.add_argument("--random-steps", type=int, default=300)
     args = parser.parse_args()
     forward, left, right = (ACTION_NAMES.index(n) for n in ("forward", "turn_left", "turn_right"))
     actions = np.full((args.actions, 3), forward)
@@ -59,6 +92,15 @@ def main() -> None:
         dist = np.linalg.norm(xy - reference, axis=-1)
         cells = " | ".join(f"({x:.3f}, {y:.3f})" for x, y in xy)
         print(f"| {setting} | {cells} | {', '.join(f'{d:.3f}' for d in dist)} |", flush=True)
+    print(f"\nrandom pushes: {args.random_envs} episodes of up to {args.random_steps} actions\n")
+    print("| Newton / line search [/ physics Hz] | steps | episodes with a tipped box | "
+          "with a thrown box | steps with E(t) > 6 J | largest E(t) (J) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for setting in args.settings:
+        fields = [int(v) for v in setting.split("/")]
+        f = random_push_failures(*(fields + [240])[:3], args.random_envs, args.random_steps)
+        print(f"| {setting} | {f['steps']} | {f['tipped']} | {f['thrown']} | {f['big']} | "
+              f"{f['max_cost']:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -125,12 +125,12 @@ class PushConfig:
         low_inclusive=False,
     )
     solver_iterations: int = param(
-        scene_lib.SOLVER_ITERATIONS, "Newton solver iterations (fewer than 8 change the physics)",
+        scene_lib.SOLVER_ITERATIONS, "Newton solver iterations (fewer than 16 throw and tip boxes)",
         low=1,
     )
     ls_iterations: int = param(
         scene_lib.SOLVER_LS_ITERATIONS,
-        "solver line-search iterations (fewer than 4 change the physics at 1/240 s)", low=1
+        "solver line-search iterations (16 / 32 is the setting checked to be converged)", low=1
     )
     max_contact_points: int = param(
         scene_lib.MAX_CONTACT_POINTS,

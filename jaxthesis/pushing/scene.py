@@ -84,13 +84,18 @@ WALL_FRICTION = 0.5
 # --- Physics ---
 PHYSICS_DT = 1.0 / 240.0  # s, table A.1
 ACTION_DT = 0.1  # s, table A.1
-# The Newton solver bounds the scene's stepping. Fewer than 8 Newton iterations are not
-# converged: after a 4 s push 8 / 16 leaves the box within 9 cm of a 16 / 32 run, where 6 / 12
-# and 4 / 8 put it 0.4-1.4 m off; the line search matters less: 8 / 4 stays as close as 8 / 16
-# (benchmarks/pushing_solver_check.py) and steps 2.08x faster on an H100 (58.1k against 28.0k
-# env steps/s at 16,384 envs, benchmarks/RESULTS.md), so 8 / 4 is the default.
-SOLVER_ITERATIONS = 8
-SOLVER_LS_ITERATIONS = 4
+# The Newton solver bounds the scene's stepping. After a 4 s straight push 8 / 16 and 8 / 4
+# leave the box within 9 cm of a 16 / 32 run, where 6 / 12 and 4 / 8 put it 0.4-1.4 m off, and
+# 8 / 4 steps 2.08x faster than 8 / 16 on an H100 (58.1k against 28.0k env steps/s at 16,384
+# envs, benchmarks/RESULTS.md). But random pushes with turns (the second table of
+# benchmarks/pushing_solver_check.py, 64 episodes on the CPU) show what the straight push does
+# not: at 8 / 4 and 8 / 16 the robot throws the box (3.3-3.7 m/s, its centre 0.2 m in the air)
+# and tips it onto its side (5 of 64 episodes), with step costs up to 9 J there and 35 J in
+# training (an ordinary push costs about 1 J), which then set the running bound E_max of eq.
+# (1.11); at 16 / 32 none of the 64 tips and no step exceeds 6 J. So the default is the
+# converged 16 / 32 until a cheaper setting passes both tables.
+SOLVER_ITERATIONS = 16
+SOLVER_LS_ITERATIONS = 32
 # MJX builds solver rows for every candidate contact (48 in the friction scene, 72 in the mass
 # scene, most of them against far walls). Keeping the 32 deepest per step (MJX's
 # max_contact_points) leaves every touching contact in (at most about 25 touch at once: wheels,

@@ -125,12 +125,12 @@ class PushConfig:
         low_inclusive=False,
     )
     solver_iterations: int = param(
-        scene_lib.SOLVER_ITERATIONS, "Newton solver iterations (fewer than 16 throw and tip boxes)",
+        scene_lib.SOLVER_ITERATIONS, "Newton solver iterations (8 throws and tips boxes)",
         low=1,
     )
     ls_iterations: int = param(
         scene_lib.SOLVER_LS_ITERATIONS,
-        "solver line-search iterations (16 / 32 is the setting checked to be converged)", low=1
+        "solver line-search iterations (benchmarks/pushing_solver_check.py checks a setting)", low=1
     )
     max_contact_points: int = param(
         scene_lib.MAX_CONTACT_POINTS,

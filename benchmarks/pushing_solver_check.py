@@ -30,9 +30,13 @@ from jaxthesis.pushing import registry
 from jaxthesis.pushing.env import ACTION_NAMES
 
 
+def _env(iterations: int, ls_iterations: int, hz: int):
+    return registry.make_env("friction", reward="physics", solver_iterations=iterations,
+                             ls_iterations=ls_iterations, physics_dt=1 / hz)
+
+
 def final_box_xy(iterations: int, ls_iterations: int, hz: int, actions: jax.Array) -> np.ndarray:
-    env = registry.make_env("friction", reward="physics", solver_iterations=iterations,
-                            ls_iterations=ls_iterations, physics_dt=1 / hz)
+    env = _env(iterations, ls_iterations, hz)
     batch = actions.shape[1]
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
 
@@ -45,8 +49,7 @@ def final_box_xy(iterations: int, ls_iterations: int, hz: int, actions: jax.Arra
 
 def random_push_failures(iterations: int, ls_iterations: int, hz: int, envs: int,
                          steps: int) -> dict:
-    env = registry.make_env("friction", reward="physics", solver_iterations=iterations,
-                            ls_iterations=ls_iterations, physics_dt=1 / hz)
+    env = _env(iterations, ls_iterations, hz)
     box = int(env.scene.box_qpos[0])
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), envs))
 

@@ -7,7 +7,8 @@ Interpretations of the dissertation (section 1.4.1 leaves them open):
   them (:func:`vertical_rotation`, wrapped to [-pi, pi] before the absolute value). A box moved
   along a curve between two actions is charged for the chord; at 0.1 s per action and about
   0.5 m/s that is a 5 cm chord. The rotation is not the change of the box's Euler yaw: the
-  0.72 m box of the friction task can tip onto its side on the mu = 0.8 band, where pitch is
+  0.72 m box of the friction task can tip onto its side (it did at the earlier, unconverged
+  solver setting, see ``jaxthesis.pushing.scene``), where pitch is
   pi/2 and the Euler roll and yaw trade places from step to step; their "yaw change" charged
   up to 45 J for a step whose push costs about 1 J, and such steps set the running bound
   E_max of eq. (1.11) for the rest of training, squeezing every ordinary step's c(t) to 0.

@@ -2,20 +2,22 @@
 
     python benchmarks/pushing_solver_check.py [--actions 40] [--settings 16/32 8/4 8/16 4/8]
         [--settings 16/32 8/16/120]    # a third field: physics steps per second (default 240)
+        [--task mass]                  # the two-box scene (configuration 0)
 
-The friction task's robot drives straight into the box for ``--actions`` actions (0.1 s each)
-in env 0; envs 1 and 2 do the same but turn left / right for the second half. Each Newton
-setting (iterations / line-search iterations) runs the same action sequence; the table gives
-each env's final box position and its distance from the first (most converged) setting's. A
+The robot drives straight ahead for ``--actions`` actions (0.1 s each) in env 0 (in the
+friction task, into the box); envs 1 and 2 do the same but turn left / right for the second
+half. Each Newton setting (iterations / line-search iterations) runs the same action sequence;
+the table gives each env's final position of the (first) box and its distance from the first
+(most converged) setting's. A
 setting whose distances are a few centimetres is physics-neutral; the ones beyond that change
 where the box goes, so they change the study. Runs on the CPU in a few minutes.
 
 A second table pushes at random (``--random-envs`` episodes of ``--random-steps`` actions:
 forward 70 %, each turn 15 %, the same keys for every setting) and counts the solver's
-failures that a straight push does not show: boxes tipped onto their side (own z axis more
-than 45 degrees off vertical), boxes thrown (centre above 0.45 m, the upright box's is 0.36 m,
-or faster than 2 m/s, four times the robot's top speed), and steps whose cost E(t) exceeds
-6 J (an ordinary push costs about 1 J).
+failures that a straight push does not show, over every box of the scene: boxes tipped onto
+their side (own z axis more than 45 degrees off vertical), boxes thrown (centre above 0.45 m,
+the upright box's is 0.36 m, or faster than 2 m/s, four times the robot's top speed), and
+steps whose cost E(t) exceeds 6 J (an ordinary push costs about 1 J).
 """
 
 from __future__ import annotations
@@ -30,13 +32,14 @@ from jaxthesis.pushing import registry
 from jaxthesis.pushing.env import ACTION_NAMES
 
 
-def _env(iterations: int, ls_iterations: int, hz: int):
-    return registry.make_env("friction", reward="physics", solver_iterations=iterations,
+def _env(task: str, iterations: int, ls_iterations: int, hz: int):
+    return registry.make_env(task, reward="physics", solver_iterations=iterations,
                              ls_iterations=ls_iterations, physics_dt=1 / hz)
 
 
-def final_box_xy(iterations: int, ls_iterations: int, hz: int, actions: jax.Array) -> np.ndarray:
-    env = _env(iterations, ls_iterations, hz)
+def final_box_xy(task: str, iterations: int, ls_iterations: int, hz: int,
+                 actions: jax.Array) -> np.ndarray:
+    env = _env(task, iterations, ls_iterations, hz)
     batch = actions.shape[1]
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
 
@@ -44,21 +47,23 @@ def final_box_xy(iterations: int, ls_iterations: int, hz: int, actions: jax.Arra
         return jax.vmap(env.step)(state, action), None
 
     state, _ = jax.jit(lambda s: jax.lax.scan(one, s, actions))(state)
-    return np.asarray(state.obs[:, 6:8])  # [envs, 2]: the box's x, y (observation layout)
-
-
-def random_push_failures(iterations: int, ls_iterations: int, hz: int, envs: int,
-                         steps: int) -> dict:
-    env = _env(iterations, ls_iterations, hz)
     box = int(env.scene.box_qpos[0])
+    return np.asarray(state.data.qpos[:, box:box + 2])  # [envs, 2]: the first box's x, y
+
+
+def random_push_failures(task: str, iterations: int, ls_iterations: int, hz: int, envs: int,
+                         steps: int) -> dict:
+    env = _env(task, iterations, ls_iterations, hz)
+    boxes = env.scene.box_qpos[:, None] + np.arange(7)  # [boxes, 7] free-joint qpos
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), envs))
 
     def one(s, key):
         action = jax.random.choice(key, 4, shape=(envs,), p=jnp.array([0.7, 0.15, 0.15, 0.0]))
         s1 = jax.vmap(env.step)(s, action)
-        q0, q1 = s.data.qpos[:, box:box + 7], s1.data.qpos[:, box:box + 7]
-        speed = jnp.linalg.norm(q1[:, :2] - q0[:, :2], axis=-1) / env.config.action_dt
-        return s1, (s1.metrics["cost"], s1.metrics["box_tipped"], q1[:, 2], speed, s1.done)
+        q0, q1 = s.data.qpos[:, boxes], s1.data.qpos[:, boxes]  # [envs, boxes, 7]
+        speed = jnp.linalg.norm(q1[..., :2] - q0[..., :2], axis=-1) / env.config.action_dt
+        return s1, (s1.metrics["cost"], s1.metrics["box_tipped"], q1[..., 2].max(-1),
+                    speed.max(-1), s1.done)
 
     keys = jax.random.split(jax.random.PRNGKey(1), steps)
     _, out = jax.jit(lambda s: jax.lax.scan(one, s, keys))(state)
@@ -76,13 +81,14 @@ def main() -> None:
     parser.add_argument("--settings", nargs="+", default=["16/32", "8/4", "8/16", "4/8"])
     parser.add_argument("--random-envs", type=int, default=64)
     parser.add_argument("--random-steps", type=int, default=300)
+    parser.add_argument("--task", choices=("friction", "mass"), default="friction")
     args = parser.parse_args()
     forward, left, right = (ACTION_NAMES.index(n) for n in ("forward", "turn_left", "turn_right"))
     actions = np.full((args.actions, 3), forward)
     actions[args.actions // 2:, 1], actions[args.actions // 2:, 2] = left, right
     actions = jnp.asarray(actions)
-    print(f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}; {args.actions} "
-          "actions\n")
+    print(f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}; {args.task} task, "
+          f"{args.actions} actions\n")
     print("| Newton / line search [/ physics Hz] | box xy: straight | turn left | turn right | "
           f"distance from {args.settings[0]} (m) |")
     print("| --- | --- | --- | --- | --- |")
@@ -90,7 +96,7 @@ def main() -> None:
     for setting in args.settings:
         fields = [int(v) for v in setting.split("/")]
         iterations, ls_iterations, hz = (fields + [240])[:3]
-        xy = final_box_xy(iterations, ls_iterations, hz, actions)
+        xy = final_box_xy(args.task, iterations, ls_iterations, hz, actions)
         reference = xy if reference is None else reference
         dist = np.linalg.norm(xy - reference, axis=-1)
         cells = " | ".join(f"({x:.3f}, {y:.3f})" for x, y in xy)
@@ -101,7 +107,8 @@ def main() -> None:
     print("| --- | --- | --- | --- | --- | --- |")
     for setting in args.settings:
         fields = [int(v) for v in setting.split("/")]
-        f = random_push_failures(*(fields + [240])[:3], args.random_envs, args.random_steps)
+        f = random_push_failures(args.task, *(fields + [240])[:3], args.random_envs,
+                                 args.random_steps)
         print(f"| {setting} | {f['steps']} | {f['tipped']} | {f['thrown']} | {f['big']} | "
               f"{f['max_cost']:.1f} |", flush=True)
 

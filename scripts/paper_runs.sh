@@ -5,7 +5,7 @@
 #   RUNS=runs/paper DATA=data BUDGET=560 scripts/paper_runs.sh friction mass
 #   DRY_RUN=1 scripts/paper_runs.sh all               # print the commands, run nothing
 #
-# Jobs: friction mass ant-expert cheetah-data ant-data maze-data metaworld-data
+# Jobs: friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
 #       bench-pushing bench-dt-methods, or `all` for every one in that order.
 # Jobs run in sequence, never side by side: sharing one H100 slowed each training 5-12x.
@@ -40,10 +40,14 @@ run_job() {
         --reward basic physics physics-fixed-bound robot-energy --seeds 1 4 8 \
         --num-envs 200 --unroll-length 20 --num-iterations 250 \
         --out "$RUNS/friction" $(resume "$RUNS/friction") ;;
-    mass) job "$1" $JAXTHESIS pushing --task mass \
-        --reward basic physics physics-fixed-bound robot-energy \
+    # mass: figure 1.7's comparison (20 agents); mass-ablations: figure 1.5's other two variants
+    mass) job "$1" $JAXTHESIS pushing --task mass --reward basic physics \
         --num-envs 200 --unroll-length 20 --num-iterations 250 \
         --out "$RUNS/mass" $(resume "$RUNS/mass") ;;
+    mass-ablations) job "$1" $JAXTHESIS pushing --task mass \
+        --reward physics-fixed-bound robot-energy \
+        --num-envs 200 --unroll-length 20 --num-iterations 250 \
+        --out "$RUNS/mass-ablations" $(resume "$RUNS/mass-ablations") ;;
     ant-expert) job "$1" $JAXTHESIS expert --suite ant-direction --checkpoint-every 1 \
         --out "$RUNS/ant-expert" $(resume "$RUNS/ant-expert") ;;
     cheetah-data) for quality in expert medium random; do
@@ -65,7 +69,7 @@ run_job() {
   esac
 }
 
-ALL="friction mass ant-expert cheetah-data ant-data maze-data metaworld-data table-B.1 \
+ALL="friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data table-B.1 \
 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 \
 bench-pushing bench-dt-methods"
 [ $# -gt 0 ] || { sed -n 2,14p "$0"; exit 2; }

@@ -92,11 +92,13 @@ ACTION_DT = 0.1  # s, table A.1
 # not: at 8 / 4 and 8 / 16 the robot throws the box (3.3-3.7 m/s, its centre 0.2 m in the air)
 # and tips it onto its side (5 of 64 episodes), with step costs up to 9 J there and 35 J in
 # training (an ordinary push costs about 1 J), which then set the running bound E_max of eq.
-# (1.11); at 16 / 32, 16 / 8 and 12 / 8 none of the 64 tips or is thrown, no step exceeds
-# 6 J, and the straight push ends within 3 mm of 16 / 32's. 12 / 8, the cheapest of those
-# three, is the default (cheaper ones are untested: run both tables before using one).
+# (1.11); at 16 / 32, 16 / 8, 12 / 8, 12 / 4, 10 / 8 and 10 / 4 none of the 64 tips or is
+# thrown, no step exceeds 6 J, and the straight push ends within 4 cm of 16 / 32's (12 / 4:
+# 1 cm). The line search sets the cost: on the CPU 12 / 4 steps 1.35x faster than 12 / 8, 10 / 4
+# 1.40x and 8 / 4 1.46x. 12 / 4 is the default: nearly 10 / 4's speed, two Newton iterations
+# further from the failing 8 / 4 (cheaper ones are untested: run both tables before using one).
 SOLVER_ITERATIONS = 12
-SOLVER_LS_ITERATIONS = 8
+SOLVER_LS_ITERATIONS = 4
 # MJX builds solver rows for every candidate contact (48 in the friction scene, 72 in the mass
 # scene, most of them against far walls). Keeping the 32 deepest per step (MJX's
 # max_contact_points) leaves every touching contact in (at most about 25 touch at once: wheels,

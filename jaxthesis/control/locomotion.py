@@ -41,6 +41,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from jaxthesis.core import physics
 from jaxthesis.rl.env import Env, State
 
 INTEGRATORS = {"Euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -196,7 +197,7 @@ class LocomotionEnv(Env):
         """``frame_skip`` MJX steps under ``action`` (already clipped)."""
         data = data.replace(ctrl=action)
         data = jax.lax.fori_loop(0, self._config.frame_skip,
-                                 lambda _, d: mjx.step(self._mjx_model, d), data)
+                                 lambda _, d: physics.step(self._mjx_model, d), data)
         return self._post_step(data)
 
     def step(self, state: State, action: jax.Array) -> State:

@@ -43,6 +43,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from jaxthesis.core import physics
 from jaxthesis.core.config import ConfigError, param, validate
 from jaxthesis.rl.env import Env, State
 
@@ -282,7 +283,7 @@ class Maze2D(Env):
         ctrl = jnp.clip(action, -1.0, 1.0)
         vmax = cfg.max_velocity
         data = state.data.replace(qvel=jnp.clip(state.data.qvel, -vmax, vmax), ctrl=ctrl)
-        data = mjx.step(self._mjx_model, data)
+        data = physics.step(self._mjx_model, data)
         obs = self._get_obs(data)
         terms = self._get_reward(obs, goal)
         scales = self.reward_scales()

@@ -43,6 +43,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
+from jaxthesis.core import physics
 from jaxthesis.core.config import ConfigError, param, validate
 from jaxthesis.pushing import cost as cost_lib
 from jaxthesis.pushing import rewards as rewards_lib
@@ -343,7 +344,7 @@ class PushEnv:
         def substep(carry, _):
             d, collides, pushes, energy = carry
             omega = d.qvel[wheels]
-            d = mjx.step(model, d)
+            d = physics.step(model, d)
             contact = d._impl.contact
             touching = contact.dist < 0
             collides |= jnp.any(touching & wall_pair[contact.geom1, contact.geom2])

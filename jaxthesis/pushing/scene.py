@@ -94,8 +94,9 @@ ACTION_DT = 0.1  # s, table A.1
 # training (an ordinary push costs about 1 J), which then set the running bound E_max of eq.
 # (1.11); at 16 / 32, 16 / 8, 12 / 8, 12 / 4, 10 / 8 and 10 / 4 none of the 64 tips or is
 # thrown, no step exceeds 6 J, and the straight push ends within 4 cm of 16 / 32's (12 / 4:
-# 1 cm). The line search sets the cost: on the CPU 12 / 4 steps 1.35x faster than 12 / 8, 10 / 4
-# 1.40x and 8 / 4 1.46x. 12 / 4 is the default: nearly 10 / 4's speed, two Newton iterations
+# 1 cm; the mass scene: within 8 mm, none tipped or thrown). The line search sets the cost:
+# on the CPU 12 / 4 steps 1.35x faster than 12 / 8, 10 / 4 1.40x and 8 / 4 1.46x (on an H100
+# 1.34x, -, 1.82x). 12 / 4 is the default: nearly 10 / 4's speed, two Newton iterations
 # further from the failing 8 / 4 (cheaper ones are untested: run both tables before using one).
 SOLVER_ITERATIONS = 12
 SOLVER_LS_ITERATIONS = 4

@@ -1,0 +1,27 @@
+"""One MJX physics step at full float32 matmul precision, for every MJX scene of the project.
+
+On NVIDIA GPUs from Ampere on (the H100 included), JAX's default precision lets XLA run float32
+matrix products in TF32 (10 mantissa bits). MJX's constraint solver is built from such products,
+and MuJoCo Playground reports training failing on Ampere cards until they are done in full
+float32 (google-deepmind/mujoco_playground#86). Our pushing runs on an H100 tipped boxes in up
+to 3 % of training steps where CPU runs of the same scene (always full float32) tipped none in
+51,000 random steps, so :func:`step` traces ``mjx.step`` under
+``jax.default_matmul_precision("highest")`` (MJX's box-box collision asks for
+``Precision.HIGH`` itself, which this leaves alone). Networks and the rest of a program keep
+the default. On the CPU the results are bit-identical (a pushed box's final position) and the
+friction scene steps about 10 % slower (169 against 186 env steps/s at 64 envs, 2-core x86-64).
+Whether this removes the tipping on the GPU, and what it costs there, is still to be measured.
+"""
+
+from __future__ import annotations
+
+import jax
+from mujoco import mjx
+
+PHYSICS_MATMUL_PRECISION = "highest"
+
+
+def step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+    """``mjx.step(model, data)`` with every matrix product in full float32."""
+    with jax.default_matmul_precision(PHYSICS_MATMUL_PRECISION):
+        return mjx.step(model, data)

@@ -3,6 +3,7 @@
     python benchmarks/pushing_solver_check.py [--actions 40] [--settings 16/32 8/4 8/16 4/8]
         [--settings 16/32 8/16/120]    # a third field: physics steps per second (default 240)
         [--task mass]                  # the two-box scene (configuration 0)
+        [--matmul-precision default]   # MJX's products at XLA's default (TF32 on an H100)
 
 The robot drives straight ahead for ``--actions`` actions (0.1 s each) in env 0 (in the
 friction task, into the box); envs 1 and 2 do the same but turn left / right for the second
@@ -28,18 +29,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxthesis.core import physics
 from jaxthesis.pushing import registry
 from jaxthesis.pushing.env import ACTION_NAMES
 
 
-def _env(task: str, iterations: int, ls_iterations: int, hz: int):
+def _env(task: str, precision: str, iterations: int, ls_iterations: int, hz: int):
     return registry.make_env(task, reward="physics", solver_iterations=iterations,
-                             ls_iterations=ls_iterations, physics_dt=1 / hz)
+                             ls_iterations=ls_iterations, physics_dt=1 / hz,
+                             matmul_precision=precision)
 
 
-def final_box_xy(task: str, iterations: int, ls_iterations: int, hz: int,
+def final_box_xy(task: str, precision: str, iterations: int, ls_iterations: int, hz: int,
                  actions: jax.Array) -> np.ndarray:
-    env = _env(task, iterations, ls_iterations, hz)
+    env = _env(task, precision, iterations, ls_iterations, hz)
     batch = actions.shape[1]
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
 
@@ -51,9 +54,9 @@ def final_box_xy(task: str, iterations: int, ls_iterations: int, hz: int,
     return np.asarray(state.data.qpos[:, box:box + 2])  # [envs, 2]: the first box's x, y
 
 
-def random_push_failures(task: str, iterations: int, ls_iterations: int, hz: int, envs: int,
-                         steps: int) -> dict:
-    env = _env(task, iterations, ls_iterations, hz)
+def random_push_failures(task: str, precision: str, iterations: int, ls_iterations: int,
+                         hz: int, envs: int, steps: int) -> dict:
+    env = _env(task, precision, iterations, ls_iterations, hz)
     boxes = env.scene.box_qpos[:, None] + np.arange(7)  # [boxes, 7] free-joint qpos
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), envs))
 
@@ -82,13 +85,15 @@ def main() -> None:
     parser.add_argument("--random-envs", type=int, default=64)
     parser.add_argument("--random-steps", type=int, default=300)
     parser.add_argument("--task", choices=("friction", "mass"), default="friction")
+    parser.add_argument("--matmul-precision", choices=physics.PRECISIONS,
+                        default=physics.PHYSICS_MATMUL_PRECISION)
     args = parser.parse_args()
     forward, left, right = (ACTION_NAMES.index(n) for n in ("forward", "turn_left", "turn_right"))
     actions = np.full((args.actions, 3), forward)
     actions[args.actions // 2:, 1], actions[args.actions // 2:, 2] = left, right
     actions = jnp.asarray(actions)
     print(f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}; {args.task} task, "
-          f"{args.actions} actions\n")
+          f"{args.actions} actions, matmul precision {args.matmul_precision}\n")
     print("| Newton / line search [/ physics Hz] | box xy: straight | turn left | turn right | "
           f"distance from {args.settings[0]} (m) |")
     print("| --- | --- | --- | --- | --- |")
@@ -96,7 +101,7 @@ def main() -> None:
     for setting in args.settings:
         fields = [int(v) for v in setting.split("/")]
         iterations, ls_iterations, hz = (fields + [240])[:3]
-        xy = final_box_xy(args.task, iterations, ls_iterations, hz, actions)
+        xy = final_box_xy(args.task, args.matmul_precision, iterations, ls_iterations, hz, actions)
         reference = xy if reference is None else reference
         dist = np.linalg.norm(xy - reference, axis=-1)
         cells = " | ".join(f"({x:.3f}, {y:.3f})" for x, y in xy)
@@ -107,8 +112,8 @@ def main() -> None:
     print("| --- | --- | --- | --- | --- | --- |")
     for setting in args.settings:
         fields = [int(v) for v in setting.split("/")]
-        f = random_push_failures(args.task, *(fields + [240])[:3], args.random_envs,
-                                 args.random_steps)
+        f = random_push_failures(args.task, args.matmul_precision, *(fields + [240])[:3],
+                                 args.random_envs, args.random_steps)
         print(f"| {setting} | {f['steps']} | {f['tipped']} | {f['thrown']} | {f['big']} | "
               f"{f['max_cost']:.1f} |", flush=True)
 

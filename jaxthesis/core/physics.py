@@ -8,9 +8,11 @@ to 3 % of training steps where CPU runs of the same scene (always full float32) 
 51,000 random steps, so :func:`step` traces ``mjx.step`` under
 ``jax.default_matmul_precision("highest")`` (MJX's box-box collision asks for
 ``Precision.HIGH`` itself, which this leaves alone). Networks and the rest of a program keep
-the default. On the CPU the results are bit-identical (a pushed box's final position) and the
-friction scene steps about 10 % slower (169 against 186 env steps/s at 64 envs, 2-core x86-64).
-Whether this removes the tipping on the GPU, and what it costs there, is still to be measured.
+the default. TF32 is not shown to be the cause: rounding the same products' inputs to TF32's
+10 mantissa bits on the CPU tipped no box either (51,000 steps). The pushing config's
+``matmul_precision`` field ("default") brings XLA's choice back for the comparison on a GPU.
+On the CPU the results are bit-identical (a pushed box's final position) and the friction
+scene steps about 10 % slower (169 against 186 env steps/s at 64 envs, 2-core x86-64).
 """
 
 from __future__ import annotations
@@ -19,9 +21,12 @@ import jax
 from mujoco import mjx
 
 PHYSICS_MATMUL_PRECISION = "highest"
+PRECISIONS = ("highest", "default")  # "default": XLA's choice (TF32 on Ampere and later)
 
 
-def step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
-    """``mjx.step(model, data)`` with every matrix product in full float32."""
-    with jax.default_matmul_precision(PHYSICS_MATMUL_PRECISION):
+def step(model: mjx.Model, data: mjx.Data, *,
+         precision: str = PHYSICS_MATMUL_PRECISION) -> mjx.Data:
+    """``mjx.step(model, data)`` with its matrix products at ``precision`` (one of
+    :data:`PRECISIONS`; the default, full float32, is what every scene uses)."""
+    with jax.default_matmul_precision(precision):
         return mjx.step(model, data)

@@ -133,6 +133,11 @@ class PushConfig:
         scene_lib.SOLVER_LS_ITERATIONS,
         "solver line-search iterations (benchmarks/pushing_solver_check.py checks a setting)", low=1
     )
+    matmul_precision: str = param(
+        physics.PHYSICS_MATMUL_PRECISION,
+        "precision of the MJX step's matrix products: highest (full float32) or default (TF32 "
+        "on recent NVIDIA GPUs; jaxthesis.core.physics)", choices=physics.PRECISIONS,
+    )
     max_contact_points: int = param(
         scene_lib.MAX_CONTACT_POINTS,
         "contacts kept per physics step, deepest first (0 keeps every candidate pair's)",
@@ -344,7 +349,7 @@ class PushEnv:
         def substep(carry, _):
             d, collides, pushes, energy = carry
             omega = d.qvel[wheels]
-            d = physics.step(model, d)
+            d = physics.step(model, d, precision=cfg.matmul_precision)
             contact = d._impl.contact
             touching = contact.dist < 0
             collides |= jnp.any(touching & wall_pair[contact.geom1, contact.geom2])

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxthesis.core import physics
 from jaxthesis.core.config import ConfigError, param, validate
 from jaxthesis.core.trainer import Trainer
 from jaxthesis.pushing import mass as mass_lib
@@ -52,7 +53,8 @@ _TASK_FIELDS = {
     "friction": ("box_mass", "mu_low", "mu_high", "init_noise"),
     "mass": ("light_mass", "heavy_mass"),
 }
-_SHARED_TASK_FIELDS = ("action_space", "physics_dt", "action_dt", "solver_iterations")
+_SHARED_TASK_FIELDS = ("action_space", "physics_dt", "action_dt", "solver_iterations",
+                       "matmul_precision")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,6 +89,9 @@ class PushingConfig:
                                    "1/240 s)", low=1)
     action_dt: float = param(0.1, "time between actions in s (table A.1)", low=0,
                              low_inclusive=False)
+    matmul_precision: str = param(physics.PHYSICS_MATMUL_PRECISION, "precision of the MJX "
+                                  "step's matrix products (default: TF32 on recent NVIDIA "
+                                  "GPUs)", choices=physics.PRECISIONS)
     box_mass: float = param(10.0, "friction task: box mass in kg (table A.4)", low=0,
                             low_inclusive=False)
     mu_low: float = param(0.2, "friction task: band y < 0 friction (table A.4)", low=0)

@@ -52,3 +52,15 @@ def test_control_steps_run_their_physics_at_highest_precision(suite):
     params = jnp.asarray(task_suite(suite).params[0])
     state = env.reset(jax.random.PRNGKey(0), params=params)
     _assert_no_default_precision(_dot_precisions(env.step, state, jnp.zeros(env.action_size)))
+
+
+def test_pushing_precision_field_reaches_the_step_and_rejects_unknown_values():
+    from jaxthesis.core.config import ConfigError
+    from jaxthesis.pushing import registry
+
+    env = registry.make_env("friction", matmul_precision="default")
+    state = env.reset(jax.random.PRNGKey(0))
+    precisions = _dot_precisions(env.step, state, jnp.asarray(0))
+    assert (lax.Precision.DEFAULT, lax.Precision.DEFAULT) in precisions
+    with pytest.raises(ConfigError, match="matmul_precision"):
+        registry.make_env("friction", matmul_precision="tf32")

@@ -69,8 +69,8 @@ run_job() {
   esac
 }
 
-ALL="friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data table-B.1 \
-table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 \
+ALL="friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data \
+table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 \
 bench-pushing bench-dt-methods"
 [ $# -gt 0 ] || { sed -n 2,14p "$0"; exit 2; }
 for name in "$@"; do

@@ -85,8 +85,8 @@ class PushingConfig:
                               "--solver-iterations 16 to keep the pushing physics "
                               "(benchmarks/pushing_solver_check.py)", low=0, low_inclusive=False)
     solver_iterations: int = param(scene_lib.SOLVER_ITERATIONS, "Newton solver iterations "
-                                   "per physics step (fewer than 8 change the physics at "
-                                   "1/240 s)", low=1)
+                                   "per physics step (8 or fewer tip and throw boxes: "
+                                   "benchmarks/pushing_solver_check.py)", low=1)
     action_dt: float = param(0.1, "time between actions in s (table A.1)", low=0,
                              low_inclusive=False)
     matmul_precision: str = param(physics.PHYSICS_MATMUL_PRECISION, "precision of the MJX "

@@ -7,7 +7,7 @@
 #
 # Jobs: friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
-#       bench-pushing bench-dt-methods, or `all` for every one in that order.
+#       check-precision bench-pushing bench-dt-methods, or `all` for every one in that order.
 # Jobs run in sequence, never side by side: sharing one H100 slowed each training 5-12x.
 # Every run resumes where it stopped, so the same command continues an interrupted sequence.
 # BUDGET (seconds, optional) bounds the whole sequence: each job is stopped when it runs out
@@ -59,6 +59,14 @@ run_job() {
         job "$1" $JAXTHESIS data make $suite --data-dir "$DATA"
       done ;;
     table-*) job "$1" $JAXTHESIS table "${1#table-}" --data-dir "$DATA" --out "$RUNS/tables" ;;
+    # does the GPU's default matmul precision (TF32) tip the friction box? (benchmarks/RESULTS.md)
+    check-precision) for precision in default highest; do
+        job "$1" python benchmarks/pushing_solver_check.py --settings 12/4 \
+          --random-envs 2048 --random-steps 400 --matmul-precision $precision
+        job "$1" $JAXTHESIS pushing --task friction --reward basic physics --seeds 1 \
+          --num-envs 200 --unroll-length 20 --num-iterations 25 --matmul-precision $precision \
+          --out "$RUNS/precision-$precision" $(resume "$RUNS/precision-$precision")
+      done ;;
     bench-pushing) job "$1" python benchmarks/pushing_throughput.py --tasks friction mass \
         --batch-sizes 4096 16384 --iterations 3 --repeats 1 ;;
     bench-dt-methods) for pieces in 1 2; do
@@ -71,7 +79,7 @@ run_job() {
 
 ALL="friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data \
 table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 \
-bench-pushing bench-dt-methods"
+check-precision bench-pushing bench-dt-methods"
 [ $# -gt 0 ] || { sed -n 2,14p "$0"; exit 2; }
 for name in "$@"; do
   [ "$name" = all ] && set -- $ALL && break

@@ -15,6 +15,8 @@ field:
   tips and throws boxes under random pushes; 4/8 leaves the converged path;
 - ``physics 1/120``: a coarser physics step, 12 substeps per action (at 8 Newton iterations it
   leaves the converged path; it needs 16: ``pushing_solver_check.py``).
+- ``matmul default``: MJX's matrix products at XLA's default precision (TF32 on an H100)
+  instead of full float32 (``jaxthesis.core.physics``).
 
 Env steps/s count actions; physics steps/s multiply by the substeps. Prints a markdown table;
 writes ``$OUT/pushing_profile.json`` after every row when ``OUT`` is set.
@@ -36,6 +38,7 @@ VARIANTS = {
     **{f"solver {n}/{ls}": {"solver_iterations": n, "ls_iterations": ls}
        for n, ls in ((12, 8), (10, 8), (10, 4), (8, 4), (4, 8))},
     "physics 1/120": {"physics_dt": 1 / 120},
+    "matmul default": {"matmul_precision": "default"},
 }
 
 

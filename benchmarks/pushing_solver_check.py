@@ -4,6 +4,7 @@
         [--settings 16/32 8/16/120]    # a third field: physics steps per second (default 240)
         [--task mass]                  # the two-box scene (configuration 0)
         [--matmul-precision default]   # MJX's products at XLA's default (TF32 on an H100)
+        [--action-probs 0.25 0.25 0.25 0.25]   # random pushes' forward, left, right, stop
 
 The robot drives straight ahead for ``--actions`` actions (0.1 s each) in env 0 (in the
 friction task, into the box); envs 1 and 2 do the same but turn left / right for the second
@@ -14,7 +15,7 @@ setting whose distances are a few centimetres is physics-neutral; the ones beyon
 where the box goes, so they change the study. Runs on the CPU in a few minutes.
 
 A second table pushes at random (``--random-envs`` episodes of ``--random-steps`` actions:
-forward 70 %, each turn 15 %, the same keys for every setting) and counts the solver's
+by default forward 70 %, each turn 15 %, the same keys for every setting) and counts the solver's
 failures that a straight push does not show, over every box of the scene: boxes tipped onto
 their side (own z axis more than 45 degrees off vertical), boxes thrown (centre above 0.45 m,
 the upright box's is 0.36 m, or faster than 2 m/s, four times the robot's top speed), and
@@ -55,13 +56,13 @@ def final_box_xy(task: str, precision: str, iterations: int, ls_iterations: int,
 
 
 def random_push_failures(task: str, precision: str, iterations: int, ls_iterations: int,
-                         hz: int, envs: int, steps: int) -> dict:
+                         hz: int, envs: int, steps: int, probs: tuple[float, ...]) -> dict:
     env = _env(task, precision, iterations, ls_iterations, hz)
     boxes = env.scene.box_qpos[:, None] + np.arange(7)  # [boxes, 7] free-joint qpos
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), envs))
 
     def one(s, key):
-        action = jax.random.choice(key, 4, shape=(envs,), p=jnp.array([0.7, 0.15, 0.15, 0.0]))
+        action = jax.random.choice(key, 4, shape=(envs,), p=jnp.array(probs))
         s1 = jax.vmap(env.step)(s, action)
         q0, q1 = s.data.qpos[:, boxes], s1.data.qpos[:, boxes]  # [envs, boxes, 7]
         speed = jnp.linalg.norm(q1[..., :2] - q0[..., :2], axis=-1) / env.config.action_dt
@@ -84,10 +85,15 @@ def main() -> None:
     parser.add_argument("--settings", nargs="+", default=["16/32", "8/4", "8/16", "4/8"])
     parser.add_argument("--random-envs", type=int, default=64)
     parser.add_argument("--random-steps", type=int, default=300)
+    parser.add_argument("--action-probs", nargs=4, type=float, default=[0.7, 0.15, 0.15, 0.0],
+                        metavar=("FORWARD", "LEFT", "RIGHT", "STOP"))
     parser.add_argument("--task", choices=("friction", "mass"), default="friction")
     parser.add_argument("--matmul-precision", choices=physics.PRECISIONS,
                         default=physics.PHYSICS_MATMUL_PRECISION)
     args = parser.parse_args()
+    if min(args.action_probs) < 0 or abs(sum(args.action_probs) - 1) > 1e-6:
+        parser.error(f"--action-probs: {args.action_probs} must be 4 non-negative numbers "
+                     "summing to 1")
     forward, left, right = (ACTION_NAMES.index(n) for n in ("forward", "turn_left", "turn_right"))
     actions = np.full((args.actions, 3), forward)
     actions[args.actions // 2:, 1], actions[args.actions // 2:, 2] = left, right
@@ -106,14 +112,16 @@ def main() -> None:
         dist = np.linalg.norm(xy - reference, axis=-1)
         cells = " | ".join(f"({x:.3f}, {y:.3f})" for x, y in xy)
         print(f"| {setting} | {cells} | {', '.join(f'{d:.3f}' for d in dist)} |", flush=True)
-    print(f"\nrandom pushes: {args.random_envs} episodes of up to {args.random_steps} actions\n")
+    print(f"\nrandom pushes: {args.random_envs} episodes of up to {args.random_steps} actions, "
+          f"action probabilities {args.action_probs}\n")
     print("| Newton / line search [/ physics Hz] | steps | episodes with a tipped box | "
           "with a thrown box | steps with E(t) > 6 J | largest E(t) (J) |")
     print("| --- | --- | --- | --- | --- | --- |")
     for setting in args.settings:
         fields = [int(v) for v in setting.split("/")]
         f = random_push_failures(args.task, args.matmul_precision, *(fields + [240])[:3],
-                                 args.random_envs, args.random_steps)
+                                 args.random_envs, args.random_steps,
+                                 tuple(args.action_probs))
         print(f"| {setting} | {f['steps']} | {f['tipped']} | {f['thrown']} | {f['big']} | "
               f"{f['max_cost']:.1f} |", flush=True)
 

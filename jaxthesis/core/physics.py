@@ -12,7 +12,8 @@ the default. TF32 is not shown to be the cause: rounding the same products' inpu
 10 mantissa bits on the CPU tipped no box either (51,000 steps). The pushing config's
 ``matmul_precision`` field ("default") brings XLA's choice back for the comparison on a GPU.
 On the CPU the results are bit-identical (a pushed box's final position) and the friction
-scene steps about 10 % slower (169 against 186 env steps/s at 64 envs, 2-core x86-64).
+scene steps 6-10 % slower (``benchmarks/pushing_profile.py --variants default "matmul
+default"``, benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations

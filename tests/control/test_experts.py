@@ -231,3 +231,18 @@ def test_committed_cheetah_expert_tracks_its_goal_and_beats_the_uniform_policy()
     assert error <= 0.05, error  # a quarter of the success threshold (0.2 m/s)
     assert float(trained.returns[0, 0]) > -40
     assert float(trained.returns[0, 0]) > float(uniform.returns[0, 0]) + 200
+
+
+def test_committed_ant_expert_walks_its_direction_and_beats_the_uniform_policy():
+    # the trained policy of ant-direction.json on test direction 0.904 rad (task 8: the H100
+    # evaluation gave return 712 and success in every episode); one CPU MJX episode
+    expert = expert_policy.load_expert("ant-direction", "expert")
+    env = make_env("ant-direction")
+    goals = np.array([[0.904]])
+    evaluate = jax.jit(experts.make_evaluate(env, "ant-direction", goals, episodes=1))
+    key = jax.random.PRNGKey(0)
+    trained = evaluate(expert.params, key, jnp.bool_(False))
+    uniform = evaluate(expert.params, key, jnp.bool_(True))
+    assert experts.success("ant-direction", trained, goals).all()  # >= 2 m along 0.904 rad
+    assert float(trained.lengths[0, 0]) == 200  # never fell
+    assert float(trained.returns[0, 0]) > float(uniform.returns[0, 0]) + 300

@@ -31,11 +31,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxthesis.core import physics
+from jaxthesis.pushing import cost as cost_lib
 from jaxthesis.pushing import registry
 from jaxthesis.pushing.env import ACTION_NAMES
 
 
-def _env(task: str, precision: str, iterations: int, ls_iterations: int, hz: int):
+def make_env(task: str, precision: str, iterations: int, ls_iterations: int, hz: int):
     return registry.make_env(task, reward="physics", solver_iterations=iterations,
                              ls_iterations=ls_iterations, physics_dt=1 / hz,
                              matmul_precision=precision)
@@ -43,7 +44,7 @@ def _env(task: str, precision: str, iterations: int, ls_iterations: int, hz: int
 
 def final_box_xy(task: str, precision: str, iterations: int, ls_iterations: int, hz: int,
                  actions: jax.Array) -> np.ndarray:
-    env = _env(task, precision, iterations, ls_iterations, hz)
+    env = make_env(task, precision, iterations, ls_iterations, hz)
     batch = actions.shape[1]
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
 
@@ -55,28 +56,51 @@ def final_box_xy(task: str, precision: str, iterations: int, ls_iterations: int,
     return np.asarray(state.data.qpos[:, box:box + 2])  # [envs, 2]: the first box's x, y
 
 
+THROWN_HEIGHT = 0.45  # m: a box centre above this is in the air (upright: 0.36 m)
+THROWN_SPEED = 2.0  # m/s: four times the robot's top speed
+UPRIGHT_COS = 0.995  # a box tilted less than ~6 degrees still stands upright
+
+
+def box_failures(env, before, after) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """[envs] bools: a box tipped onto its side / thrown in the action from ``before`` to
+    ``after`` (batched env states), and every box still upright after it."""
+    boxes = env.scene.box_qpos[:, None] + np.arange(7)  # [boxes, 7] free-joint qpos
+    q0, q1 = before.data.qpos[:, boxes], after.data.qpos[:, boxes]  # [envs, boxes, 7]
+    speed = jnp.linalg.norm(q1[..., :2] - q0[..., :2], axis=-1) / env.config.action_dt
+    thrown = (q1[..., 2].max(-1) > THROWN_HEIGHT) | (speed.max(-1) > THROWN_SPEED)
+    upright = (cost_lib.tilt_cos(q1[..., 3:]) >= UPRIGHT_COS).all(-1)
+    return after.metrics["box_tipped"] > 0, thrown, upright
+
+
+def random_pushes(env, envs: int, steps: int, probs: tuple[float, ...]):
+    """The random pushes of the second table: the reset states, the [steps, envs] actions and
+    per-step cost, tipped, thrown, upright and done. The same keys for every setting and
+    device."""
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), envs))
+    actions = jax.vmap(lambda k: jax.random.choice(k, 4, shape=(envs,), p=jnp.array(probs)))(
+        jax.random.split(jax.random.PRNGKey(1), steps))
+
+    def one(s, action):
+        s1 = jax.vmap(env.step)(s, action)
+        return s1, (s1.metrics["cost"], *box_failures(env, s, s1), s1.done)
+
+    _, out = jax.jit(lambda s: jax.lax.scan(one, s, actions))(state)
+    return state, actions, tuple(np.asarray(a) for a in out)
+
+
+def first_episode(done: np.ndarray) -> np.ndarray:
+    """[steps, envs] True for the steps of each env's first episode."""
+    return (np.cumsum(done, 0) - done) == 0
+
+
 def random_push_failures(task: str, precision: str, iterations: int, ls_iterations: int,
                          hz: int, envs: int, steps: int, probs: tuple[float, ...]) -> dict:
-    env = _env(task, precision, iterations, ls_iterations, hz)
-    boxes = env.scene.box_qpos[:, None] + np.arange(7)  # [boxes, 7] free-joint qpos
-    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), envs))
-
-    def one(s, key):
-        action = jax.random.choice(key, 4, shape=(envs,), p=jnp.array(probs))
-        s1 = jax.vmap(env.step)(s, action)
-        q0, q1 = s.data.qpos[:, boxes], s1.data.qpos[:, boxes]  # [envs, boxes, 7]
-        speed = jnp.linalg.norm(q1[..., :2] - q0[..., :2], axis=-1) / env.config.action_dt
-        return s1, (s1.metrics["cost"], s1.metrics["box_tipped"], q1[..., 2].max(-1),
-                    speed.max(-1), s1.done)
-
-    keys = jax.random.split(jax.random.PRNGKey(1), steps)
-    _, out = jax.jit(lambda s: jax.lax.scan(one, s, keys))(state)
-    cost, tipped, z, speed, done = (np.asarray(a) for a in out)
-    live = (np.cumsum(done, 0) - done) == 0  # each env's first episode
-    thrown = live & ((z > 0.45) | (speed > 2.0))
-    return {"tipped": int((live & (tipped > 0)).any(0).sum()), "thrown": int(thrown.any(0).sum()),
-            "big": int((live & (cost > 6.0)).sum()), "max_cost": float(cost[live].max()),
-            "steps": int(live.sum())}
+    env = make_env(task, precision, iterations, ls_iterations, hz)
+    _, _, (cost, tipped, thrown, _, done) = random_pushes(env, envs, steps, probs)
+    live = first_episode(done)
+    return {"tipped": int((live & tipped).any(0).sum()),
+            "thrown": int((live & thrown).any(0).sum()), "big": int((live & (cost > 6.0)).sum()),
+            "max_cost": float(cost[live].max()), "steps": int(live.sum())}
 
 
 def main() -> None:

@@ -7,7 +7,8 @@
 #
 # Jobs: friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
-#       check-precision bench-pushing bench-dt-methods, or `all` for every one in that order.
+#       check-precision failure-replay bench-pushing bench-dt-methods, or `all` for every one in
+#       that order.
 # Jobs run in sequence, never side by side: sharing one H100 slowed each training 5-12x.
 # Every run resumes where it stopped, so the same command continues an interrupted sequence.
 # BUDGET (seconds, optional) bounds the whole sequence: each job is stopped when it runs out
@@ -67,6 +68,11 @@ run_job() {
           --num-envs 200 --unroll-length 20 --num-iterations 25 --matmul-precision $precision \
           --out "$RUNS/precision-$precision" $(resume "$RUNS/precision-$precision")
       done ;;
+    # does a GPU failure (a box tipped or thrown) repeat from its onset? Replay the file on
+    # the CPU too: python benchmarks/pushing_failure_replay.py replay FILE
+    failure-replay) job "$1" python benchmarks/pushing_failure_replay.py record \
+        "$RUNS/failures.npz" --envs 2048 --steps 400
+      job "$1" python benchmarks/pushing_failure_replay.py replay "$RUNS/failures.npz" ;;
     bench-pushing) job "$1" python benchmarks/pushing_throughput.py --tasks friction mass \
         --batch-sizes 4096 16384 --iterations 3 --repeats 1 ;;
     bench-dt-methods) for pieces in 1 2; do
@@ -79,8 +85,8 @@ run_job() {
 
 ALL="friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data \
 table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 \
-check-precision bench-pushing bench-dt-methods"
-[ $# -gt 0 ] || { sed -n 2,14p "$0"; exit 2; }
+check-precision failure-replay bench-pushing bench-dt-methods"
+[ $# -gt 0 ] || { sed -n 2,15p "$0"; exit 2; }
 for name in "$@"; do
   [ "$name" = all ] && set -- $ALL && break
 done

@@ -4,16 +4,16 @@ On NVIDIA GPUs from Ampere on (the H100 included), JAX's default precision lets 
 matrix products in TF32 (10 mantissa bits). MJX's constraint solver is built from such products,
 and MuJoCo Playground reports training failing on Ampere cards until they are done in full
 float32 (google-deepmind/mujoco_playground#86). Our pushing runs on an H100 tipped boxes in up
-to 3 % of training steps where CPU runs of the same scene (always full float32) tipped none in
-51,000 random steps, so :func:`step` traces ``mjx.step`` under
-``jax.default_matmul_precision("highest")`` (MJX's box-box collision asks for
-``Precision.HIGH`` itself, which this leaves alone). Networks and the rest of a program keep
-the default. TF32 is not shown to be the cause: rounding the same products' inputs to TF32's
-10 mantissa bits on the CPU tipped no box either (51,000 steps). The pushing config's
-``matmul_precision`` field ("default") brings XLA's choice back for the comparison on a GPU.
-On the CPU the results are bit-identical (a pushed box's final position) and the friction
-scene steps 6-10 % slower (``benchmarks/pushing_profile.py --variants default "matmul
-default"``, benchmarks/RESULTS.md).
+to 3 % of training steps where CPU runs of the same scene (always full float32) tipped none, so
+:func:`step` traces ``mjx.step`` under ``jax.default_matmul_precision("highest")`` (MJX's
+box-box collision asks for ``Precision.HIGH`` itself, which this leaves alone). Networks and
+the rest of a program keep the default. On the H100 it helps but is not the whole cause:
+random pushes tip 20 of 2,048 boxes at full precision against 50 at the default (none of 512
+on the CPU), and emulating TF32 on the CPU, in the default-precision products or in the
+box-box ``Precision.HIGH`` ones, tipped none (benchmarks/RESULTS.md). The pushing config's
+``matmul_precision`` field ("default") brings XLA's choice back for the comparison. Full
+precision costs 4 % of the friction scene's stepping on an H100 and 6-10 % on the CPU, where
+the results are bit-identical.
 """
 
 from __future__ import annotations

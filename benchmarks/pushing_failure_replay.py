@@ -1,0 +1,146 @@
+"""Why do boxes tip on the GPU? Replay each failure from its onset on another device.
+
+    python benchmarks/pushing_failure_replay.py record failures.npz [--envs 2048] [--steps 400]
+        [--setting 12/4] [--matmul-precision default]
+    python benchmarks/pushing_failure_replay.py replay failures.npz
+
+``record`` pushes at random exactly as the second table of ``pushing_solver_check.py`` (same
+keys, action probabilities 0.7 / 0.15 / 0.15 / 0) and, for every env whose box first tips onto
+its side or is thrown at action t, saves that env's whole state at the failure's onset (after
+the last action before t that left every box upright, tilted less than ~6 degrees) and the
+actions from there to t. ``replay`` loads those states on this device and takes the same
+actions. A failure that comes back from a state recorded elsewhere was in the state the robot
+reached; one that does not was made by the recording device's arithmetic on the way. Record
+on the GPU, then replay on the GPU (the same program should repeat itself) and on the CPU. The
+file is small: one env state (~1,000 numbers) and a few actions per failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from pushing_solver_check import box_failures, first_episode, make_env, random_pushes
+
+from jaxthesis.core import physics
+
+PROBS = (0.7, 0.15, 0.15, 0.0)
+STOP = 3  # the action that pads the replay windows (never replayed)
+
+
+def record(path: str, envs: int, steps: int, setting: str, precision: str) -> None:
+    iterations, ls_iterations = (int(v) for v in setting.split("/"))
+    env = make_env("friction", precision, iterations, ls_iterations, 240)
+    state, actions, (cost, tipped, thrown, upright, done) = random_pushes(env, envs, steps, PROBS)
+    failed = first_episode(done) & (tipped | thrown)
+    envs_failed = np.flatnonzero(failed.any(0))
+    print(f"{jax.devices()[0].device_kind}: {envs} envs x {steps} actions at {setting}, "
+          f"matmul {precision}: {envs_failed.size} failed")
+    if envs_failed.size == 0:
+        return
+    when = failed.argmax(0)[envs_failed]  # the failing action of each failing env
+    # the onset: the first action after the last one that left every box upright
+    steps_before = np.arange(steps)[:, None] < when
+    last_upright = np.where(upright[:, envs_failed] & steps_before, np.arange(steps)[:, None], -1)
+    start = last_upright.max(0) + 1
+    target = jnp.full(envs, -1).at[envs_failed].set(start)
+
+    def keep(carry, inputs):  # the state before each failing env's onset action
+        s, saved = carry
+        t, action = inputs
+        pick = target == t
+        saved = jax.tree.map(lambda a, b: jnp.where(pick.reshape((-1,) + (1,) * (a.ndim - 1)),
+                                                    a, b), s, saved)
+        return (jax.vmap(env.step)(s, action), saved), None
+
+    (_, saved), _ = jax.jit(lambda s: jax.lax.scan(
+        keep, (s, s), (jnp.arange(steps), actions)))(state)
+    before = jax.tree.map(lambda a: np.asarray(a)[envs_failed], saved)
+    length = when - start + 1
+    window = np.full((length.max(), envs_failed.size), STOP)  # [actions, failures]
+    for i, (e, t0, n) in enumerate(zip(envs_failed, start, length)):
+        window[:n, i] = np.asarray(actions)[t0:t0 + n, e]
+    meta = {"device": jax.devices()[0].device_kind, "envs": envs, "steps": steps,
+            "setting": setting, "precision": precision}
+    np.savez(path, meta=json.dumps(meta), env=envs_failed, start=start, when=when,
+             actions=window, tipped=tipped[when, envs_failed], thrown=thrown[when, envs_failed],
+             cost=cost[when, envs_failed],
+             **{f"leaf_{i}": a for i, a in enumerate(jax.tree.leaves(before))})
+    print(f"saved {envs_failed.size} onsets to {path} (onset {length.min()}-{length.max()} "
+          "actions before the failure)")
+
+
+def replay(path: str) -> None:
+    try:
+        with np.load(path) as f:
+            saved = dict(f)
+        meta = json.loads(str(saved["meta"]))
+    except (OSError, ValueError, KeyError) as err:
+        raise SystemExit(f"{path}: not a file that `record` wrote ({err})") from None
+    iterations, ls_iterations = (int(v) for v in meta["setting"].split("/"))
+    env = make_env("friction", meta["precision"], iterations, ls_iterations, 240)
+    n = saved["env"].size
+    template = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
+    treedef = jax.tree.structure(template)
+    leaves = [saved.get(f"leaf_{i}") for i in range(treedef.num_leaves)]
+    shapes = [(n,) + a.shape[1:] for a in jax.tree.leaves(template)]
+    if sum(k.startswith("leaf_") for k in saved) != len(leaves) or any(
+            a is None or a.shape != shape for a, shape in zip(leaves, shapes)):
+        raise SystemExit(f"{path}: its states do not match this version's friction env state "
+                         f"({len(shapes)} arrays); record them again with this code")
+    # the recorded batch's shape, each failure in its own env's slot (the others repeat
+    # failures): the CPU's and GPU's arithmetic can depend on the batch shape
+    envs, slot = meta["envs"], saved["env"]
+    source = np.arange(envs) % n
+    source[slot] = np.arange(n)
+    before = jax.tree.unflatten(treedef, [jnp.asarray(a[source]) for a in leaves])
+    length = (saved["when"] - saved["start"] + 1)[source]
+
+    def one(carry, inputs):
+        s, failed_at, cost_max = carry
+        t, action = inputs
+        s1 = jax.vmap(env.step)(s, action)
+        tipped, thrown, _ = box_failures(env, s, s1)
+        live = t < length
+        failed_at = jnp.where(live & (tipped | thrown) & (failed_at < 0), t, failed_at)
+        cost_max = jnp.maximum(cost_max, jnp.where(live, s1.metrics["cost"], 0.0))
+        return (s1, failed_at, cost_max), None
+
+    window = jnp.asarray(saved["actions"][:, source])
+    init = (before, jnp.full(envs, -1), jnp.zeros(envs))
+    (_, failed_at, cost_max), _ = jax.jit(lambda c: jax.lax.scan(
+        one, c, (jnp.arange(window.shape[0]), window)))(init)
+    failed_at, cost_max = np.asarray(failed_at)[slot], np.asarray(cost_max)[slot]
+    print(f"recorded on {meta['device']} ({meta['setting']}, matmul {meta['precision']}), "
+          f"replayed on {jax.devices()[0].device_kind}\n")
+    print("| env | onset, failure action | recorded: tipped, thrown, E(t) J | "
+          "here: fails at action | largest E(t) here, J |")
+    print("| --- | --- | --- | --- | --- |")
+    for i in range(n):
+        here = "-" if failed_at[i] < 0 else str(saved["start"][i] + failed_at[i])
+        print(f"| {saved['env'][i]} | {saved['start'][i]}, {saved['when'][i]} | "
+              f"{int(saved['tipped'][i])}, {int(saved['thrown'][i])}, {saved['cost'][i]:.1f} | "
+              f"{here} | {cost_max[i]:.1f} |")
+    print(f"\n{(failed_at >= 0).sum()} of {n} failures repeat here")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("mode", choices=("record", "replay"))
+    parser.add_argument("path")
+    parser.add_argument("--envs", type=int, default=2048)
+    parser.add_argument("--steps", type=int, default=400)
+    parser.add_argument("--setting", default="12/4", help="Newton / line-search iterations")
+    parser.add_argument("--matmul-precision", default="highest", choices=physics.PRECISIONS)
+    args = parser.parse_args()
+    if args.mode == "record":
+        record(args.path, args.envs, args.steps, args.setting, args.matmul_precision)
+    else:
+        replay(args.path)
+
+
+if __name__ == "__main__":
+    main()

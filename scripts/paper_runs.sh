@@ -7,8 +7,8 @@
 #
 # Jobs: friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
-#       check-precision failure-replay bench-pushing bench-dt-methods, or `all` for every one in
-#       that order.
+#       check-precision check-gpu-physics failure-replay bench-pushing bench-dt-methods, or `all`
+#       for every one in that order.
 # Jobs run in sequence, never side by side: sharing one H100 slowed each training 5-12x.
 # Every run resumes where it stopped, so the same command continues an interrupted sequence.
 # BUDGET (seconds, optional) bounds the whole sequence: each job is stopped when it runs out
@@ -68,6 +68,13 @@ run_job() {
           --num-envs 200 --unroll-length 20 --num-iterations 25 --matmul-precision $precision \
           --out "$RUNS/precision-$precision" $(resume "$RUNS/precision-$precision")
       done ;;
+    # what else tips the box on the GPU: TF32 in cuBLAS / cuSOLVER (the Newton step's Cholesky
+    # and triangular solves, which no matmul precision reaches), or too few solver iterations?
+    check-gpu-physics)
+      job "$1" env NVIDIA_TF32_OVERRIDE=0 python benchmarks/pushing_solver_check.py \
+        --settings 12/4 --random-envs 2048 --random-steps 400
+      job "$1" python benchmarks/pushing_solver_check.py --settings 16/32 12/8 \
+        --random-envs 2048 --random-steps 400 ;;
     # does a GPU failure (a box tipped or thrown) repeat from its onset? Replay the file on
     # the CPU too: python benchmarks/pushing_failure_replay.py replay FILE
     failure-replay) job "$1" python benchmarks/pushing_failure_replay.py record \
@@ -85,7 +92,7 @@ run_job() {
 
 ALL="friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data \
 table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 \
-check-precision failure-replay bench-pushing bench-dt-methods"
+check-precision check-gpu-physics failure-replay bench-pushing bench-dt-methods"
 [ $# -gt 0 ] || { sed -n 2,15p "$0"; exit 2; }
 for name in "$@"; do
   [ "$name" = all ] && set -- $ALL && break

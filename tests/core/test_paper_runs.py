@@ -23,7 +23,11 @@ def _dry_run(*jobs: str) -> subprocess.CompletedProcess:
 def _commands() -> list[list[str]]:
     done = _dry_run("all")
     assert done.returncode == 0, done.stderr
-    return [shlex.split(line) for line in done.stdout.splitlines()]
+    commands = [shlex.split(line) for line in done.stdout.splitlines()]
+    for command in commands:  # `env NAME=VALUE ... python ...` runs python
+        while command[0] == "env" or re.fullmatch(r"[A-Z_0-9]+=.*", command[0]):
+            command.pop(0)
+    return commands
 
 
 def test_every_jaxthesis_command_parses_and_its_config_validates():

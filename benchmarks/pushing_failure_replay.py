@@ -7,12 +7,15 @@
 ``record`` pushes at random exactly as the second table of ``pushing_solver_check.py`` (same
 keys, action probabilities 0.7 / 0.15 / 0.15 / 0) and, for every env whose box first tips onto
 its side or is thrown at action t, saves that env's whole state at the failure's onset (after
-the last action before t that left every box upright, tilted less than ~6 degrees) and the
-actions from there to t. ``replay`` loads those states on this device and takes the same
-actions. A failure that comes back from a state recorded elsewhere was in the state the robot
-reached; one that does not was made by the recording device's arithmetic on the way. Record
-on the GPU, then replay on the GPU (the same program should repeat itself) and on the CPU. The
-file is small: one env state (~1,000 numbers) and a few actions per failure.
+the last action before t that left every box upright, tilted less than ~6 degrees, but at most
+20 actions before t) and the actions from there to t. ``replay`` loads those states on this
+device and takes the same actions. A failure that comes back from a state recorded elsewhere
+was in the state the robot reached; one that does not was made by the recording device's
+arithmetic on the way. Record on the GPU, then replay on the GPU (the same program should
+repeat itself) and on the CPU. Replays keep the recorded batch shape (every failure in its own
+env's slot), since the arithmetic can depend on it: on the CPU at 8/4 all 9 failures of 64
+envs repeat that way but only 6 in a batch of 9. The file is small: one env state (~1,000
+numbers) and up to 20 actions per failure.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from jaxthesis.core import physics
 
 PROBS = (0.7, 0.15, 0.15, 0.0)
 STOP = 3  # the action that pads the replay windows (never replayed)
+MAX_WINDOW = 20  # actions replayed at most per failure (a box may lean for long before it falls)
 
 
 def record(path: str, envs: int, steps: int, setting: str, precision: str) -> None:
@@ -45,7 +49,7 @@ def record(path: str, envs: int, steps: int, setting: str, precision: str) -> No
     # the onset: the first action after the last one that left every box upright
     steps_before = np.arange(steps)[:, None] < when
     last_upright = np.where(upright[:, envs_failed] & steps_before, np.arange(steps)[:, None], -1)
-    start = last_upright.max(0) + 1
+    start = np.maximum(last_upright.max(0) + 1, when - MAX_WINDOW + 1)
     target = jnp.full(envs, -1).at[envs_failed].set(start)
 
     def keep(carry, inputs):  # the state before each failing env's onset action

@@ -26,7 +26,7 @@ import json
 import jax
 import jax.numpy as jnp
 import numpy as np
-from pushing_solver_check import box_failures, first_episode, make_env, random_pushes
+from pushing_solver_check import box_failures, boxes_upright, make_env, random_start
 
 from jaxthesis.core import physics
 
@@ -38,40 +38,58 @@ MAX_WINDOW = 20  # actions replayed at most per failure (a box may lean for long
 def record(path: str, envs: int, steps: int, setting: str, precision: str) -> None:
     iterations, ls_iterations = (int(v) for v in setting.split("/"))
     env = make_env("friction", precision, iterations, ls_iterations, 240)
-    state, actions, (cost, tipped, thrown, upright, done) = random_pushes(env, envs, steps, PROBS)
-    failed = first_episode(done) & (tipped | thrown)
-    envs_failed = np.flatnonzero(failed.any(0))
+    state, actions = random_start(env, envs, steps, PROBS)
+
+    def per_env(mask, a, b):  # where(mask[env], a, b) for [window, envs, ...] arrays
+        return jnp.where(mask.reshape((1, -1) + (1,) * (a.ndim - 2)), a, b)
+
+    def one(carry, inputs):
+        # ring: the states before the last MAX_WINDOW actions (slot t % MAX_WINDOW) and whether
+        # every box stood upright in them; frozen: the ring at each env's first failure
+        s, ring, ring_upright, frozen, frozen_upright, failed_at, ended = carry
+        t, action = inputs
+        slot = t % MAX_WINDOW
+        ring = jax.tree.map(lambda r, x: r.at[slot].set(x), ring, s)
+        ring_upright = ring_upright.at[slot].set(boxes_upright(env, s))
+        s1 = jax.vmap(env.step)(s, action)
+        tipped, thrown = box_failures(env, s, s1)
+        new = ~ended & (tipped | thrown) & (failed_at < 0)
+        frozen = jax.tree.map(lambda r, f: per_env(new, r, f), ring, frozen)
+        frozen_upright = per_env(new, ring_upright, frozen_upright)
+        failed_at = jnp.where(new, t, failed_at)
+        return (s1, ring, ring_upright, frozen, frozen_upright, failed_at,
+                ended | (s1.done > 0)), (tipped, thrown, s1.metrics["cost"])
+
+    ring = jax.tree.map(lambda x: jnp.zeros((MAX_WINDOW,) + x.shape, x.dtype), state)
+    upright = jnp.zeros((MAX_WINDOW, envs), bool)
+    init = (state, ring, upright, ring, upright, jnp.full(envs, -1), jnp.zeros(envs, bool))
+    (_, _, _, frozen, frozen_upright, failed_at, _), outputs = jax.jit(
+        lambda c: jax.lax.scan(one, c, (jnp.arange(steps), actions)))(init)
+    failed_at = np.asarray(failed_at)
+    envs_failed = np.flatnonzero(failed_at >= 0)
     print(f"{jax.devices()[0].device_kind}: {envs} envs x {steps} actions at {setting}, "
           f"matmul {precision}: {envs_failed.size} failed")
     if envs_failed.size == 0:
         return
-    when = failed.argmax(0)[envs_failed]  # the failing action of each failing env
-    # the onset: the first action after the last one that left every box upright
-    steps_before = np.arange(steps)[:, None] < when
-    last_upright = np.where(upright[:, envs_failed] & steps_before, np.arange(steps)[:, None], -1)
-    start = np.maximum(last_upright.max(0) + 1, when - MAX_WINDOW + 1)
-    target = jnp.full(envs, -1).at[envs_failed].set(start)
-
-    def keep(carry, inputs):  # the state before each failing env's onset action
-        s, saved = carry
-        t, action = inputs
-        pick = target == t
-        saved = jax.tree.map(lambda a, b: jnp.where(pick.reshape((-1,) + (1,) * (a.ndim - 1)),
-                                                    a, b), s, saved)
-        return (jax.vmap(env.step)(s, action), saved), None
-
-    (_, saved), _ = jax.jit(lambda s: jax.lax.scan(
-        keep, (s, s), (jnp.arange(steps), actions)))(state)
-    before = jax.tree.map(lambda a: np.asarray(a)[envs_failed], saved)
+    when = failed_at[envs_failed]
+    frozen_upright = np.asarray(frozen_upright)[:, envs_failed]  # [window, failures]
+    # the onset: the latest action t0 (at most MAX_WINDOW back) from a state with every box
+    # upright, or the window's first action
+    start = np.maximum(when - MAX_WINDOW + 1, 0)
+    for i, t in enumerate(when):
+        upright_at = [t0 for t0 in range(start[i], t + 1) if frozen_upright[t0 % MAX_WINDOW, i]]
+        start[i] = upright_at[-1] if upright_at else start[i]
+    slots = start % MAX_WINDOW
+    before = jax.tree.map(lambda f: np.asarray(f)[slots, envs_failed], frozen)
     length = when - start + 1
     window = np.full((length.max(), envs_failed.size), STOP)  # [actions, failures]
     for i, (e, t0, n) in enumerate(zip(envs_failed, start, length)):
         window[:n, i] = np.asarray(actions)[t0:t0 + n, e]
+    tipped, thrown, cost = (np.asarray(a)[when, envs_failed] for a in outputs)
     meta = {"device": jax.devices()[0].device_kind, "envs": envs, "steps": steps,
             "setting": setting, "precision": precision}
     np.savez(path, meta=json.dumps(meta), env=envs_failed, start=start, when=when,
-             actions=window, tipped=tipped[when, envs_failed], thrown=thrown[when, envs_failed],
-             cost=cost[when, envs_failed],
+             actions=window, tipped=tipped, thrown=thrown, cost=cost,
              **{f"leaf_{i}": a for i, a in enumerate(jax.tree.leaves(before))})
     print(f"saved {envs_failed.size} onsets to {path} (onset {length.min()}-{length.max()} "
           "actions before the failure)")
@@ -107,7 +125,7 @@ def replay(path: str) -> None:
         s, failed_at, cost_max = carry
         t, action = inputs
         s1 = jax.vmap(env.step)(s, action)
-        tipped, thrown, _ = box_failures(env, s, s1)
+        tipped, thrown = box_failures(env, s, s1)
         live = t < length
         failed_at = jnp.where(live & (tipped | thrown) & (failed_at < 0), t, failed_at)
         cost_max = jnp.maximum(cost_max, jnp.where(live, s1.metrics["cost"], 0.0))

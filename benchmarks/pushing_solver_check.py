@@ -61,31 +61,44 @@ THROWN_SPEED = 2.0  # m/s: four times the robot's top speed
 UPRIGHT_COS = 0.995  # a box tilted less than ~6 degrees still stands upright
 
 
-def box_failures(env, before, after) -> tuple[jax.Array, jax.Array, jax.Array]:
+def _box_qpos(env, state) -> jax.Array:
+    """[envs, boxes, 7] every box's free-joint qpos in a batched env state."""
+    return state.data.qpos[:, env.scene.box_qpos[:, None] + np.arange(7)]
+
+
+def boxes_upright(env, state) -> jax.Array:
+    """[envs] bools: every box stands upright (tilted less than ~6 degrees)."""
+    return (cost_lib.tilt_cos(_box_qpos(env, state)[..., 3:]) >= UPRIGHT_COS).all(-1)
+
+
+def box_failures(env, before, after) -> tuple[jax.Array, jax.Array]:
     """[envs] bools: a box tipped onto its side / thrown in the action from ``before`` to
-    ``after`` (batched env states), and every box still upright after it."""
-    boxes = env.scene.box_qpos[:, None] + np.arange(7)  # [boxes, 7] free-joint qpos
-    q0, q1 = before.data.qpos[:, boxes], after.data.qpos[:, boxes]  # [envs, boxes, 7]
+    ``after`` (batched env states)."""
+    q0, q1 = _box_qpos(env, before), _box_qpos(env, after)
     speed = jnp.linalg.norm(q1[..., :2] - q0[..., :2], axis=-1) / env.config.action_dt
     thrown = (q1[..., 2].max(-1) > THROWN_HEIGHT) | (speed.max(-1) > THROWN_SPEED)
-    upright = (cost_lib.tilt_cos(q1[..., 3:]) >= UPRIGHT_COS).all(-1)
-    return after.metrics["box_tipped"] > 0, thrown, upright
+    return after.metrics["box_tipped"] > 0, thrown
 
 
-def random_pushes(env, envs: int, steps: int, probs: tuple[float, ...]):
-    """The random pushes of the second table: the reset states, the [steps, envs] actions and
-    per-step cost, tipped, thrown, upright and done. The same keys for every setting and
-    device."""
+def random_start(env, envs: int, steps: int, probs: tuple[float, ...]):
+    """The second table's reset states and [steps, envs] random actions: the same keys for
+    every setting and device."""
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), envs))
     actions = jax.vmap(lambda k: jax.random.choice(k, 4, shape=(envs,), p=jnp.array(probs)))(
         jax.random.split(jax.random.PRNGKey(1), steps))
+    return state, actions
+
+
+def random_pushes(env, envs: int, steps: int, probs: tuple[float, ...]):
+    """The random pushes of the second table: [steps, envs] cost, tipped, thrown and done."""
+    state, actions = random_start(env, envs, steps, probs)
 
     def one(s, action):
         s1 = jax.vmap(env.step)(s, action)
         return s1, (s1.metrics["cost"], *box_failures(env, s, s1), s1.done)
 
     _, out = jax.jit(lambda s: jax.lax.scan(one, s, actions))(state)
-    return state, actions, tuple(np.asarray(a) for a in out)
+    return tuple(np.asarray(a) for a in out)
 
 
 def first_episode(done: np.ndarray) -> np.ndarray:
@@ -96,7 +109,7 @@ def first_episode(done: np.ndarray) -> np.ndarray:
 def random_push_failures(task: str, precision: str, iterations: int, ls_iterations: int,
                          hz: int, envs: int, steps: int, probs: tuple[float, ...]) -> dict:
     env = make_env(task, precision, iterations, ls_iterations, hz)
-    _, _, (cost, tipped, thrown, _, done) = random_pushes(env, envs, steps, probs)
+    cost, tipped, thrown, done = random_pushes(env, envs, steps, probs)
     live = first_episode(done)
     return {"tipped": int((live & tipped).any(0).sum()),
             "thrown": int((live & thrown).any(0).sum()), "big": int((live & (cost > 6.0)).sum()),

@@ -75,11 +75,13 @@ run_job() {
         --settings 12/4 --random-envs 2048 --random-steps 400
       job "$1" python benchmarks/pushing_solver_check.py --settings 16/32 12/8 \
         --random-envs 2048 --random-steps 400 ;;
-    # does a GPU failure (a box tipped or thrown) repeat from its onset? Replay the file on
-    # the CPU too: python benchmarks/pushing_failure_replay.py replay FILE
+    # does a GPU failure (a box tipped or thrown) repeat from its onset, on the GPU and on the
+    # same machine's CPU?
     failure-replay) job "$1" python benchmarks/pushing_failure_replay.py record \
         "$RUNS/failures.npz" --envs 2048 --steps 400
-      job "$1" python benchmarks/pushing_failure_replay.py replay "$RUNS/failures.npz" ;;
+      job "$1" python benchmarks/pushing_failure_replay.py replay "$RUNS/failures.npz"
+      job "$1" env JAX_PLATFORMS=cpu python benchmarks/pushing_failure_replay.py replay \
+        "$RUNS/failures.npz" ;;
     bench-pushing) job "$1" python benchmarks/pushing_throughput.py --tasks friction mass \
         --batch-sizes 4096 16384 --iterations 3 --repeats 1 ;;
     bench-dt-methods) for pieces in 1 2; do

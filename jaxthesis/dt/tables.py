@@ -21,6 +21,7 @@ from typing import Any
 
 from jaxthesis.core.config import ConfigError, validate
 from jaxthesis.core.run import RunDir
+from jaxthesis.dt import paper_numbers
 from jaxthesis.dt.config import DTConfig
 from jaxthesis.dt.study import members_of, read_curves, run_study
 
@@ -111,12 +112,21 @@ def _score(run: RunDir, cell: Cell) -> dict | None:
 
 def _write(path: Path, title: str, rows: list[str], columns: list[str],
            values: dict[tuple[str, str], str]) -> None:
-    header = ["Problem" if title != "B.2" else "Quality", *columns]
-    lines = [f"Table {title} (normalised score, mean +- std over seeds)", "",
-             "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
-    body = [[r, *[values.get((r, c), "") for c in columns]] for r in rows]
-    lines += ["| " + " | ".join(b) + " |" for b in body]
+    """Markdown with each cell as "ours (dissertation)", and CSV with a dissertation column
+    after each of ours."""
+    paper = paper_numbers.paper_table(title)
+    first = "Problem" if title != "B.2" else "Quality"
+    lines = [f"Table {title} (normalised score, mean ± std over seeds; in brackets the "
+             "dissertation's)", "", "| " + " | ".join([first, *columns]) + " |",
+             "|" + " --- |" * (len(columns) + 1)]
+    for r in rows:
+        cells = [values.get((r, c), "-") + (f" ({paper[r, c]})" if (r, c) in paper else "")
+                 for c in columns]
+        lines.append("| " + " | ".join([r, *cells]) + " |")
     path.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    header = [first, *[h for c in columns for h in (c, f"{c} (dissertation)")]]
+    body = [[r, *[v for c in columns for v in (values.get((r, c), ""), paper.get((r, c), ""))]]
+            for r in rows]
     with path.with_suffix(".csv").open("w", newline="") as f:
         csv.writer(f).writerows([header, *body])
 

@@ -198,11 +198,45 @@ def test_reproduce_writes_markdown_and_csv_from_finished_runs(finished, data_dir
     text = md.read_text()
     metrics = json.loads(finished.metrics.read_text())["aggregate"]
     want = f"{metrics['dt']['test']['mean']:.2f} ± {metrics['dt']['test']['std']:.2f}"
-    assert "| maze2d |" in text and text.count("±") == 3 and want in text
+    # ours, with the dissertation's in brackets: 3 of our cells and 5 of its
+    assert f"| {want} (2.21 ± 1.30) |" in text and text.count("±") == 3 + 1 + 5
+    assert "| - (17.58 ± 2.49) |" in text  # no Task-DT run
     rows = list(csv.reader(csv_path.open()))
-    assert rows[0] == ["Problem", "Task-Learned-DT", "Task-DT", "Trajectory-DT",
-                       "Pure-Learned-DT", "DT"]
-    assert rows[1][0] == "maze2d" and rows[1][2] == "" and rows[1][5] == want  # no Task-DT run
+    assert rows[0][:5] == ["Problem", "Task-Learned-DT", "Task-Learned-DT (dissertation)",
+                           "Task-DT", "Task-DT (dissertation)"]
+    assert rows[1][0] == "maze2d" and rows[1][3:5] == ["", "17.58 ± 2.49"]
+    assert rows[1][9:] == [want, "2.21 ± 1.30"]
+
+
+def test_dissertation_tables_agree_with_each_other_and_with_our_labels():
+    """Transcription check: table 2.2 is 2.1's differences, and the cells that 2.3, B.2 and
+    B.3 share with 2.1 are the same numbers; every cell has a place in our table."""
+    from jaxthesis.dt import tables
+    from jaxthesis.dt.paper_numbers import paper_table
+
+    def mean(table, row, column):
+        return float(paper_table(table)[row, column].split(" ± ")[0])
+
+    gain, prompt_gain = "max(Task-DT, Task-Learned-DT) - Trajectory-DT", "Task-Learned-DT - Task-DT"
+    for row in tables.FIVE:
+        learned, task, trajectory = (mean("2.1", row, m) for m in
+                                     ("Task-Learned-DT", "Task-DT", "Trajectory-DT"))
+        np.testing.assert_allclose(mean("2.2", row, gain), max(learned, task) - trajectory,
+                                   atol=0.006)
+        np.testing.assert_allclose(mean("2.2", row, prompt_gain), learned - task, atol=0.006)
+    t21 = paper_table("2.1")
+    for row in ("ml1-pick-place", "ml1-push", "ant-direction"):
+        assert paper_table("2.3")[row, "0"] == t21[row, "Task-DT"]
+    assert paper_table("2.3")["ml1-push", "30"] == t21["ml1-push", "Task-Learned-DT"]
+    for row in ("ml1-pick-place", "ant-direction", "cheetah-velocity"):
+        for method in ("Task-Learned-DT", "Task-DT"):
+            assert paper_table("B.3")[row, f"{method} dense"] == t21[row, method]
+    for method in ("Task-Learned-DT", "Task-DT", "Trajectory-DT"):
+        assert paper_table("B.2")["expert", method] == t21["cheetah-velocity", method]
+    for table in ("2.1", "2.3", "2.4", "B.1", "B.2", "B.3", "B.4"):
+        ours = {(c.row, c.column) for c in tables.cells(table)}
+        assert set(paper_table(table)) == ours, table
+    assert len(paper_table("2.2")) == 10 and paper_table("fig2.2") == {}
 
 
 FOUR_DEVICES = """

@@ -138,12 +138,16 @@ def replay(path: str) -> None:
     failed_at, cost_max = np.asarray(failed_at)[slot], np.asarray(cost_max)[slot]
     print(f"recorded on {meta['device']} ({meta['setting']}, matmul {meta['precision']}), "
           f"replayed on {jax.devices()[0].device_kind}\n")
-    print("| env | onset, failure action | recorded: tipped, thrown, E(t) J | "
-          "here: fails at action | largest E(t) here, J |")
-    print("| --- | --- | --- | --- | --- |")
+    # where the (first) box stood at the onset: the friction bands meet at y = 0
+    box_xy = np.asarray(jax.tree.unflatten(treedef, [jnp.asarray(a) for a in leaves])
+                        .data.qpos[:, env.scene.box_qpos[0]:env.scene.box_qpos[0] + 2])
+    print("| env | onset, failure action | box x, y at onset (m) | recorded: tipped, thrown, "
+          "E(t) J | here: fails at action | largest E(t) here, J |")
+    print("| --- | --- | --- | --- | --- | --- |")
     for i in range(n):
         here = "-" if failed_at[i] < 0 else str(saved["start"][i] + failed_at[i])
         print(f"| {saved['env'][i]} | {saved['start'][i]}, {saved['when'][i]} | "
+              f"{box_xy[i, 0]:.2f}, {box_xy[i, 1]:.2f} | "
               f"{int(saved['tipped'][i])}, {int(saved['thrown'][i])}, {saved['cost'][i]:.1f} | "
               f"{here} | {cost_max[i]:.1f} |")
     print(f"\n{(failed_at >= 0).sum()} of {n} failures repeat here")

@@ -26,7 +26,7 @@ import json
 import jax
 import jax.numpy as jnp
 import numpy as np
-from pushing_solver_check import box_failures, boxes_upright, make_env, random_start
+from pushing_solver_check import Setting, box_failures, boxes_upright, make_env, random_start
 
 from jaxthesis.core import physics
 
@@ -36,8 +36,7 @@ MAX_WINDOW = 20  # actions replayed at most per failure (a box may lean for long
 
 
 def record(path: str, envs: int, steps: int, setting: str, precision: str) -> None:
-    iterations, ls_iterations = (int(v) for v in setting.split("/"))
-    env = make_env("friction", precision, iterations, ls_iterations, 240)
+    env = make_env("friction", precision, Setting.parse(setting))
     state, actions = random_start(env, envs, steps, PROBS)
 
     def per_env(mask, a, b):  # where(mask[env], a, b) for [window, envs, ...] arrays
@@ -102,8 +101,7 @@ def replay(path: str) -> None:
         meta = json.loads(str(saved["meta"]))
     except (OSError, ValueError, KeyError) as err:
         raise SystemExit(f"{path}: not a file that `record` wrote ({err})") from None
-    iterations, ls_iterations = (int(v) for v in meta["setting"].split("/"))
-    env = make_env("friction", meta["precision"], iterations, ls_iterations, 240)
+    env = make_env("friction", meta["precision"], Setting.parse(meta["setting"]))
     n = saved["env"].size
     template = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
     treedef = jax.tree.structure(template)
@@ -159,7 +157,8 @@ def main() -> None:
     parser.add_argument("path")
     parser.add_argument("--envs", type=int, default=2048)
     parser.add_argument("--steps", type=int, default=400)
-    parser.add_argument("--setting", default="12/4", help="Newton / line-search iterations")
+    parser.add_argument("--setting", default="12/4",
+                        help="Newton / line-search iterations [/ physics Hz [/ tolerance]]")
     parser.add_argument("--matmul-precision", default="highest", choices=physics.PRECISIONS)
     args = parser.parse_args()
     if args.mode == "record":

@@ -2,6 +2,8 @@
 
     python benchmarks/pushing_solver_check.py [--actions 40] [--settings 16/32 8/4 8/16 4/8]
         [--settings 16/32 8/16/120]    # a third field: physics steps per second (default 240)
+        [--settings 12/4/240/0]        # a fourth: the solver's early-stopping tolerance
+                                       # (default MuJoCo's 1e-8; 0 runs every iteration)
         [--task mass]                  # the two-box scene (configuration 0)
         [--matmul-precision default]   # MJX's products at XLA's default (TF32 on an H100)
         [--action-probs 0.25 0.25 0.25 0.25]   # random pushes' forward, left, right, stop
@@ -25,6 +27,7 @@ steps whose cost E(t) exceeds 6 J (an ordinary push costs about 1 J).
 from __future__ import annotations
 
 import argparse
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -33,18 +36,35 @@ import numpy as np
 from jaxthesis.core import physics
 from jaxthesis.pushing import cost as cost_lib
 from jaxthesis.pushing import registry
+from jaxthesis.pushing import scene as scene_lib
 from jaxthesis.pushing.env import ACTION_NAMES
 
 
-def make_env(task: str, precision: str, iterations: int, ls_iterations: int, hz: int):
-    return registry.make_env(task, reward="physics", solver_iterations=iterations,
-                             ls_iterations=ls_iterations, physics_dt=1 / hz,
-                             matmul_precision=precision)
+class Setting(NamedTuple):
+    """A solver setting, written ``iterations/ls_iterations[/hz[/tolerance]]``."""
+
+    iterations: int
+    ls_iterations: int
+    hz: int = 240
+    tolerance: float = scene_lib.SOLVER_TOLERANCE
+
+    @classmethod
+    def parse(cls, text: str) -> Setting:
+        fields = text.split("/")
+        if not 2 <= len(fields) <= 4:
+            raise SystemExit(f"setting {text!r}: expected iterations/ls_iterations[/hz"
+                             "[/tolerance]], e.g. 12/4 or 12/4/240/0")
+        return cls(*(int(v) for v in fields[:3]), *(float(v) for v in fields[3:]))
 
 
-def final_box_xy(task: str, precision: str, iterations: int, ls_iterations: int, hz: int,
-                 actions: jax.Array) -> np.ndarray:
-    env = make_env(task, precision, iterations, ls_iterations, hz)
+def make_env(task: str, precision: str, setting: Setting):
+    return registry.make_env(task, reward="physics", solver_iterations=setting.iterations,
+                             ls_iterations=setting.ls_iterations, physics_dt=1 / setting.hz,
+                             solver_tolerance=setting.tolerance, matmul_precision=precision)
+
+
+def final_box_xy(task: str, precision: str, setting: Setting, actions: jax.Array) -> np.ndarray:
+    env = make_env(task, precision, setting)
     batch = actions.shape[1]
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
 
@@ -106,9 +126,9 @@ def first_episode(done: np.ndarray) -> np.ndarray:
     return (np.cumsum(done, 0) - done) == 0
 
 
-def random_push_failures(task: str, precision: str, iterations: int, ls_iterations: int,
-                         hz: int, envs: int, steps: int, probs: tuple[float, ...]) -> dict:
-    env = make_env(task, precision, iterations, ls_iterations, hz)
+def random_push_failures(task: str, precision: str, setting: Setting, envs: int, steps: int,
+                         probs: tuple[float, ...]) -> dict:
+    env = make_env(task, precision, setting)
     cost, tipped, thrown, done = random_pushes(env, envs, steps, probs)
     live = first_episode(done)
     return {"tipped": int((live & tipped).any(0).sum()),
@@ -137,29 +157,26 @@ def main() -> None:
     actions = jnp.asarray(actions)
     print(f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}; {args.task} task, "
           f"{args.actions} actions, matmul precision {args.matmul_precision}\n")
-    print("| Newton / line search [/ physics Hz] | box xy: straight | turn left | turn right | "
-          f"distance from {args.settings[0]} (m) |")
+    print("| Newton / line search [/ physics Hz [/ tolerance]] | box xy: straight | turn left | "
+          f"turn right | distance from {args.settings[0]} (m) |")
     print("| --- | --- | --- | --- | --- |")
     reference = None
-    for setting in args.settings:
-        fields = [int(v) for v in setting.split("/")]
-        iterations, ls_iterations, hz = (fields + [240])[:3]
-        xy = final_box_xy(args.task, args.matmul_precision, iterations, ls_iterations, hz, actions)
+    settings = [Setting.parse(s) for s in args.settings]
+    for text, setting in zip(args.settings, settings):
+        xy = final_box_xy(args.task, args.matmul_precision, setting, actions)
         reference = xy if reference is None else reference
         dist = np.linalg.norm(xy - reference, axis=-1)
         cells = " | ".join(f"({x:.3f}, {y:.3f})" for x, y in xy)
-        print(f"| {setting} | {cells} | {', '.join(f'{d:.3f}' for d in dist)} |", flush=True)
+        print(f"| {text} | {cells} | {', '.join(f'{d:.3f}' for d in dist)} |", flush=True)
     print(f"\nrandom pushes: {args.random_envs} episodes of up to {args.random_steps} actions, "
           f"action probabilities {args.action_probs}\n")
-    print("| Newton / line search [/ physics Hz] | steps | episodes with a tipped box | "
-          "with a thrown box | steps with E(t) > 6 J | largest E(t) (J) |")
+    print("| Newton / line search [/ physics Hz [/ tolerance]] | steps | episodes with a tipped "
+          "box | with a thrown box | steps with E(t) > 6 J | largest E(t) (J) |")
     print("| --- | --- | --- | --- | --- | --- |")
-    for setting in args.settings:
-        fields = [int(v) for v in setting.split("/")]
-        f = random_push_failures(args.task, args.matmul_precision, *(fields + [240])[:3],
-                                 args.random_envs, args.random_steps,
-                                 tuple(args.action_probs))
-        print(f"| {setting} | {f['steps']} | {f['tipped']} | {f['thrown']} | {f['big']} | "
+    for text, setting in zip(args.settings, settings):
+        f = random_push_failures(args.task, args.matmul_precision, setting, args.random_envs,
+                                 args.random_steps, tuple(args.action_probs))
+        print(f"| {text} | {f['steps']} | {f['tipped']} | {f['thrown']} | {f['big']} | "
               f"{f['max_cost']:.1f} |", flush=True)
 
 

@@ -69,11 +69,12 @@ run_job() {
           --out "$RUNS/precision-$precision" $(resume "$RUNS/precision-$precision")
       done ;;
     # what else tips the box on the GPU: TF32 in cuBLAS / cuSOLVER (the Newton step's Cholesky
-    # and triangular solves, which no matmul precision reaches), or too few solver iterations?
+    # and triangular solves, which no matmul precision reaches), a solver that stops early
+    # (tolerance 0 runs every iteration), or too few solver iterations?
     check-gpu-physics)
       job "$1" env NVIDIA_TF32_OVERRIDE=0 python benchmarks/pushing_solver_check.py \
         --settings 12/4 --random-envs 2048 --random-steps 400
-      job "$1" python benchmarks/pushing_solver_check.py --settings 16/32 12/8 \
+      job "$1" python benchmarks/pushing_solver_check.py --settings 12/4/240/0 12/8 16/32 \
         --random-envs 2048 --random-steps 400 ;;
     # does a GPU failure (a box tipped or thrown) repeat from its onset, on the GPU and on the
     # same machine's CPU?

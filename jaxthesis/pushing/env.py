@@ -133,6 +133,11 @@ class PushConfig:
         scene_lib.SOLVER_LS_ITERATIONS,
         "solver line-search iterations (benchmarks/pushing_solver_check.py checks a setting)", low=1
     )
+    solver_tolerance: float = param(
+        scene_lib.SOLVER_TOLERANCE,
+        "the solver stops early once an iteration improves its cost by less than this "
+        "(MuJoCo's default 1e-8; 0 runs every iteration)", low=0,
+    )
     matmul_precision: str = param(
         physics.PHYSICS_MATMUL_PRECISION,
         "precision of the MJX step's matrix products: highest (full float32) or default (TF32 "

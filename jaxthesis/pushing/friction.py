@@ -85,6 +85,7 @@ class VariableFriction(PushEnv):
             action_dt=config.action_dt,
             iterations=config.solver_iterations,
             ls_iterations=config.ls_iterations,
+            tolerance=config.solver_tolerance,
             max_contact_points=config.max_contact_points,
         )
         super().__init__(config, scene, batch_axis=batch_axis)

@@ -100,6 +100,9 @@ ACTION_DT = 0.1  # s, table A.1
 # further from the failing 8 / 4 (cheaper ones are untested: run both tables before using one).
 SOLVER_ITERATIONS = 12
 SOLVER_LS_ITERATIONS = 4
+# MuJoCo's default: the solver stops early once an iteration improves its cost by less than
+# this (scaled); 0 runs every iteration.
+SOLVER_TOLERANCE = 1e-8
 # MJX builds solver rows for every candidate contact (48 in the friction scene, 72 in the mass
 # scene, most of them against far walls). Keeping the 32 deepest per step (MJX's
 # max_contact_points) leaves every touching contact in (at most about 25 touch at once: wheels,
@@ -192,6 +195,7 @@ def scene_xml(
     timestep: float = PHYSICS_DT,
     iterations: int = SOLVER_ITERATIONS,
     ls_iterations: int = SOLVER_LS_ITERATIONS,
+    tolerance: float = SOLVER_TOLERANCE,
     max_contact_points: int = MAX_CONTACT_POINTS,
 ) -> str:
     """MJCF of the classroom with the robot, ``boxes`` and the box floor ``bands``.
@@ -204,6 +208,7 @@ def scene_xml(
         goal_circle: radius of a circular goal region around the origin, drawn only.
         timestep: the physics step (s).
         iterations, ls_iterations: Newton solver iterations (MJX cost grows with both).
+        tolerance: the solver's early-stopping tolerance (0: every iteration runs).
         max_contact_points: contacts kept per step, deepest first (0: all candidates).
     """
     x0, x1 = ROOM_X
@@ -282,7 +287,7 @@ def scene_xml(
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{timestep:.10g}" gravity="0 0 {-GRAVITY:.6g}" integrator="implicitfast"
           cone="pyramidal" solver="Newton" iterations="{iterations}"
-          ls_iterations="{ls_iterations}"/>
+          ls_iterations="{ls_iterations}" tolerance="{tolerance:.6g}"/>
   <visual><global offwidth="640" offheight="480"/></visual>
   {custom}
   <worldbody>
@@ -341,6 +346,7 @@ def build_scene(
     action_dt: float = ACTION_DT,
     iterations: int = SOLVER_ITERATIONS,
     ls_iterations: int = SOLVER_LS_ITERATIONS,
+    tolerance: float = SOLVER_TOLERANCE,
     max_contact_points: int = MAX_CONTACT_POINTS,
 ) -> Scene:
     """Compiles :func:`scene_xml` and collects the indices; see it for the arguments."""
@@ -355,6 +361,7 @@ def build_scene(
         timestep=physics_dt,
         iterations=iterations,
         ls_iterations=ls_iterations,
+        tolerance=tolerance,
         max_contact_points=max_contact_points,
     )
     mj_model = mujoco.MjModel.from_xml_string(xml)

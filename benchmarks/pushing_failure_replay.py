@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -87,6 +88,7 @@ def record(path: str, envs: int, steps: int, setting: str, precision: str) -> No
     tipped, thrown, cost = (np.asarray(a)[when, envs_failed] for a in outputs)
     meta = {"device": jax.devices()[0].device_kind, "envs": envs, "steps": steps,
             "setting": setting, "precision": precision}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     np.savez(path, meta=json.dumps(meta), env=envs_failed, start=start, when=when,
              actions=window, tipped=tipped, thrown=thrown, cost=cost,
              **{f"leaf_{i}": a for i, a in enumerate(jax.tree.leaves(before))})

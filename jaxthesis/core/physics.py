@@ -10,7 +10,9 @@ box-box collision asks for ``Precision.HIGH`` itself, which this leaves alone). 
 the rest of a program keep the default. On the H100 it helps but is not the whole cause:
 random pushes tip 20 of 2,048 boxes at full precision against 50 at the default (none of 512
 on the CPU), and emulating TF32 on the CPU, in the default-precision products or in the
-box-box ``Precision.HIGH`` ones, tipped none (benchmarks/RESULTS.md). The pushing config's
+box-box ``Precision.HIGH`` ones, tipped none (benchmarks/RESULTS.md). The rest was the solver's
+line search: with 8 line-search iterations instead of 4 (the pushing scenes' default since)
+none of 2,048 tips on an H200 (``jaxthesis.pushing.scene``). The pushing config's
 ``matmul_precision`` field ("default") brings XLA's choice back for the comparison. Full
 precision costs 4 % of the friction scene's stepping on an H100 and 6-10 % on the CPU, where
 the results are bit-identical.

@@ -96,10 +96,13 @@ ACTION_DT = 0.1  # s, table A.1
 # thrown, no step exceeds 6 J, and the straight push ends within 4 cm of 16 / 32's (12 / 4:
 # 1 cm; the mass scene: within 8 mm, none tipped or thrown). The line search sets the cost:
 # on the CPU 12 / 4 steps 1.35x faster than 12 / 8, 10 / 4 1.40x and 8 / 4 1.46x (on an H100
-# 1.34x, -, 1.82x). 12 / 4 is the default: nearly 10 / 4's speed, two Newton iterations
-# further from the failing 8 / 4 (cheaper ones are untested: run both tables before using one).
+# 1.34x, -, 1.82x). But the GPU needs the longer line search: 2,048 random-push episodes
+# on an H100 and an H200 tip a box in 1-2 % of them at 12 / 4 (20-38 episodes, at full float32,
+# with TF32 off in cuBLAS too, or with the solver's early stop off), where 512 on the CPU tip
+# none, and at 12 / 8 none tips or is thrown on the H200 and the straight push ends within 5 mm
+# of 16 / 32's (benchmarks/RESULTS.md). So 12 / 8 is the default, at 0.75x 12 / 4's speed.
 SOLVER_ITERATIONS = 12
-SOLVER_LS_ITERATIONS = 4
+SOLVER_LS_ITERATIONS = 8
 # MuJoCo's default: the solver stops early once an iteration improves its cost by less than
 # this (scaled); 0 runs every iteration.
 SOLVER_TOLERANCE = 1e-8

@@ -70,7 +70,8 @@ run_job() {
       done ;;
     # what else tips the box on the GPU: TF32 in cuBLAS / cuSOLVER (the Newton step's Cholesky
     # and triangular solves, which no matmul precision reaches), a solver that stops early
-    # (tolerance 0 runs every iteration), or too few solver iterations?
+    # (tolerance 0 runs every iteration), or too few solver iterations? (On an H200: too few
+    # line-search iterations; 12/8 is the default since. benchmarks/RESULTS.md)
     check-gpu-physics)
       job "$1" env NVIDIA_TF32_OVERRIDE=0 python benchmarks/pushing_solver_check.py \
         --settings 12/4 --random-envs 2048 --random-steps 400

@@ -212,6 +212,7 @@ def test_dissertation_tables_agree_with_each_other_and_with_our_labels():
     """Transcription check: table 2.2 is 2.1's differences, and the cells that 2.3, B.2 and
     B.3 share with 2.1 are the same numbers; every cell has a place in our table."""
     from jaxthesis.dt import tables
+    from jaxthesis.dt.config import LEARNED_TOKENS
     from jaxthesis.dt.paper_numbers import paper_table
 
     def mean(table, row, column):
@@ -227,7 +228,8 @@ def test_dissertation_tables_agree_with_each_other_and_with_our_labels():
     t21 = paper_table("2.1")
     for row in ("ml1-pick-place", "ml1-push", "ant-direction"):
         assert paper_table("2.3")[row, "0"] == t21[row, "Task-DT"]
-    assert paper_table("2.3")["ml1-push", "30"] == t21["ml1-push", "Task-Learned-DT"]
+        # table 2.1's Task-Learned-DT has table B.10's prompt length
+        assert paper_table("2.3")[row, str(LEARNED_TOKENS[row])] == t21[row, "Task-Learned-DT"]
     for row in ("ml1-pick-place", "ant-direction", "cheetah-velocity"):
         for method in ("Task-Learned-DT", "Task-DT"):
             assert paper_table("B.3")[row, f"{method} dense"] == t21[row, method]

@@ -15,7 +15,8 @@ arithmetic on the way. Record on the GPU, then replay on the GPU (the same progr
 repeat itself) and on the CPU. Replays keep the recorded batch shape (every failure in its own
 env's slot), since the arithmetic can depend on it: on the CPU at 8/4 all 9 failures of 64
 envs repeat that way but only 6 in a batch of 9. The file is small: one env state (~1,000
-numbers) and up to 20 actions per failure.
+numbers) and up to 20 actions per failure. ``--setting`` defaults to 12/4, which fails on the
+GPU; the scenes' default, 12/8, tipped no box there (benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -139,8 +140,8 @@ def replay(path: str) -> None:
     print(f"recorded on {meta['device']} ({meta['setting']}, matmul {meta['precision']}), "
           f"replayed on {jax.devices()[0].device_kind}\n")
     # where the (first) box stood at the onset: the friction bands meet at y = 0
-    box_xy = np.asarray(jax.tree.unflatten(treedef, [jnp.asarray(a) for a in leaves])
-                        .data.qpos[:, env.scene.box_qpos[0]:env.scene.box_qpos[0] + 2])
+    box = int(env.scene.box_qpos[0])
+    box_xy = np.asarray(before.data.qpos)[slot, box:box + 2]
     print("| env | onset, failure action | box x, y at onset (m) | recorded: tipped, thrown, "
           "E(t) J | here: fails at action | largest E(t) here, J |")
     print("| --- | --- | --- | --- | --- | --- |")

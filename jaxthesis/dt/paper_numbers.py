@@ -68,6 +68,5 @@ def paper_table(table: str) -> dict[tuple[str, str], str]:
     cells = {}
     for row, text in rows.items():
         values = [v.replace("±", " ± ") for v in text.split()]
-        assert len(values) == len(columns), (table, row)
-        cells.update({(row, c): v for c, v in zip(columns, values)})
+        cells.update({(row, c): v for c, v in zip(columns, values, strict=True)})
     return cells

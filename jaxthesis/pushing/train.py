@@ -54,7 +54,7 @@ _TASK_FIELDS = {
     "mass": ("light_mass", "heavy_mass"),
 }
 _SHARED_TASK_FIELDS = ("action_space", "physics_dt", "action_dt", "solver_iterations",
-                       "matmul_precision")
+                       "ls_iterations", "matmul_precision")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,11 +87,14 @@ class PushingConfig:
     solver_iterations: int = param(scene_lib.SOLVER_ITERATIONS, "Newton solver iterations "
                                    "per physics step (8 or fewer tip and throw boxes: "
                                    "benchmarks/pushing_solver_check.py)", low=1)
+    ls_iterations: int = param(scene_lib.SOLVER_LS_ITERATIONS, "line-search iterations per "
+                               "Newton iteration (4 tips boxes on a GPU: benchmarks/RESULTS.md)",
+                               low=1)
     action_dt: float = param(0.1, "time between actions in s (table A.1)", low=0,
                              low_inclusive=False)
     matmul_precision: str = param(physics.PHYSICS_MATMUL_PRECISION, "precision of the MJX "
-                                  "step's matrix products (default: TF32 on recent NVIDIA "
-                                  "GPUs)", choices=physics.PRECISIONS)
+                                  "step's matrix products: highest (full float32) or default "
+                                  "(TF32 on recent NVIDIA GPUs)", choices=physics.PRECISIONS)
     box_mass: float = param(10.0, "friction task: box mass in kg (table A.4)", low=0,
                             low_inclusive=False)
     mu_low: float = param(0.2, "friction task: band y < 0 friction (table A.4)", low=0)

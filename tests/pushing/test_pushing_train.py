@@ -349,6 +349,7 @@ def no_scene(monkeypatch):
     (["--num-iterations", "7", "--iterations-per-chunk", "2"], "num_iterations"),
     (["--kl-coeff", "-0.1"], "kl_coeff"),
     (["--solver-iterations", "0"], "solver_iterations"),
+    (["--ls-iterations", "0"], "ls_iterations"),
 ])
 def test_bad_config_fails_before_any_work(args, field, no_scene, tmp_path, capsys):
     out = tmp_path / "run"
@@ -363,3 +364,8 @@ def test_solver_iterations_reach_the_scene():
     env = registry.make_env(config.task, **config.task_overrides())
     assert env.mjx_model.opt.iterations == 16
     assert env.mj_model.opt.iterations == 16
+    assert env.mjx_model.opt.ls_iterations == 8  # the default: 4 tips boxes on a GPU
+    env = registry.make_env("mass", **PushingConfig(task="mass", ls_iterations=3).task_overrides())
+    assert env.mjx_model.opt.ls_iterations == 3 and env.mj_model.opt.ls_iterations == 3
+    tolerant = registry.make_env("friction", solver_tolerance=0.0)
+    assert tolerant.mjx_model.opt.tolerance == 0.0 and env.mjx_model.opt.tolerance == 1e-8

@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from jaxthesis.core.config import ConfigError, validate
+from jaxthesis.core.config import ConfigError, from_dict, validate
 from jaxthesis.core.run import RunDir
 from jaxthesis.dt import paper_numbers
 from jaxthesis.dt.config import DTConfig
@@ -110,14 +110,33 @@ def _score(run: RunDir, cell: Cell) -> dict | None:
     return metrics["aggregate"].get(cell.method, {}).get(cell.split)
 
 
+def training_scale(runs: list[RunDir]) -> str:
+    """One sentence on how long the runs trained, against table B.9's length, so that a table
+    from shortened runs cannot pass for the paper's."""
+    if not runs:
+        return "No run has finished yet."
+    configs = [from_dict(DTConfig, json.loads(run.config.read_text())) for run in runs]
+    parts = []
+    for suite in dict.fromkeys(c.suite for c in configs):
+        mine = [c for c in configs if c.suite == suite]
+        paper = dataclasses.replace(mine[0], iterations=None).num_iterations
+        iterations = sorted({c.num_iterations for c in mine})
+        seeds = sorted({s for c in mine for s in c.seeds})
+        text = f"{suite} {'/'.join(map(str, iterations))} iterations"
+        if iterations != [paper]:
+            text += f" (shortened: table B.9 trains {paper})"
+        parts.append(f"{text}, seeds {', '.join(map(str, seeds))}")
+    return "Trained: " + "; ".join(parts) + "."
+
+
 def _write(path: Path, title: str, rows: list[str], columns: list[str],
-           values: dict[tuple[str, str], str]) -> None:
-    """Markdown with each cell as "ours (dissertation)", and CSV with a dissertation column
-    after each of ours."""
+           values: dict[tuple[str, str], str], scale: str) -> None:
+    """Markdown with each cell as "ours (dissertation)" and the training scale under it, and
+    CSV with a dissertation column after each of ours."""
     paper = paper_numbers.paper_table(title)
     first = "Problem" if title != "B.2" else "Quality"
     lines = [f"Table {title} (normalised score, mean ± std over seeds; in brackets the "
-             "dissertation's)", "", "| " + " | ".join([first, *columns]) + " |",
+             "dissertation's)", "", scale, "", "| " + " | ".join([first, *columns]) + " |",
              "|" + " --- |" * (len(columns) + 1)]
     for r in rows:
         cells = [values.get((r, c), "-") + (f" ({paper[r, c]})" if (r, c) in paper else "")
@@ -184,5 +203,5 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
         columns = list(dict.fromkeys(c.column for c in table_cells))
         values = {(c.row, c.column): f"{s['mean']:.2f} ± {s['std']:.2f}"
                   for c, s in scores.items() if s}
-    _write(stem, table, rows, columns, values)
+    _write(stem, table, rows, columns, values, training_scale(list(runs.values())))
     return [stem.with_suffix(".md"), stem.with_suffix(".csv")]

@@ -201,6 +201,7 @@ def test_reproduce_writes_markdown_and_csv_from_finished_runs(finished, data_dir
     # ours, with the dissertation's in brackets: 3 of our cells and 5 of its
     assert f"| {want} (2.21 ± 1.30) |" in text and text.count("±") == 3 + 1 + 5
     assert "| - (17.58 ± 2.49) |" in text  # no Task-DT run
+    assert "Trained: maze2d 4 iterations (shortened: table B.9 trains 6000), seeds 1, 2." in text
     rows = list(csv.reader(csv_path.open()))
     assert rows[0][:5] == ["Problem", "Task-Learned-DT", "Task-Learned-DT (dissertation)",
                            "Task-DT", "Task-DT (dissertation)"]

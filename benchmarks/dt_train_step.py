@@ -11,9 +11,10 @@ on synthetic data already on the device. Ours samples each batch inside the jitt
 real pipeline: segment gather, masks, prompts) and runs ``--chunk`` steps per call as a
 ``lax.scan``; rows: plain DT (60 tokens, the peer's layout) and Task-Learned-DT (n = 15,
 48 prompt tokens more), one member and three seeds vmapped (the paper's 3 seeds in one
-program). ``--methods-row`` adds the other three methods alone and all five as one vmapped
-program in their union layout (every member pays for the longest prompt; what a table's run
-does), to weigh that against one program per method; ``--microbatches M`` times every row
+program). Prompt sizes are the suite's (tables B.10, B.11). ``--methods-row`` adds the other
+three methods alone and all five as one vmapped program in their union layout (every member
+pays for the longest prompt; what a table's run does), to weigh that against one program per
+method, each method as ``--methods-seeds`` vmapped seeds (a table's run: 3); ``--microbatches M`` times every row
 with each step's gradient in M pieces (what ``jaxthesis table`` runs for ML1, ML10 and Ant).
 The peer runs the same model size and batch, fixed tensors on the GPU, AdamW with warmup, clip
 0.25 and the masked MSE; steps/s over ``--torch-steps`` steps after a warmup.
@@ -33,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 
@@ -41,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxthesis.dt import model as M
+from jaxthesis.dt.config import DEFAULT_TRAJECTORY_PROMPT, LEARNED_TOKENS, TRAJECTORY_PROMPT
 from jaxthesis.dt.data import Episodes
 from jaxthesis.dt.evaluate import (
     EvalSettings,
@@ -72,16 +75,18 @@ def synthetic_data(state_dim, act_dim, task_dim, tasks, episodes, horizon, seed=
 
 def model_config(args, methods, state_dim, act_dim, task_dim, horizon):
     methods = (methods,) if isinstance(methods, str) else methods
-    return M.config_for(methods, learned=args.learned, trajectory_steps=5,
+    return M.config_for(methods, learned=args.learned, trajectory_steps=args.trajectory_steps,
                         state_dim=state_dim, act_dim=act_dim, task_dim=task_dim,
                         max_timestep=horizon, context=args.context, layers=args.layers,
                         width=args.width, inner=4 * args.width, dropout=0.1)
 
 
-def time_jax(args, method, members, data, dims) -> dict:
-    """``method``: one method trained as ``members`` seeds, or a tuple of methods trained as one
-    member each in their union layout (what ``jaxthesis dt --methods ...`` runs)."""
-    methods = (method,) * members if isinstance(method, str) else method
+def time_jax(args, method, seeds, data, dims) -> dict:
+    """``method``: one method, or a tuple of methods in their union layout (what ``jaxthesis dt
+    --methods ...`` runs), each trained as ``seeds`` vmapped members."""
+    methods = tuple(m for m in ((method,) if isinstance(method, str) else method)
+                    for _ in range(seeds))
+    members = len(methods)
     config = model_config(args, tuple(dict.fromkeys(methods)), *dims)
     settings = TrainSettings(steps_per_chunk=args.chunk, num_chunks=1, per_task=args.per_task,
                              microbatches=args.microbatches)
@@ -290,11 +295,16 @@ def main() -> None:
     parser.add_argument("--methods-row", action="store_true",
                         help="also time every other method alone, and all five methods as one "
                              "vmapped program in their union layout (a table's run)")
+    parser.add_argument("--methods-seeds", type=int, default=1,
+                        help="seeds per method in --methods-row's rows (a table's run: 3)")
     parser.add_argument("--prng", default="threefry2x32", choices=("threefry2x32", "rbg"),
                         help="jax's PRNG (dropout masks, batch sampling); rbg is cheaper on GPU")
     args = parser.parse_args()
     jax.config.update("jax_default_prng_impl", args.prng)
-    args.per_task, args.context, args.layers, args.width, args.learned = 16, 20, 3, 128, 15
+    args.per_task, args.context, args.layers, args.width = 16, 20, 3, 128
+    # the suite's prompt sizes (tables B.10, B.11)
+    args.learned = LEARNED_TOKENS[args.suite]
+    args.trajectory_steps = math.prod(TRAJECTORY_PROMPT.get(args.suite, DEFAULT_TRAJECTORY_PROMPT))
     state_dim, act_dim, task_dim, n_tasks, horizon = SUITE_SIZES[args.suite]
     episodes = 50
     if args.tiny:
@@ -318,10 +328,11 @@ def main() -> None:
 
     rows = (("dt", 1), ("task-learned", 1), ("task-learned", 3)) if args.train else ()
     if args.train and args.methods_row:
-        rows += tuple((m, 1) for m in M.METHODS if m not in ("dt", "task-learned"))
-        rows += ((M.METHODS, len(M.METHODS)),)
-    for method, members in rows:
-        row = time_jax(args, method, members, data, dims)
+        seeds = args.methods_seeds
+        rows += tuple((m, seeds) for m in M.METHODS if (m, seeds) not in rows)
+        rows += ((M.METHODS, seeds),)
+    for method, seeds in rows:
+        row = time_jax(args, method, seeds, data, dims)
         row["batch"] = batch
         print(row, flush=True)
         results["train"].append(row)
@@ -351,13 +362,14 @@ def main() -> None:
         print(f"| {r['impl']} | {r['method']} | {r['members']} | {r['tokens']} | "
               f"{r['steps_per_s']:,.0f} | {r['member_steps_per_s']:,.0f} | "
               f"{r['ms_per_step']:.2f} |")
-    single = {r["method"]: r["ms_per_step"] for r in results["train"]
-              if r["impl"] == "jaxthesis" and r["members"] == 1}
     union = [r for r in results["train"] if " + " in r["method"]]
-    if union and all(m in single for m in M.METHODS):
-        alone = sum(single[m] for m in M.METHODS)
-        print(f"\nfive methods, one seed each: {union[0]['ms_per_step']:.2f} ms/step as one "
-              f"union program, {alone:.2f} ms/step as one program per method")
+    if union:
+        seeds = union[0]["members"] // len(M.METHODS)
+        alone = {r["method"]: r["ms_per_step"] for r in results["train"]
+                 if r["impl"] == "jaxthesis" and r["members"] == seeds}
+        print(f"\nfive methods x {seeds} seed(s): {union[0]['ms_per_step']:.2f} ms/step as one "
+              f"union program, {sum(alone[m] for m in M.METHODS):.2f} ms/step as one program "
+              "per method")
     if peer is not None:
         ours = results["train"][0]["steps_per_s"]
         print(f"\nplain DT vs the peer: {ours / peer['steps_per_s']:.1f}x")

@@ -86,9 +86,10 @@ run_job() {
         "$RUNS/failures.npz" ;;
     bench-pushing) job "$1" python benchmarks/pushing_throughput.py --tasks friction mass \
         --batch-sizes 4096 16384 --iterations 3 --repeats 1 ;;
-    bench-dt-methods) for pieces in 1 2; do
-        job "$1" python benchmarks/dt_train_step.py --methods-row --no-peer --eval-suites \
-          --chunk 200 --repeats 2 --microbatches $pieces
+    # a table's run: the five methods x 3 seeds as one union program, or one program per method
+    bench-dt-methods) for suite in maze2d cheetah-velocity; do
+        job "$1" python benchmarks/dt_train_step.py --suite $suite --methods-row \
+          --methods-seeds 3 --no-peer --eval-suites --chunk 50 --repeats 1
       done ;;
     *) echo "paper_runs.sh: unknown job '$1' (see the header of $0)" >&2; return 2 ;;
   esac

@@ -131,7 +131,7 @@ def training_scale(runs: list[RunDir]) -> str:
 
 def _write(path: Path, title: str, rows: list[str], columns: list[str],
            values: dict[tuple[str, str], str], scale: str) -> None:
-    """Markdown with each cell as "ours (dissertation)" and the training scale under it, and
+    """Markdown with each cell as "ours (dissertation)" below a line on the training scale, and
     CSV with a dissertation column after each of ours."""
     paper = paper_numbers.paper_table(title)
     first = "Problem" if title != "B.2" else "Quality"

@@ -6,11 +6,10 @@
 For every run of each table (:func:`jaxthesis.dt.tables.run_configs`, the paper's sizes), the
 training chunk that ``jaxthesis dt`` compiles is lowered on abstract inputs of the dataset's
 shapes (table B.7 sizes: the suite's episodes, horizon and prompt episodes) and compiled for
-the local backend: all the run's members in one program (methods x seeds in the union prompt
-layout, in the table's microbatches: what a table run trains), the same with the whole batch
-at once, one program per method (its seeds vmapped), and one member alone. It prints the
-arguments (dataset, train state), the temporary buffers (activations, gradients) and the total,
-in GiB, and whether each fits ``--card-gib``.
+the local backend: the run's program (its method's seeds vmapped, in the table's microbatches:
+what a table run trains), the same with the whole batch at once, and one member alone. It
+prints the arguments (dataset, train state), the temporary buffers (activations, gradients)
+and the total, in GiB, and whether each fits ``--card-gib``.
 On a CPU the figures are XLA:CPU's buffer assignment, an estimate of the GPU's (its fusions
 differ); on a GPU they are that GPU compiler's own.
 
@@ -111,11 +110,7 @@ def main() -> None:
             layouts = [("one program", config)]
             if config.microbatches > 1:
                 layouts.append(("one program, whole batch", whole))
-            if len(config.methods) > 1:
-                layouts += [(f"{m} alone", dataclasses.replace(whole, methods=(m,)))
-                            for m in config.methods]
-            layouts.append(("one member", dataclasses.replace(
-                whole, methods=config.methods[-1:], seeds=config.seeds[:1])))
+            layouts.append(("one member", dataclasses.replace(whole, seeds=config.seeds[:1])))
             for layout, cfg in layouts:
                 row = {"table": table, "run": tables.run_name(key), "layout": layout,
                        **program_memory(cfg, dims)}

@@ -11,24 +11,26 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def curves(path: Path, rows: list[dict], members, *, title: str) -> None:
+def curves(path: Path, runs: list[tuple[list[dict], list]], *, title: str) -> None:
     """Test (figure 2.2) and, when evaluated, training-task (figure B.1) score curves.
 
     Args:
         path: the PNG to write.
-        rows: ``metrics.jsonl`` lines (each with ``iteration`` and ``<split>_score``).
-        members: the run's members (``method``, ``label``).
+        runs: one ``(rows, members)`` per run drawn: its ``metrics.jsonl`` lines (each with
+            ``iteration`` and ``<split>_score``) and its members (``method``, ``label``).
     """
-    splits = [s for s in ("test", "train") if rows and f"{s}_score" in rows[0]]
+    first = runs[0][0] if runs else []
+    splits = [s for s in ("test", "train") if first and f"{s}_score" in first[0]]
     fig, axes = plt.subplots(1, len(splits), figsize=(5.5 * len(splits), 4), squeeze=False)
-    x = np.array([r["iteration"] for r in rows])
     for ax, split in zip(axes[0], splits):
-        for method in dict.fromkeys(m.method for m in members):
-            labels = [m.label for m in members if m.method == method]
-            y = np.array([[r[f"{split}_score"][label] for label in labels] for r in rows])
-            mean, std = y.mean(1), y.std(1)
-            ax.plot(x, mean, label=method)
-            ax.fill_between(x, mean - std, mean + std, alpha=0.2)
+        for rows, members in runs:
+            x = np.array([r["iteration"] for r in rows])
+            for method in dict.fromkeys(m.method for m in members):
+                labels = [m.label for m in members if m.method == method]
+                y = np.array([[r[f"{split}_score"][label] for label in labels] for r in rows])
+                mean, std = y.mean(1), y.std(1)
+                ax.plot(x, mean, label=method)
+                ax.fill_between(x, mean - std, mean + std, alpha=0.2)
         ax.set_xlabel("iteration")
         ax.set_ylabel("normalised score")
         ax.set_title(f"{'unseen test' if split == 'test' else 'seen training'} tasks")

@@ -348,7 +348,7 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
     if make_figures:
         from jaxthesis.dt import figures
 
-        figures.curves(run.figures / "curves.png", curves, members,
+        figures.curves(run.figures / "curves.png", [(curves, members)],
                        title=f"{config.suite} ({config.quality}): mean and std over seeds")
     return run
 

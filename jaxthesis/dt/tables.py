@@ -3,12 +3,16 @@
     paths = reproduce("2.1", out="runs/tables", data_dir="data")
 
 A table is a list of :class:`Cell` (suite, method, learned prompt length, data quality, delayed
-rewards, which split it reports) with its row and column labels. Cells that share a suite,
-quality, reward setting and prompt length train together as one ``jaxthesis dt`` run (their
-methods vmapped); each run lives in ``out/<run name>/`` and is skipped when finished, resumed
-when interrupted. Every value is the mean +/- std over the run's seeds of the normalised score
-(eq. 2.2) at the last iteration. ``2.2`` is computed from ``2.1``'s runs; ``fig2.2`` draws
-``2.1``'s curves, one PNG per suite.
+rewards, which split it reports) with its row and column labels. Each method of a suite,
+quality, reward setting and prompt length is one ``jaxthesis dt`` run, its seeds vmapped (cells
+that differ only in the split they report share it); each run lives in ``out/<run name>/`` and
+is skipped when finished, resumed when interrupted. One run per method, not every method in one
+union program: members then pay only for their own prompt tokens (the union program took 1.8x
+as long on the CPU, ``benchmarks/RESULTS.md``), need a fifth of the memory, and each run's
+checkpoint (about 25 MB for 3 seeds) is small enough to carry between device sessions.
+Every value is the mean +/- std over the run's seeds of the normalised score (eq. 2.2) at the
+last iteration. ``2.2`` is computed from ``2.1``'s runs; ``fig2.2`` draws ``2.1``'s curves,
+one PNG per suite with every method.
 """
 
 from __future__ import annotations
@@ -31,12 +35,10 @@ NAMES = {"task-learned": "Task-Learned-DT", "task": "Task-DT", "trajectory": "Tr
          "pure-learned": "Pure-Learned-DT", "dt": "DT"}
 TABLES = ("2.1", "2.2", "2.3", "2.4", "B.1", "B.2", "B.3", "B.4", "fig2.2")
 # Gradient pieces per step (DTConfig.microbatches) of a suite's table runs, so that the largest
-# run (every method x 3 seeds in one program) fits one 80 GB card. From XLA:CPU's buffer
-# assignment (benchmarks/dt_memory.py, RESULTS.md): the 9-member ML10 run needs 513 GiB as one
-# batch, the 15-member ML1 reach and push runs 85 GiB, pick-place 59 GiB (over the 0.75 of
-# the card JAX takes by default). Other suites' runs fit whole.
-MICROBATCHES = {"ml10": 16, "ml1-reach": 2, "ml1-push": 2, "ml1-pick-place": 2,
-                "ant-direction": 2}
+# run (one method x 3 seeds) fits one 80 GB card. From XLA:CPU's buffer assignment
+# (benchmarks/dt_memory.py, RESULTS.md): ML10's Task-Learned-DT needs 166 GiB as one batch;
+# every other suite's runs fit whole.
+MICROBATCHES = {"ml10": 4}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +56,7 @@ class Cell:
 
     @property
     def run_key(self) -> tuple:
-        return (self.suite, self.quality, self.delayed, self.prompt_length)
+        return (self.suite, self.quality, self.delayed, self.prompt_length, self.method)
 
 
 def cells(table: str) -> list[Cell]:
@@ -82,23 +84,18 @@ def cells(table: str) -> list[Cell]:
 
 
 def run_name(key: tuple) -> str:
-    suite, quality, delayed, length = key
+    suite, quality, delayed, length, method = key
     return (f"{suite}-{quality}" + ("-delayed" if delayed else "")
-            + (f"-n{length}" if length is not None else ""))
+            + (f"-n{length}" if length is not None else "") + f"-{method}")
 
 
 def run_configs(table_cells: list[Cell], *, data_dir: str,
                 overrides: dict[str, Any] | None = None) -> dict[tuple, DTConfig]:
     """One validated :class:`DTConfig` per run; ``overrides`` apply to all (sizes, seeds)."""
-    runs: dict[tuple, list[str]] = {}
-    for cell in table_cells:
-        methods = runs.setdefault(cell.run_key, [])
-        if cell.method not in methods:
-            methods.append(cell.method)
     configs = {}
-    for key, methods in runs.items():
-        suite, quality, delayed, length = key
-        fields = dict(suite=suite, methods=tuple(methods), prompt_length=length,
+    for key in dict.fromkeys(cell.run_key for cell in table_cells):
+        suite, quality, delayed, length, method = key
+        fields = dict(suite=suite, methods=(method,), prompt_length=length,
                       quality=quality, delayed_rewards=delayed, data_dir=data_dir,
                       microbatches=MICROBATCHES.get(suite, 1))
         configs[key] = validate(DTConfig(**{**fields, **(overrides or {})}))
@@ -180,10 +177,11 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
         from jaxthesis.dt import figures
 
         written = []
-        for key, run in runs.items():
-            path = out / f"fig2_2_{key[0]}.png"
-            figures.curves(path, read_curves(run), members_of(configs[key]),
-                           title=f"{key[0]}: zero-shot score through training")
+        for suite in dict.fromkeys(key[0] for key in runs):
+            path = out / f"fig2_2_{suite}.png"
+            figures.curves(path, [(read_curves(run), members_of(configs[key]))
+                                  for key, run in runs.items() if key[0] == suite],
+                           title=f"{suite}: zero-shot score through training")
             written.append(path)
         return written
     scores = {cell: _score(runs[cell.run_key], cell) for cell in table_cells

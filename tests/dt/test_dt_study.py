@@ -159,21 +159,23 @@ def test_table_specs_group_cells_into_runs():
     from jaxthesis.dt import tables
 
     assert len(tables.cells("2.1")) == 25
-    assert len(tables.run_configs(tables.cells("2.1"), data_dir="d")) == 5  # one run a suite
+    runs = tables.run_configs(tables.cells("2.1"), data_dir="d")
+    assert len(runs) == 25 and all(len(c.methods) == 1 for c in runs.values())  # one a method
+    assert tables.run_configs(tables.cells("B.4"), data_dir="d") == runs  # the same runs
     runs = tables.run_configs(tables.cells("2.3"), data_dir="d")
     assert len(runs) == 12  # 3 suites x (Task-DT, n = 3, 15, 30)
     lengths = sorted({c.prompt_length for c in runs.values() if c.prompt_length is not None})
     assert lengths == [3, 15, 30]
     b3 = tables.run_configs(tables.cells("B.3"), data_dir="d")
-    assert sum(c.delayed_rewards for c in b3.values()) == 3
+    assert sum(c.delayed_rewards for c in b3.values()) == 6  # 3 suites x 2 methods
     assert {c.quality for c in tables.run_configs(tables.cells("B.2"), data_dir="d").values()} \
         == {"expert", "medium", "random"}
     with pytest.raises(ConfigError, match="table: '9.9'"):
         tables.cells("9.9")
     ml10 = tables.run_configs(tables.cells("2.4"), data_dir="d")
-    assert [c.microbatches for c in ml10.values()] == [16]
+    assert [c.microbatches for c in ml10.values()] == [4, 4, 4]
     assert [c.microbatches for c in tables.run_configs(
-        tables.cells("B.1"), data_dir="d", overrides={"microbatches": 3}).values()] == [3]
+        tables.cells("B.1"), data_dir="d", overrides={"microbatches": 3}).values()] == [3] * 5
 
 
 def test_table_microbatches_divide_their_suites_batches():
@@ -187,14 +189,18 @@ def test_table_microbatches_divide_their_suites_batches():
 
 
 def test_reproduce_writes_markdown_and_csv_from_finished_runs(finished, data_dir, tmp_path):
-    """Table B.1 from a finished maze2d run (run_study itself is tested above): finished runs
-    are reused, not retrained, and every method the run holds becomes a cell."""
+    """Table B.1 from finished maze2d runs (run_study itself is tested above): finished runs
+    are reused, not retrained, each gives its method's cell, and a method with no run yet is
+    a "-" (``progress_only``: nothing trains)."""
     from jaxthesis.dt import tables
 
-    shutil.copytree(finished.path, tmp_path / "maze2d-expert")
-    before = (tmp_path / "maze2d-expert" / "metrics.json").stat().st_mtime
-    md, csv_path = tables.reproduce("B.1", out=tmp_path, data_dir=str(data_dir))
-    assert (tmp_path / "maze2d-expert" / "metrics.json").stat().st_mtime == before
+    for method in ("dt", "task-learned", "trajectory"):  # the finished run holds these three
+        shutil.copytree(finished.path, tmp_path / f"maze2d-expert-{method}")
+    before = (tmp_path / "maze2d-expert-dt" / "metrics.json").stat().st_mtime
+    md, csv_path = tables.reproduce("B.1", out=tmp_path, data_dir=str(data_dir),
+                                    progress_only=True)
+    assert (tmp_path / "maze2d-expert-dt" / "metrics.json").stat().st_mtime == before
+    assert not (tmp_path / "maze2d-expert-task").exists()
     text = md.read_text()
     metrics = json.loads(finished.metrics.read_text())["aggregate"]
     want = f"{metrics['dt']['test']['mean']:.2f} ± {metrics['dt']['test']['std']:.2f}"

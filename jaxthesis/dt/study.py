@@ -326,8 +326,9 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
                    "iteration": int(np.asarray(state.step)[0]) // config.steps_per_iteration}
         return state, _row(members, losses, scores, seconds)
 
+    desc = f"dt {config.suite} {'+'.join(config.methods)} x{count}"
     run_chunks(state=state, chunk=chunk, num_chunks=settings.num_chunks, run=run,
-               resume=resume, summarize=lambda row: row, desc=f"dt {config.suite} x{count}",
+               resume=resume, summarize=lambda row: row, desc=desc,
                after_chunk=after_chunk, to_saved=lambda s: unshard_members(s, count),
                from_saved=place)
     curves = read_curves(run)

@@ -107,12 +107,17 @@ def _score(run: RunDir, cell: Cell) -> dict | None:
     return metrics["aggregate"].get(cell.method, {}).get(cell.split)
 
 
+def stored_config(run: RunDir) -> DTConfig:
+    """The config a run trained with (its ``config.json``)."""
+    return from_dict(DTConfig, json.loads(run.config.read_text()))
+
+
 def training_scale(runs: list[RunDir]) -> str:
     """One sentence on how long the runs trained, against table B.9's length, so that a table
     from shortened runs cannot pass for the paper's."""
     if not runs:
         return "No run has finished yet."
-    configs = [from_dict(DTConfig, json.loads(run.config.read_text())) for run in runs]
+    configs = [stored_config(run) for run in runs]
     parts = []
     for suite in dict.fromkeys(c.suite for c in configs):
         mine = [c for c in configs if c.suite == suite]
@@ -179,7 +184,7 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
         written = []
         for suite in dict.fromkeys(key[0] for key in runs):
             path = out / f"fig2_2_{suite}.png"
-            figures.curves(path, [(read_curves(run), members_of(configs[key]))
+            figures.curves(path, [(read_curves(run), members_of(stored_config(run)))
                                   for key, run in runs.items() if key[0] == suite],
                            title=f"{suite}: zero-shot score through training")
             written.append(path)

@@ -215,6 +215,18 @@ def test_reproduce_writes_markdown_and_csv_from_finished_runs(finished, data_dir
     assert rows[1][9:] == [want, "2.21 ± 1.30"]
 
 
+def test_figure_2_2_draws_every_method_run_of_a_suite(finished, tmp_path):
+    """fig2.2: one PNG per suite from all its method runs, each drawn with its own stored
+    config (the runs here have 2 seeds where the table's default is 3)."""
+    from jaxthesis.dt import tables
+
+    for method in ("dt", "task-learned"):
+        shutil.copytree(finished.path, tmp_path / f"cheetah-velocity-expert-{method}")
+    written = tables.reproduce("fig2.2", out=tmp_path, data_dir="unused", progress_only=True)
+    assert written == [tmp_path / "fig2_2_cheetah-velocity.png"]
+    assert written[0].stat().st_size > 0
+
+
 def test_dissertation_tables_agree_with_each_other_and_with_our_labels():
     """Transcription check: table 2.2 is 2.1's differences, and the cells that 2.3, B.2 and
     B.3 share with 2.1 are the same numbers; every cell has a place in our table."""

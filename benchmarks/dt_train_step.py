@@ -13,10 +13,10 @@ real pipeline: segment gather, masks, prompts) and runs ``--chunk`` steps per ca
 = 15, 48 prompt tokens more), one member and three seeds vmapped (the paper's 3 seeds in one
 program). Prompt sizes are the suite's (tables B.10, B.11). ``--methods-row`` adds the other
 three methods alone and all five as one vmapped program in their union layout (every member
-pays for the longest prompt; what a table's run does), to weigh that against one program per
-method, each method as ``--methods-seeds`` vmapped seeds (a table's run: 3); ``--microbatches
-M`` times every row with each step's gradient in M pieces (what ``jaxthesis table`` runs for
-ML1, ML10 and Ant).
+pays for the longest prompt; what ``jaxthesis dt --methods ...`` runs), to weigh that against
+one program per method (what ``jaxthesis table`` runs), each method as ``--methods-seeds``
+vmapped seeds (a table's run: 3); ``--microbatches M`` times every row with each step's
+gradient in M pieces (what ``jaxthesis table`` runs for ML10).
 The peer runs the same model size and batch, fixed tensors on the GPU, AdamW with warmup, clip
 0.25 and the masked MSE; steps/s over ``--torch-steps`` steps after a warmup.
 
@@ -294,8 +294,8 @@ def main() -> None:
     parser.add_argument("--microbatches", type=int, default=1,
                         help="gradient pieces per step of every row (DTConfig.microbatches)")
     parser.add_argument("--methods-row", action="store_true",
-                        help="also time every other method alone, and all five methods as one "
-                             "vmapped program in their union layout (a table's run)")
+                        help="also time every other method alone (a table's run), and all five "
+                             "methods as one vmapped program in their union layout")
     parser.add_argument("--methods-seeds", type=int, default=1,
                         help="seeds per method in --methods-row's rows (a table's run: 3)")
     parser.add_argument("--prng", default="threefry2x32", choices=("threefry2x32", "rbg"),

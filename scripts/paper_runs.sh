@@ -86,7 +86,7 @@ run_job() {
         "$RUNS/failures.npz" ;;
     bench-pushing) job "$1" python benchmarks/pushing_throughput.py --tasks friction mass \
         --batch-sizes 4096 16384 --iterations 3 --repeats 1 ;;
-    # a table's run: the five methods x 3 seeds as one union program, or one program per method
+    # one program per method (a table's runs) against the five methods x 3 seeds in one program
     bench-dt-methods) for suite in maze2d cheetah-velocity; do
         job "$1" python benchmarks/dt_train_step.py --suite $suite --methods-row \
           --methods-seeds 3 --no-peer --eval-suites --chunk 50 --repeats 1

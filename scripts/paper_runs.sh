@@ -7,7 +7,8 @@
 #
 # Jobs: friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
-#       check-precision check-gpu-physics failure-replay bench-pushing bench-dt-methods, or `all`
+#       check-precision check-gpu-physics failure-replay bench-pushing bench-dt-methods
+#       bench-dt-profile, or `all`
 #       for every one in that order.
 # Jobs run in sequence, never side by side: sharing one H100 slowed each training 5-12x.
 # Every run resumes where it stopped, so the same command continues an interrupted sequence.
@@ -91,13 +92,15 @@ run_job() {
         job "$1" python benchmarks/dt_train_step.py --suite $suite --methods-row \
           --methods-seeds 3 --no-peer --eval-suites --chunk 50 --repeats 1
       done ;;
+    # what bounds the plain-DT step: variants of it and its heaviest kernels
+    bench-dt-profile) job "$1" python benchmarks/dt_profile.py ;;
     *) echo "paper_runs.sh: unknown job '$1' (see the header of $0)" >&2; return 2 ;;
   esac
 }
 
 ALL="friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data \
 table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 \
-check-precision check-gpu-physics failure-replay bench-pushing bench-dt-methods"
+check-precision check-gpu-physics failure-replay bench-pushing bench-dt-methods bench-dt-profile"
 [ $# -gt 0 ] || { sed -n 2,15p "$0"; exit 2; }
 for name in "$@"; do
   [ "$name" = all ] && set -- $ALL && break

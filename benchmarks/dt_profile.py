@@ -1,0 +1,170 @@
+"""What bounds the decision-transformer training step: variants of one step, and its kernels.
+
+    python benchmarks/dt_profile.py                       # GPU: Cheetah-Velocity's plain DT
+    python benchmarks/dt_profile.py --tiny --chunk 5      # CPU smoke run
+
+Times ``--chunk`` scanned steps of plain DT (table B.9, the paper's batch: 16 x 35 = 560,
+K = 20, synthetic data on the device, as ``dt_train_step.py``) under each ``--variants``:
+
+- ``default``: the training step as ``jaxthesis dt`` runs it;
+- ``dropout 0``: no dropout (no masks drawn): what the dropout masks cost;
+- ``matmul highest`` / ``matmul bfloat16``: every matrix product at full float32 or at one
+  bfloat16 pass, instead of XLA's default (TF32 on an H100);
+- ``fixed batch``: the same batch every step (no sampling, no gather): what sampling costs.
+
+``--trace`` then records a profile of the default step with ``jax.profiler`` and prints the
+kernels that take the most device time (from the Perfetto trace it writes), grouped by name.
+Prints Markdown tables; writes ``$OUT/dt_profile.json`` when ``OUT`` is set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import contextlib
+import dataclasses
+import glob
+import gzip
+import json
+import os
+import tempfile
+import time
+
+import jax
+import numpy as np
+from dt_train_step import SUITE_SIZES, model_config, synthetic_data
+
+from jaxthesis.dt import model as M
+from jaxthesis.dt.train import Hypers, TrainSettings, make_batch, make_chunk, make_init
+
+VARIANTS = ("default", "dropout 0", "matmul highest", "matmul bfloat16", "sampling only")
+
+
+def build(args, variant: str, data, dims):
+    """``run() -> arrays``: ``--chunk`` steps of one variant, jitted."""
+    config = model_config(args, "dt", *dims)
+    if variant == "dropout 0":
+        config = dataclasses.replace(config, dropout=0.0)
+    settings = TrainSettings(steps_per_chunk=args.chunk, num_chunks=1, per_task=args.per_task)
+    if variant == "sampling only":  # the step's batch alone, summed so that none is dropped
+        def sample(key):
+            def one(total, k):
+                segments, prompt = make_batch(config, settings, data, k)
+                leaves = jax.tree.leaves((segments, prompt))
+                return total + sum(leaf.astype(np.float32).sum() for leaf in leaves), None
+            return jax.lax.scan(one, np.float32(0), jax.random.split(key, args.chunk))[0]
+        sample = jax.jit(sample)
+        return lambda: sample(jax.random.PRNGKey(1))
+    hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
+    state = [jax.jit(make_init(config, settings))(jax.random.PRNGKey(0), hypers)]
+    chunk = jax.jit(make_chunk(config, settings))
+
+    def run():
+        state[0], metrics = chunk(state[0], data)
+        return metrics
+    return run
+
+
+def precision(variant: str):
+    if variant.startswith("matmul "):
+        return jax.default_matmul_precision(variant.split()[1])
+    return contextlib.nullcontext()
+
+
+def time_variant(args, variant: str, data, dims) -> dict:
+    with precision(variant):
+        run = build(args, variant, data, dims)
+        start = time.perf_counter()
+        jax.block_until_ready(run())
+        first = time.perf_counter() - start
+        best = float("inf")
+        for _ in range(args.repeats):
+            start = time.perf_counter()
+            jax.block_until_ready(run())
+            best = min(best, time.perf_counter() - start)
+    return {"variant": variant, "ms_per_step": 1e3 * best / args.chunk,
+            "compile_and_first_s": first}
+
+
+def top_kernels(trace_dir: str, count: int) -> list[dict]:
+    """The device events of the Perfetto trace under ``trace_dir``, summed by name."""
+    paths = glob.glob(os.path.join(trace_dir, "**", "*.trace.json.gz"), recursive=True)
+    paths += glob.glob(os.path.join(trace_dir, "**", "perfetto_trace.json.gz"), recursive=True)
+    if not paths:
+        raise FileNotFoundError(f"no Perfetto trace under {trace_dir}")
+    with gzip.open(paths[0]) as fh:
+        events = json.load(fh)
+    events = events["traceEvents"] if isinstance(events, dict) else events
+    names = {e["pid"]: e["args"]["name"] for e in events
+             if e.get("ph") == "M" and e.get("name") == "process_name"}
+    device = {pid for pid, name in names.items() if "GPU" in name or "TPU" in name}
+    total = collections.Counter()
+    calls = collections.Counter()
+    for e in events:
+        if e.get("ph") == "X" and e.get("pid") in device:
+            total[e["name"]] += float(e.get("dur", 0.0))
+            calls[e["name"]] += 1
+    whole = sum(total.values()) or 1.0
+    return [{"kernel": name, "us": us, "calls": calls[name], "share": us / whole}
+            for name, us in total.most_common(count)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--suite", default="cheetah-velocity", choices=sorted(SUITE_SIZES))
+    parser.add_argument("--tiny", action="store_true", help="tiny sizes (CPU smoke run)")
+    parser.add_argument("--chunk", type=int, default=300, help="jitted steps per call")
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=VARIANTS)
+    parser.add_argument("--trace", action=argparse.BooleanOptionalAction, default=True,
+                        help="profile the default step and print its heaviest kernels")
+    parser.add_argument("--top", type=int, default=25, help="kernels to print")
+    args = parser.parse_args()
+    args.per_task, args.context, args.layers, args.width = 16, 20, 3, 128
+    args.learned, args.trajectory_steps = 0, 0
+    state_dim, act_dim, task_dim, n_tasks, horizon = SUITE_SIZES[args.suite]
+    episodes = 50
+    if args.tiny:
+        args.per_task, args.context, args.layers, args.width = 2, 4, 1, 16
+        args.repeats, n_tasks, episodes = 1, 3, 4
+    data = synthetic_data(state_dim, act_dim, task_dim, n_tasks, episodes, horizon)
+    dims = (state_dim, act_dim, task_dim, horizon)
+    device = jax.devices()[0].device_kind
+    results = {"device": device, "jax": jax.__version__, "suite": args.suite,
+               "batch": args.per_task * n_tasks, "chunk": args.chunk, "variants": [],
+               "kernels": []}
+    for variant in args.variants:
+        row = time_variant(args, variant, data, dims)
+        print(row, flush=True)
+        results["variants"].append(row)
+    if args.trace:
+        run = build(args, "default", data, dims)
+        jax.block_until_ready(run())
+        with tempfile.TemporaryDirectory() as trace_dir:
+            with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+                jax.block_until_ready(run())
+            try:
+                results["kernels"] = top_kernels(trace_dir, args.top)
+            except FileNotFoundError as error:
+                print(f"no kernel table: {error}", flush=True)
+    out = os.environ.get("OUT")
+    if out:
+        with open(os.path.join(out, "dt_profile.json"), "w") as fh:
+            json.dump(results, fh, indent=2)
+    print(f"\n### {device}, jax {jax.__version__}: plain DT on {args.suite}, batch "
+          f"{results['batch']} x K = {args.context}, {args.chunk} steps per call\n")
+    print("| variant | ms/step | compile + first call s |")
+    print("| --- | --- | --- |")
+    for r in results["variants"]:
+        print(f"| {r['variant']} | {r['ms_per_step']:.3f} | {r['compile_and_first_s']:.1f} |")
+    if results["kernels"]:
+        steps = args.chunk
+        print("\n| kernel (default step) | us/step | calls/step | share |")
+        print("| --- | --- | --- | --- |")
+        for k in results["kernels"]:
+            print(f"| {k['kernel'][:70]} | {k['us'] / steps:.1f} | {k['calls'] / steps:.1f} | "
+                  f"{100 * k['share']:.1f} % |")
+
+
+if __name__ == "__main__":
+    main()

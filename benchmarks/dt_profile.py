@@ -10,7 +10,8 @@ K = 20, synthetic data on the device, as ``dt_train_step.py``) under each ``--va
 - ``dropout 0``: no dropout (no masks drawn): what the dropout masks cost;
 - ``matmul highest`` / ``matmul bfloat16``: every matrix product at full float32 or at one
   bfloat16 pass, instead of XLA's default (TF32 on an H100);
-- ``fixed batch``: the same batch every step (no sampling, no gather): what sampling costs.
+- ``bfloat16 activations``: ``compute_dtype="bfloat16"``, the model's mixed precision;
+- ``sampling only``: the steps' batches alone (segment sampling and gather), no model.
 
 ``--trace`` then records a profile of the default step with ``jax.profiler`` and prints the
 kernels that take the most device time (from the Perfetto trace it writes), grouped by name.
@@ -37,11 +38,13 @@ from dt_train_step import SUITE_SIZES, model_config, synthetic_data
 from jaxthesis.dt import model as M
 from jaxthesis.dt.train import Hypers, TrainSettings, make_batch, make_chunk, make_init
 
-VARIANTS = ("default", "dropout 0", "matmul highest", "matmul bfloat16", "sampling only")
+VARIANTS = ("default", "dropout 0", "matmul highest", "matmul bfloat16", "bfloat16 activations",
+            "sampling only")
 
 
 def build(args, variant: str, data, dims):
     """``run() -> arrays``: ``--chunk`` steps of one variant, jitted."""
+    args.compute_dtype = "bfloat16" if variant == "bfloat16 activations" else "float32"
     config = model_config(args, "dt", *dims)
     if variant == "dropout 0":
         config = dataclasses.replace(config, dropout=0.0)

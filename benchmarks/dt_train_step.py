@@ -79,7 +79,8 @@ def model_config(args, methods, state_dim, act_dim, task_dim, horizon):
     return M.config_for(methods, learned=args.learned, trajectory_steps=args.trajectory_steps,
                         state_dim=state_dim, act_dim=act_dim, task_dim=task_dim,
                         max_timestep=horizon, context=args.context, layers=args.layers,
-                        width=args.width, inner=4 * args.width, dropout=0.1)
+                        width=args.width, inner=4 * args.width, dropout=0.1,
+                        compute_dtype=args.compute_dtype)
 
 
 def time_jax(args, method, seeds, data, dims) -> dict:
@@ -140,10 +141,13 @@ def time_torch(args, batch, state_dim, act_dim, horizon) -> dict | None:
     timesteps = torch.randint(0, horizon, (batch, k), generator=g).to(device)
     mask = torch.ones(batch, k, dtype=torch.long, device=device)
 
+    mixed = args.compute_dtype == "bfloat16"  # the same mixed precision: autocast's bfloat16
+
     def step():
-        out = model(states=states, actions=actions, rewards=None, returns_to_go=rtg,
-                    timesteps=timesteps, attention_mask=mask, return_dict=True)
-        pred = out.action_preds.reshape(-1, act_dim)[mask.reshape(-1) > 0]
+        with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=mixed):
+            out = model(states=states, actions=actions, rewards=None, returns_to_go=rtg,
+                        timesteps=timesteps, attention_mask=mask, return_dict=True)
+        pred = out.action_preds.float().reshape(-1, act_dim)[mask.reshape(-1) > 0]
         target = actions.reshape(-1, act_dim)[mask.reshape(-1) > 0]
         loss = torch.mean((pred - target) ** 2)
         opt.zero_grad()
@@ -163,8 +167,10 @@ def time_torch(args, batch, state_dim, act_dim, horizon) -> dict | None:
     if device == "cuda":
         torch.cuda.synchronize()
     wall = time.perf_counter() - start
+    autocast = ", autocast bfloat16" if mixed else ""
     return {"impl": f"transformers {__import__('transformers').__version__} (torch "
-                    f"{torch.__version__}, eager, {device})", "method": "dt", "members": 1,
+                    f"{torch.__version__}, eager, {device}{autocast})",
+            "method": "dt", "members": 1,
             "tokens": 3 * k, "steps_per_s": args.torch_steps / wall,
             "member_steps_per_s": args.torch_steps / wall,
             "ms_per_step": 1e3 * wall / args.torch_steps}
@@ -298,6 +304,9 @@ def main() -> None:
                              "methods as one vmapped program in their union layout")
     parser.add_argument("--methods-seeds", type=int, default=1,
                         help="seeds per method in --methods-row's rows (a table's run: 3)")
+    parser.add_argument("--compute-dtype", default="float32", choices=M.COMPUTE_DTYPES,
+                        help="activations' dtype of every row, ours and the peer's (bfloat16: "
+                             "mixed precision, the peer under torch.autocast)")
     parser.add_argument("--prng", default="threefry2x32", choices=("threefry2x32", "rbg"),
                         help="jax's PRNG (dropout masks, batch sampling); rbg is cheaper on GPU")
     args = parser.parse_args()
@@ -317,6 +326,7 @@ def main() -> None:
     dims = (state_dim, act_dim, task_dim, horizon)
     device = jax.devices()[0].device_kind
     results = {"device": device, "jax": jax.__version__, "prng": args.prng,
+               "compute_dtype": args.compute_dtype,
                "microbatches": args.microbatches,
                "suite": args.suite, "batch": batch,
                "context": args.context, "train": [], "eval": [], "full": None}
@@ -355,8 +365,8 @@ def main() -> None:
         results["full"] = time_full_training(args, data, dims)
         print(results["full"], flush=True)
         save()
-    print(f"\n### {device}, jax {jax.__version__}, PRNG {args.prng}: {args.suite}, batch "
-          f"{batch} x K = {args.context}\n")
+    print(f"\n### {device}, jax {jax.__version__}, PRNG {args.prng}, {args.compute_dtype} "
+          f"activations: {args.suite}, batch {batch} x K = {args.context}\n")
     print("| implementation | method | members | tokens | steps/s | member-steps/s | ms/step |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in results["train"]:

@@ -12,7 +12,7 @@ import dataclasses
 from jaxthesis.core.config import ConfigError, param
 from jaxthesis.datasets.registry import QUALITIES
 from jaxthesis.dt.data import TARGETS
-from jaxthesis.dt.model import METHODS
+from jaxthesis.dt.model import COMPUTE_DTYPES, METHODS
 
 METAWORLD_SUITES = ("ml1-reach", "ml1-push", "ml1-pick-place", "ml10")
 MJX_SUITES = ("maze2d", "cheetah-velocity", "ant-direction")
@@ -83,6 +83,10 @@ class DTConfig:
     data_parallel: bool = param(False, "split each step's segments over every visible device "
                                 "(members then run on every device together); the batch, "
                                 "batch_per_task x training tasks, must divide the device count")
+    compute_dtype: str = param(
+        "float32", "activations' dtype: the paper's float32, or bfloat16 mixed precision "
+        "(parameters, AdamW moments, softmax, LayerNorm statistics and the head stay float32)",
+        choices=COMPUTE_DTYPES)
     microbatches: int = param(
         1, "compute each step's gradient in this many sequential pieces of the batch (the same "
         "gradient, ~1/m of the activation memory); the batch must divide by it", low=1)

@@ -39,6 +39,12 @@ Choices the dissertation leaves open, and what we do:
 - **Initialisation**: GPT-2's (normal(0.02) weights, zero biases, output projections scaled by
   1/sqrt(2 layers)); the DT's own embeddings and head keep Flax's defaults.
 
+Precision: ``compute_dtype="bfloat16"`` runs the activations (embeddings, blocks, the residual
+stream) in bfloat16 while the parameters, the AdamW moments, the attention softmax, the
+LayerNorm statistics and the action head stay float32 (mixed precision). The paper's model
+is float32, the default; bfloat16 halves the activations' memory traffic, which bounds the
+training step on a GPU (``benchmarks/dt_profile.py``).
+
 Padding: segments are left-padded (original DT); ``mask`` marks valid steps and padded keys
 are never attended to. A query row with no valid key (a padded step before any prompt) gets a
 uniform, finite attention and its output is never used.
@@ -58,6 +64,7 @@ import jax.numpy as jnp
 from flax import struct
 
 METHODS = ("dt", "task", "pure-learned", "task-learned", "trajectory")
+COMPUTE_DTYPES = ("float32", "bfloat16")
 _NEG = -1e30  # added to the logits of masked keys (finite: no NaN in fully masked rows)
 
 
@@ -79,6 +86,17 @@ class ModelConfig:
     learned_tokens: int = 0  # n, learned tokens per token type (pure-learned, task-learned)
     trajectory_steps: int = 0  # J x H prompt steps (trajectory); 0: no trajectory prompt
     task_embedding: str = "linear"  # "linear" or "mlp" (the author's Task-DT encoder)
+    compute_dtype: str = "float32"  # activations: "float32" or "bfloat16" (mixed precision)
+
+    def __post_init__(self):
+        if self.compute_dtype not in COMPUTE_DTYPES:
+            raise ValueError(f"compute_dtype: {self.compute_dtype!r}; expected one of "
+                             f"{COMPUTE_DTYPES}")
+
+    @property
+    def dtype(self) -> jnp.dtype:
+        """The activations' dtype (parameters are always float32)."""
+        return jnp.dtype(self.compute_dtype)
 
     @property
     def prompt_tokens(self) -> int:
@@ -158,9 +176,20 @@ def _uniform_half(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     return jax.random.uniform(key, shape, minval=-0.5, maxval=0.5)
 
 
-def _gpt2_dense(features: int, name: str, scale: float = 1.0) -> nn.Dense:
-    return nn.Dense(features, name=name, kernel_init=nn.initializers.normal(0.02 * scale),
+def _gpt2_dense(config: ModelConfig, features: int, name: str, scale: float = 1.0) -> nn.Dense:
+    return nn.Dense(features, name=name, dtype=config.dtype,
+                    kernel_init=nn.initializers.normal(0.02 * scale),
                     bias_init=nn.initializers.zeros)
+
+
+def _dense(config: ModelConfig, features: int, name: str) -> nn.Dense:
+    """A Dense with Flax's default initialisation, computing in the config's dtype."""
+    return nn.Dense(features, name=name, dtype=config.dtype)
+
+
+def _layer_norm(config: ModelConfig, name: str) -> nn.LayerNorm:
+    """GPT-2's LayerNorm (eps 1e-5); statistics in float32, output in the config's dtype."""
+    return nn.LayerNorm(1e-5, name=name, dtype=config.dtype)
 
 
 class CausalSelfAttention(nn.Module):
@@ -173,16 +202,16 @@ class CausalSelfAttention(nn.Module):
         cfg = self.config
         b, length, width = x.shape
         nh, hs = cfg.heads, width // cfg.heads
-        qkv = _gpt2_dense(3 * width, "c_attn")(x)  # (B, L, 3 width)
+        qkv = _gpt2_dense(cfg, 3 * width, "c_attn")(x)  # (B, L, 3 width)
         q, k, v = jnp.split(qkv.reshape(b, length, 3, nh, hs), 3, axis=2)  # (B, L, 1, nh, hs)
         q, k, v = (t[:, :, 0].transpose(0, 2, 1, 3) for t in (q, k, v))  # (B, nh, L, hs)
-        logits = q @ k.transpose(0, 1, 3, 2) / jnp.sqrt(hs).astype(x.dtype)  # (B, nh, L, L)
+        logits = (q @ k.transpose(0, 1, 3, 2)).astype(jnp.float32) / jnp.sqrt(hs)  # (B,nh,L,L)
         causal = jnp.tril(jnp.ones((length, length), bool))
         allowed = causal[None, None] & key_mask[:, None, None, :]
-        weights = jax.nn.softmax(jnp.where(allowed, logits, _NEG), axis=-1)
+        weights = jax.nn.softmax(jnp.where(allowed, logits, _NEG), axis=-1).astype(cfg.dtype)
         weights = nn.Dropout(cfg.dropout)(weights, deterministic=deterministic)
         y = (weights @ v).transpose(0, 2, 1, 3).reshape(b, length, width)  # (B, L, width)
-        y = _gpt2_dense(width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))(y)
+        y = _gpt2_dense(cfg, width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))(y)
         return nn.Dropout(cfg.dropout)(y, deterministic=deterministic)
 
 
@@ -194,10 +223,10 @@ class Block(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array, key_mask: jax.Array, *, deterministic: bool) -> jax.Array:
         cfg = self.config
-        x = x + CausalSelfAttention(cfg, name="attn")(nn.LayerNorm(1e-5, name="ln_1")(x),
+        x = x + CausalSelfAttention(cfg, name="attn")(_layer_norm(cfg, "ln_1")(x),
                                                        key_mask, deterministic=deterministic)
-        h = _gpt2_dense(cfg.inner, "c_fc")(nn.LayerNorm(1e-5, name="ln_2")(x))
-        h = _gpt2_dense(cfg.width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))(nn.relu(h))
+        h = _gpt2_dense(cfg, cfg.inner, "c_fc")(_layer_norm(cfg, "ln_2")(x))
+        h = _gpt2_dense(cfg, cfg.width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))(nn.relu(h))
         return x + nn.Dropout(cfg.dropout)(h, deterministic=deterministic)
 
 
@@ -220,11 +249,11 @@ class Prompt(nn.Module):
         per_type: list[list[tuple[jax.Array, jax.Array]]] = [[], [], []]  # R, s, a
         if cfg.task_tokens:
             if cfg.task_embedding == "mlp":
-                h = nn.relu(nn.Dense(512, name="task_mlp_0")(inputs.task))
-                h = nn.relu(nn.Dense(512, name="task_mlp_1")(h))
-                c = nn.Dense(cfg.width, name="task_mlp_2")(h)
+                h = nn.relu(_dense(cfg, 512, "task_mlp_0")(inputs.task))
+                h = nn.relu(_dense(cfg, 512, "task_mlp_1")(h))
+                c = _dense(cfg, cfg.width, "task_mlp_2")(h)
             else:
-                c = nn.Dense(cfg.width, name="embed_task")(inputs.task)  # (B, width)
+                c = _dense(cfg, cfg.width, "embed_task")(inputs.task)  # (B, width)
             on = jnp.broadcast_to(switch.task > 0, (batch, 1))
             for part in per_type:
                 part.append((c[:, None], on))
@@ -233,21 +262,22 @@ class Prompt(nn.Module):
             z = self.param("learned_prompt", _uniform_half, (3, n, cfg.width))  # [z_R, z_s, z_a]
             on = jnp.broadcast_to(jnp.arange(n) < switch.learned, (batch, n))
             for i, part in enumerate(per_type):
-                part.append((jnp.broadcast_to(z[i], (batch, n, cfg.width)), on))
+                part.append((jnp.broadcast_to(z[i].astype(cfg.dtype), (batch, n, cfg.width)), on))
         tokens = [t for part in per_type for t, _ in part]
         masks = [m for part in per_type for _, m in part]
         if cfg.trajectory_steps:
             seg = inputs.trajectory
-            t_emb = nn.Embed(cfg.max_timestep, cfg.width, name="prompt_embed_timestep")(
+            t_emb = nn.Embed(cfg.max_timestep, cfg.width, dtype=cfg.dtype,
+                             name="prompt_embed_timestep")(
                 jnp.clip(seg.timesteps, 0, cfg.max_timestep - 1))
-            r = nn.Dense(cfg.width, name="prompt_embed_return")(seg.returns[..., None])
-            s = nn.Dense(cfg.width, name="prompt_embed_state")(seg.states)
-            a = nn.Dense(cfg.width, name="prompt_embed_action")(seg.actions)
+            r = _dense(cfg, cfg.width, "prompt_embed_return")(seg.returns[..., None])
+            s = _dense(cfg, cfg.width, "prompt_embed_state")(seg.states)
+            a = _dense(cfg, cfg.width, "prompt_embed_action")(seg.actions)
             tokens.append(interleave(r + t_emb, s + t_emb, a + t_emb))
             on = seg.mask & (switch.trajectory > 0)
             masks.append(jnp.repeat(on, 3, axis=1))
         if not tokens:
-            return jnp.zeros((batch, 0, cfg.width)), jnp.zeros((batch, 0), bool)
+            return jnp.zeros((batch, 0, cfg.width), cfg.dtype), jnp.zeros((batch, 0), bool)
         return jnp.concatenate(tokens, axis=1), jnp.concatenate(masks, axis=1)
 
 
@@ -263,12 +293,12 @@ class DecisionTransformer(nn.Module):
         prompt and the segment's R_<=t, s_<=t, a_<t."""
         cfg = self.config
         b, k = segment.mask.shape
-        t_emb = nn.Embed(cfg.max_timestep, cfg.width, name="embed_timestep")(
+        t_emb = nn.Embed(cfg.max_timestep, cfg.width, dtype=cfg.dtype, name="embed_timestep")(
             jnp.clip(segment.timesteps, 0, cfg.max_timestep - 1))  # (B, K, width)
-        r = nn.Dense(cfg.width, name="embed_return")(segment.returns[..., None])
-        s = nn.Dense(cfg.width, name="embed_state")(segment.states)
-        a = nn.Dense(cfg.width, name="embed_action")(segment.actions)
-        x = nn.LayerNorm(1e-5, name="embed_ln")(interleave(r + t_emb, s + t_emb, a + t_emb))
+        r = _dense(cfg, cfg.width, "embed_return")(segment.returns[..., None])
+        s = _dense(cfg, cfg.width, "embed_state")(segment.states)
+        a = _dense(cfg, cfg.width, "embed_action")(segment.actions)
+        x = _layer_norm(cfg, "embed_ln")(interleave(r + t_emb, s + t_emb, a + t_emb))
         mask = jnp.repeat(segment.mask, 3, axis=1)  # (B, 3K)
         p_tokens, p_mask = Prompt(cfg, name="prompt")(prompt, switch, b)
         x = jnp.concatenate([p_tokens, x], axis=1)  # (B, P + 3K, width)
@@ -276,7 +306,7 @@ class DecisionTransformer(nn.Module):
         x = nn.Dropout(cfg.dropout)(x, deterministic=deterministic)  # GPT-2's embedding drop
         for i in range(cfg.layers):
             x = Block(cfg, name=f"h_{i}")(x, mask, deterministic=deterministic)
-        x = nn.LayerNorm(1e-5, name="ln_f")(x)
+        x = nn.LayerNorm(1e-5, name="ln_f")(x)  # float32 from here: the head and the loss
         states_out = x[:, p_tokens.shape[1]:].reshape(b, k, 3, cfg.width)[:, :, 1]  # at s_t
         return jnp.tanh(nn.Dense(cfg.act_dim, name="predict_action")(states_out))
 

@@ -120,7 +120,8 @@ def model_config(config: DTConfig, data: SuiteData) -> ModelConfig:
                       max_timestep=max(data.episode_length, config.eval_horizon or 0),
                       context=config.context, layers=config.layers, heads=config.heads,
                       width=config.width, inner=4 * config.width, dropout=config.dropout,
-                      task_embedding=config.task_embedding)
+                      task_embedding=config.task_embedding,
+                      compute_dtype=config.compute_dtype)
 
 
 def train_settings(config: DTConfig) -> TrainSettings:

@@ -178,3 +178,22 @@ def test_action_loss_masks_padding():
     np.testing.assert_allclose(action_loss(pred, target, jnp.zeros((1, 3), bool)), 0.0)
     grad = jax.grad(action_loss)(pred, target, mask)
     np.testing.assert_array_equal(grad[0, 2], 0.0)  # padding gets no gradient
+
+
+def test_bfloat16_activations_match_float32_and_keep_float32_parameters(union):
+    """Mixed precision: the same float32 parameters, the same predictions to bfloat16's ~3
+    significant digits (every method at once), float32 outputs, and a bad dtype refused."""
+    config, params = union
+    mixed = M.ModelConfig(**{**config.__dict__, "compute_dtype": "bfloat16"})
+    assert jax.tree.structure(init(mixed)) == jax.tree.structure(params)
+    assert {leaf.dtype for leaf in jax.tree.leaves(init(mixed))} == {jnp.dtype("float32")}
+    seg, prompt = inputs(config, jax.random.PRNGKey(3), batch=4)
+    for method in M.METHODS:
+        switch = M.switch_for(method, N_LEARNED)
+        full = apply(config)({"params": params}, seg, prompt, switch)
+        half = apply(mixed)({"params": params}, seg, prompt, switch)
+        assert half.dtype == jnp.float32
+        np.testing.assert_allclose(half, full, atol=3e-2, err_msg=method)
+        assert np.abs(np.asarray(half) - np.asarray(full)).max() > 0, "bfloat16 not applied"
+    with pytest.raises(ValueError, match="compute_dtype"):
+        M.ModelConfig(**{**config.__dict__, "compute_dtype": "float16"})

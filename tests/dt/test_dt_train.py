@@ -5,6 +5,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxthesis.dt import data as D
 from jaxthesis.dt import model as M
@@ -95,9 +96,11 @@ def test_state_normalisation_uses_training_tasks_only(tmp_path):
     assert data.train.states.shape == (2, 1, 4, 1) and data.prompts.states.shape == (3, 1, 4, 1)
 
 
-def test_training_overfits_a_tiny_dataset():
+@pytest.mark.parametrize("compute_dtype", M.COMPUTE_DTYPES)
+def test_training_overfits_a_tiny_dataset(compute_dtype):
     """Actions that are a fixed function of the state and the task parameter: Algorithm 1 must
-    fit them (a broken loss, mask, optimiser or batch pipeline does not)."""
+    fit them (a broken loss, mask, optimiser or batch pipeline does not), in float32 and in
+    bfloat16 mixed precision."""
     rng = np.random.default_rng(0)
     n, n_ep, horizon = 2, 4, 16
     states = rng.normal(size=(n, n_ep, horizon, 3)).astype(np.float32)
@@ -109,7 +112,7 @@ def test_training_overfits_a_tiny_dataset():
     data = jax.device_put(T.TrainData(episodes=eps, task=jnp.asarray(c), prompts=eps))
     config = M.config_for(("task",), learned=0, trajectory_steps=0, state_dim=3, act_dim=2,
                           task_dim=1, max_timestep=horizon, context=4, layers=1, width=32,
-                          inner=64, dropout=0.0)
+                          inner=64, dropout=0.0, compute_dtype=compute_dtype)
     settings = T.TrainSettings(steps_per_chunk=150, num_chunks=2, per_task=8, warmup_steps=10)
     trainer = T.make_train(config, settings, data)
     hypers = T.Hypers(learning_rate=jnp.float32(3e-3), switch=M.switch_for("task", 0))

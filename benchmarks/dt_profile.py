@@ -15,6 +15,8 @@ K = 20, synthetic data on the device, as ``dt_train_step.py``) under each ``--va
 
 ``--trace`` then records a profile of the default step with ``jax.profiler`` and prints the
 kernels that take the most device time (from the Perfetto trace it writes), grouped by name.
+Each variant's row also gives XLA's cost analysis of one step as compiled for the device
+(GFLOP and GB of memory traffic): with the card's peak rates, which of the two bounds it.
 Prints Markdown tables; writes ``$OUT/dt_profile.json`` when ``OUT`` is set.
 """
 
@@ -42,12 +44,15 @@ VARIANTS = ("default", "dropout 0", "matmul highest", "matmul bfloat16", "bfloat
             "sampling only")
 
 
-def build(args, variant: str, data, dims):
-    """``run() -> arrays``: ``--chunk`` steps of one variant, jitted."""
+def variant_config(args, variant: str, dims) -> M.ModelConfig:
     args.compute_dtype = "bfloat16" if variant == "bfloat16 activations" else "float32"
     config = model_config(args, "dt", *dims)
-    if variant == "dropout 0":
-        config = dataclasses.replace(config, dropout=0.0)
+    return dataclasses.replace(config, dropout=0.0) if variant == "dropout 0" else config
+
+
+def build(args, variant: str, data, dims):
+    """``run() -> arrays``: ``--chunk`` steps of one variant, jitted."""
+    config = variant_config(args, variant, dims)
     settings = TrainSettings(steps_per_chunk=args.chunk, num_chunks=1, per_task=args.per_task)
     if variant == "sampling only":  # the step's batch alone, summed so that none is dropped
         def sample(key):
@@ -68,6 +73,22 @@ def build(args, variant: str, data, dims):
     return run
 
 
+def step_cost(args, variant: str, data, dims) -> dict:
+    """XLA's cost analysis of one training step of the variant, as compiled for this device:
+    GFLOP and GB of memory traffic (its estimate; a scan of steps is counted once)."""
+    if variant == "sampling only":
+        return {}
+    config = variant_config(args, variant, dims)
+    settings = TrainSettings(steps_per_chunk=1, num_chunks=1, per_task=args.per_task)
+    hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
+    state = jax.jit(make_init(config, settings))(jax.random.PRNGKey(0), hypers)
+    with precision(variant):
+        cost = jax.jit(make_chunk(config, settings)).lower(state, data).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    return {"gflop": cost.get("flops", float("nan")) / 1e9,
+            "gb_accessed": cost.get("bytes accessed", float("nan")) / 1e9}
+
+
 def precision(variant: str):
     if variant.startswith("matmul "):
         return jax.default_matmul_precision(variant.split()[1])
@@ -86,7 +107,7 @@ def time_variant(args, variant: str, data, dims) -> dict:
             jax.block_until_ready(run())
             best = min(best, time.perf_counter() - start)
     return {"variant": variant, "ms_per_step": 1e3 * best / args.chunk,
-            "compile_and_first_s": first}
+            "compile_and_first_s": first, **step_cost(args, variant, data, dims)}
 
 
 def top_kernels(trace_dir: str, count: int) -> list[dict]:
@@ -156,10 +177,11 @@ def main() -> None:
             json.dump(results, fh, indent=2)
     print(f"\n### {device}, jax {jax.__version__}: plain DT on {args.suite}, batch "
           f"{results['batch']} x K = {args.context}, {args.chunk} steps per call\n")
-    print("| variant | ms/step | compile + first call s |")
-    print("| --- | --- | --- |")
+    print("| variant | ms/step | compile + first call s | GFLOP/step (XLA) | GB/step (XLA) |")
+    print("| --- | --- | --- | --- | --- |")
     for r in results["variants"]:
-        print(f"| {r['variant']} | {r['ms_per_step']:.3f} | {r['compile_and_first_s']:.1f} |")
+        print(f"| {r['variant']} | {r['ms_per_step']:.3f} | {r['compile_and_first_s']:.1f} | "
+              f"{r.get('gflop', float('nan')):.1f} | {r.get('gb_accessed', float('nan')):.2f} |")
     if results["kernels"]:
         steps = args.chunk
         print("\n| kernel (default step) | us/step | calls/step | share |")

@@ -42,8 +42,8 @@ Choices the dissertation leaves open, and what we do:
 Precision: ``compute_dtype="bfloat16"`` runs the activations (embeddings, blocks, the residual
 stream) in bfloat16 while the parameters, the AdamW moments, the attention softmax, the
 LayerNorm statistics and the action head stay float32 (mixed precision). The paper's model
-is float32, the default; bfloat16 halves the activations' memory traffic, which bounds the
-training step on a GPU (``benchmarks/dt_profile.py``).
+is float32, the default; bfloat16 halves the bytes of every activation, and memory traffic,
+not arithmetic, bounds the training step by XLA's cost analysis (``benchmarks/dt_profile.py``).
 
 Padding: segments are left-padded (original DT); ``mask`` marks valid steps and padded keys
 are never attended to. A query row with no valid key (a padded step before any prompt) gets a

@@ -35,7 +35,7 @@ import time
 
 import jax
 import numpy as np
-from dt_train_step import SUITE_SIZES, model_config, synthetic_data
+from dt_train_step import SUITE_SIZES, model_config, sizes_and_data
 
 from jaxthesis.dt import model as M
 from jaxthesis.dt.train import Hypers, TrainSettings, make_batch, make_chunk, make_init
@@ -112,8 +112,7 @@ def time_variant(args, variant: str, data, dims) -> dict:
 
 def top_kernels(trace_dir: str, count: int) -> list[dict]:
     """The device events of the Perfetto trace under ``trace_dir``, summed by name."""
-    paths = glob.glob(os.path.join(trace_dir, "**", "*.trace.json.gz"), recursive=True)
-    paths += glob.glob(os.path.join(trace_dir, "**", "perfetto_trace.json.gz"), recursive=True)
+    paths = glob.glob(os.path.join(trace_dir, "**", "perfetto_trace.json.gz"), recursive=True)
     if not paths:
         raise FileNotFoundError(f"no Perfetto trace under {trace_dir}")
     with gzip.open(paths[0]) as fh:
@@ -144,18 +143,13 @@ def main() -> None:
                         help="profile the default step and print its heaviest kernels")
     parser.add_argument("--top", type=int, default=25, help="kernels to print")
     args = parser.parse_args()
-    args.per_task, args.context, args.layers, args.width = 16, 20, 3, 128
+    data, dims, batch = sizes_and_data(args)
     args.learned, args.trajectory_steps = 0, 0
-    state_dim, act_dim, task_dim, n_tasks, horizon = SUITE_SIZES[args.suite]
-    episodes = 50
     if args.tiny:
-        args.per_task, args.context, args.layers, args.width = 2, 4, 1, 16
-        args.repeats, n_tasks, episodes = 1, 3, 4
-    data = synthetic_data(state_dim, act_dim, task_dim, n_tasks, episodes, horizon)
-    dims = (state_dim, act_dim, task_dim, horizon)
+        args.repeats = 1
     device = jax.devices()[0].device_kind
     results = {"device": device, "jax": jax.__version__, "suite": args.suite,
-               "batch": args.per_task * n_tasks, "chunk": args.chunk, "variants": [],
+               "batch": batch, "chunk": args.chunk, "variants": [],
                "kernels": []}
     for variant in args.variants:
         row = time_variant(args, variant, data, dims)

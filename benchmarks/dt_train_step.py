@@ -74,6 +74,19 @@ def synthetic_data(state_dim, act_dim, task_dim, tasks, episodes, horizon, seed=
         rng.normal(size=(tasks, task_dim)), jnp.float32), prompts=eps))
 
 
+def sizes_and_data(args):
+    """Sets table B.9's model and batch sizes on ``args`` (tiny ones with ``args.tiny``) and
+    returns (synthetic data of the suite on the device, model dims, batch)."""
+    state_dim, act_dim, task_dim, n_tasks, horizon = SUITE_SIZES[args.suite]
+    args.per_task, args.context, args.layers, args.width = 16, 20, 3, 128
+    episodes = 50
+    if args.tiny:
+        args.per_task, args.context, args.layers, args.width = 2, 4, 1, 16
+        n_tasks, episodes = 3, 4
+    data = synthetic_data(state_dim, act_dim, task_dim, n_tasks, episodes, horizon)
+    return data, (state_dim, act_dim, task_dim, horizon), args.per_task * n_tasks
+
+
 def model_config(args, methods, state_dim, act_dim, task_dim, horizon):
     methods = (methods,) if isinstance(methods, str) else methods
     return M.config_for(methods, learned=args.learned, trajectory_steps=args.trajectory_steps,
@@ -311,19 +324,14 @@ def main() -> None:
                         help="jax's PRNG (dropout masks, batch sampling); rbg is cheaper on GPU")
     args = parser.parse_args()
     jax.config.update("jax_default_prng_impl", args.prng)
-    args.per_task, args.context, args.layers, args.width = 16, 20, 3, 128
+    data, dims, batch = sizes_and_data(args)
+    state_dim, act_dim, _, horizon = dims
     # the suite's prompt sizes (tables B.10, B.11)
     args.learned = LEARNED_TOKENS[args.suite]
     args.trajectory_steps = math.prod(TRAJECTORY_PROMPT.get(args.suite, DEFAULT_TRAJECTORY_PROMPT))
-    state_dim, act_dim, task_dim, n_tasks, horizon = SUITE_SIZES[args.suite]
-    episodes = 50
     if args.tiny:
-        args.per_task, args.context, args.layers, args.width, args.learned = 2, 4, 1, 16, 2
-        args.chunk, args.repeats, args.torch_steps, n_tasks, episodes = 20, 1, 5, 3, 4
+        args.learned, args.chunk, args.repeats, args.torch_steps = 2, 20, 1, 5
         args.eval_episodes, args.eval_horizon, args.full_steps = 2, 20, 40
-    batch = args.per_task * n_tasks
-    data = synthetic_data(state_dim, act_dim, task_dim, n_tasks, episodes, horizon)
-    dims = (state_dim, act_dim, task_dim, horizon)
     device = jax.devices()[0].device_kind
     results = {"device": device, "jax": jax.__version__, "prng": args.prng,
                "compute_dtype": args.compute_dtype,

@@ -3,6 +3,7 @@
     jaxthesis reachability [--layout four_rooms] [--C 64 16 1] [--out DIR] [--resume]
     jaxthesis pushing [--task friction|mass] [--reward basic physics ...] [--seeds 1 4 8]
                       [--configurations 0 5 ...] [--out DIR] [--resume]
+    jaxthesis pushing-merge RUN RUN... --out DIR
     jaxthesis expert [--suite cheetah-velocity|ant-direction] [--num-iterations N] [--out DIR]
                      [--resume]
     jaxthesis dt [--suite maze2d] [--methods task-learned task ...] [--seeds 1 6 8] [--out DIR]
@@ -119,6 +120,22 @@ def _data_info(args: argparse.Namespace) -> None:
         raise SystemExit(1)
 
 
+def _add_pushing_merge(merge: argparse.ArgumentParser) -> None:
+    merge.add_argument("runs", metavar="RUN", nargs="+",
+                       help="finished `jaxthesis pushing` runs of one sweep's disjoint parts")
+    merge.add_argument("--out", required=True, help="the merged run directory (must be new)")
+
+    def handler(args: argparse.Namespace) -> None:
+        from jaxthesis.pushing import study
+
+        run = study.merge_runs(args.runs, args.out)
+        print(f"run directory: {run.path.resolve()}")
+        for line in study.summary_lines(run):
+            print(line)
+
+    merge.set_defaults(handler=handler)
+
+
 def _add_table(table: argparse.ArgumentParser) -> None:
     from jaxthesis.dt.tables import TABLES
 
@@ -178,6 +195,14 @@ STUDIES = {
         "with the basic and physics-aware rewards, evaluate them (success, physical cost, "
         "alpha, heavy boxes) and draw figures 1.3-1.7. List options are sweep axes trained "
         "together as one vmapped program.", _study_options("pushing")),
+    "pushing-merge": (
+        "chapter 1: join runs of one sweep's parts into the whole sweep's run",
+        "Join finished `jaxthesis pushing` runs that trained disjoint parts of one sweep "
+        "(different reward variants, seeds or configurations, every other option equal) into "
+        "the run directory the whole sweep would have written: its config, curves, evaluation "
+        "arrays, metrics and figures. Each member trains alone in the vmapped program, so a "
+        "part's members are the whole run's; parts fit shorter device sessions.",
+        _add_pushing_merge),
     "expert": (
         "chapter 2: task-conditioned PPO experts for the locomotion suites (needs .[physics])",
         "Train one goal-conditioned PPO expert for Cheetah-Velocity or Ant-Direction in MJX, "

@@ -36,20 +36,51 @@ job() {  # job NAME COMMAND...: run COMMAND under what is left of BUDGET
   echo "== $name: exit status $? at $(date +%T)"
 }
 
+# pushing_part JOB NAME OPTIONS...: one part of a paper-scale pushing sweep, in $RUNS/NAME
+pushing_part() {
+  local name=$1 out=$RUNS/$2; shift 2
+  job "$name" $JAXTHESIS pushing "$@" --num-envs 200 --unroll-length 20 --num-iterations 250 \
+    --out "$out" $(resume "$out")
+}
+
+# pushing_merge NAME PART...: $RUNS/NAME from the finished parts $RUNS/PART (once)
+pushing_merge() {
+  local out=$RUNS/$1 part; shift
+  [ -f "$out/metrics.json" ] && return 0
+  if [ -z "${DRY_RUN:-}" ]; then
+    for part in "$@"; do
+      [ -f "$RUNS/$part/metrics.json" ] || { echo "== $out: waits for $RUNS/$part"; return 0; }
+    done
+  fi
+  job "merge $1" $JAXTHESIS pushing-merge "${@/#/$RUNS/}" --out "$out"
+}
+
+# mass_parts JOB NAME REWARD REWARD: the ten configurations of section 1.6.2 in halves
+mass_parts() {
+  local job_name=$1 name=$2 reward half parts=(); shift 2
+  for reward in "$@"; do
+    for half in "0 2 3 4 5" "7 12 13 14 15"; do
+      pushing_part "$job_name" "$name-$reward-${half%% *}" --task mass --reward "$reward" \
+        --configurations $half
+      parts+=("$name-$reward-${half%% *}")
+    done
+  done
+  pushing_merge "$name" "${parts[@]}"
+}
+
 run_job() {
   case $1 in
-    friction) job "$1" $JAXTHESIS pushing --task friction \
-        --reward basic physics physics-fixed-bound robot-energy --seeds 1 4 8 \
-        --num-envs 200 --unroll-length 20 --num-iterations 250 \
-        --out "$RUNS/friction" $(resume "$RUNS/friction") ;;
+    # A pushing sweep trains in parts of 6 agents or fewer, merged once all have finished
+    # (`jaxthesis pushing-merge`): a part needs less of one device session than the whole
+    # sweep, and its checkpoint (6.5 MB an agent) can be carried to the next one.
+    friction) pushing_part "$1" friction-basic --task friction --reward basic physics \
+          --seeds 1 4 8
+        pushing_part "$1" friction-ablations --task friction \
+          --reward physics-fixed-bound robot-energy --seeds 1 4 8
+        pushing_merge friction friction-basic friction-ablations ;;
     # mass: figure 1.7's comparison (20 agents); mass-ablations: figure 1.5's other two variants
-    mass) job "$1" $JAXTHESIS pushing --task mass --reward basic physics \
-        --num-envs 200 --unroll-length 20 --num-iterations 250 \
-        --out "$RUNS/mass" $(resume "$RUNS/mass") ;;
-    mass-ablations) job "$1" $JAXTHESIS pushing --task mass \
-        --reward physics-fixed-bound robot-energy \
-        --num-envs 200 --unroll-length 20 --num-iterations 250 \
-        --out "$RUNS/mass-ablations" $(resume "$RUNS/mass-ablations") ;;
+    mass) mass_parts "$1" mass basic physics ;;
+    mass-ablations) mass_parts "$1" mass-ablations physics-fixed-bound robot-energy ;;
     ant-expert) job "$1" $JAXTHESIS expert --suite ant-direction --checkpoint-every 1 \
         --out "$RUNS/ant-expert" $(resume "$RUNS/ant-expert") ;;
     cheetah-data) for quality in expert medium random; do

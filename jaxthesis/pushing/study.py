@@ -15,10 +15,16 @@ running cost bounds each member ended with, and, per group (a reward variant wit
 clip), the mean and standard deviation over seeds or configurations, the pooled alpha
 histogram of the successful episodes (friction) and the heavy-box histogram over
 configurations (mass).
+
+:func:`merge_runs` joins finished runs of one sweep's disjoint parts (say the basic and
+physics-aware agents, trained in separate device sessions) into the run directory that the
+whole sweep would have written: each member trains alone in the vmapped program (its PRNG key
+is its seed's), so a part's members are the whole run's.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -26,11 +32,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxthesis.core import config as config_lib
 from jaxthesis.core.checkpoint import NonEmptyLeaves
-from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.run import RunDir, RunDirError, prepare_run_dir, run_chunks, write_json
 from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
 from jaxthesis.pushing import figures
 from jaxthesis.pushing.evaluate import Episodes, make_evaluate, score
+from jaxthesis.pushing.rewards import REWARD_VARIANTS
 from jaxthesis.pushing.train import (
     Member,
     PushingConfig,
@@ -130,25 +138,35 @@ def aggregate(members: list[Member], scores: list[dict]) -> dict:
     return out
 
 
-def _member_episodes(episodes: Episodes, i: int) -> Episodes:
-    return jax.tree.map(lambda x: np.asarray(x)[i], episodes)
+# The evaluation episodes as the run directory holds them (module docstring), [M, ...] each.
+EPISODE_ARRAYS = ("box_paths", "episode_poses", "eval_steps", "eval_success")
 
 
-def success_alphas(members: list[Member], episodes: Episodes, scores: list[dict],
+def episode_arrays(episodes: Episodes) -> dict[str, np.ndarray]:
+    """The arrays of :data:`EPISODE_ARRAYS` from every member's evaluation episodes."""
+    return {"box_paths": np.asarray(episodes.box_path, np.float32),
+            "episode_poses": np.asarray(episodes.poses[:, 0], np.float32),
+            "eval_steps": np.asarray(episodes.steps),
+            "eval_success": np.asarray(episodes.success)}
+
+
+def success_alphas(members: list[Member], success: np.ndarray, scores: list[dict],
                    group: str) -> np.ndarray:
-    """alpha(tau) of a group's successful evaluation episodes, pooled over its members.
+    """alpha(tau) of a group's successful evaluation episodes (``success`` [M, E]), pooled
+    over its members.
 
     Figure 1.6 counts these only: a failed episode's box often never leaves the slippery band
     (alpha 1), which would read as the preference the figure is there to show.
     """
-    success = np.asarray(episodes.success) > 0
+    success = np.asarray(success) > 0
     return np.concatenate([np.asarray(s["alpha"])[success[i]]
                            for i, (m, s) in enumerate(zip(members, scores)) if m.group == group])
 
 
 def draw_figures(config: PushingConfig, run: RunDir, members: list[Member],
-                 episodes: Episodes, scores: list[dict]) -> None:
-    """Figures 1.3-1.7 and A.1/A.2 into ``run.figures``."""
+                 arrays: dict[str, np.ndarray], scores: list[dict]) -> None:
+    """Figures 1.3-1.7 and A.1/A.2 into ``run.figures``, from the run's curves and its
+    evaluation ``arrays`` (:data:`EPISODE_ARRAYS`)."""
     rows = [json.loads(line) for line in run.curves.read_text().splitlines() if line.strip()]
     groups = [m.group for m in members]
     labels = [m.label for m in members]
@@ -163,20 +181,19 @@ def draw_figures(config: PushingConfig, run: RunDir, members: list[Member],
     # Figure 1.4: the first member of each group (its first seed / configuration).
     heads = [next(i for i, m in enumerate(members) if m.group == g)
              for g in dict.fromkeys(groups)]
-    panels = []
-    for i in heads:
-        e = _member_episodes(episodes, i)
-        panels.append({"title": f"{labels[i]}: success {scores[i]['success_rate']:.2f}",
-                       "paths": e.box_path, "steps": e.steps, "success": e.success})
+    steps, success = arrays["eval_steps"], arrays["eval_success"]
+    panels = [{"title": f"{labels[i]}: success {scores[i]['success_rate']:.2f}",
+               "paths": arrays["box_paths"][i], "steps": steps[i], "success": success[i]}
+              for i in heads]
     figures.box_paths(run.figures / "fig1_4_box_paths.png", panels, task=config.task,
                       title=f"{config.eval_episodes} evaluation box paths per agent")
     for i in heads:
-        e = _member_episodes(episodes, i)
         variant = members[i].group.split(",", 1)[0]
-        figures.episode_frames(run.figures / f"episode_{variant}.png", e.poses[0],
-                               int(e.steps[0]), task=config.task, action_dt=config.action_dt,
+        figures.episode_frames(run.figures / f"episode_{variant}.png",
+                               arrays["episode_poses"][i], int(steps[i, 0]), task=config.task,
+                               action_dt=config.action_dt,
                                title=f"{labels[i]}: evaluation episode 0 "
-                               f"({'success' if e.success[0] > 0 else 'failure'})")
+                               f"({'success' if success[i, 0] > 0 else 'failure'})")
     if mass:
         counts = {g: [s["heavy_boxes"] for m, s in zip(members, scores) if m.group == g]
                   for g in dict.fromkeys(groups)}
@@ -185,9 +202,44 @@ def draw_figures(config: PushingConfig, run: RunDir, members: list[Member],
                                 title=f"heavy boxes pushed per agent ({solved} of "
                                 f"{len(scores)} agents succeed in all 4 directions)")
     else:
-        alphas = {g: success_alphas(members, episodes, scores, g) for g in dict.fromkeys(groups)}
+        alphas = {g: success_alphas(members, success, scores, g) for g in dict.fromkeys(groups)}
         figures.alpha_histogram(run.figures / "fig1_6_alpha.png", alphas,
                                 title="alpha(tau) of the successful evaluation episodes")
+
+
+def write_results(config: PushingConfig, run: RunDir, members: list[Member],
+                  arrays: dict[str, np.ndarray], scores: list[dict], bounds: dict,
+                  env_steps: int, *, make_figures: bool = True, **extra) -> None:
+    """The evaluation arrays, ``metrics.json`` (with ``extra`` keys) and the figures."""
+    for name in EPISODE_ARRAYS:
+        np.save(run.path / f"{name}.npy", arrays[name])
+    aggregated = aggregate(members, scores)
+    histograms = {}
+    for group in aggregated:
+        mine = [s for m, s in zip(members, scores) if m.group == group]
+        if config.task == "mass":
+            values = [s["heavy_boxes"] for s in mine]
+            histograms[group] = {"heavy_boxes": np.bincount(values, minlength=5).tolist(),
+                                 "agents_solving_all_directions":
+                                 sum(s["solved_directions"] == 4 for s in mine)}
+        else:
+            values = success_alphas(members, arrays["eval_success"], scores, group)
+            counts, edges = np.histogram(values, bins=10, range=(0.0, 1.0))
+            histograms[group] = {"alpha_success_counts": counts.tolist(),
+                                 "alpha_edges": edges.tolist()}
+    write_json(run.metrics, {
+        "task": config.task,
+        "env_steps_per_member": env_steps,
+        "member_order": [m.label for m in members],
+        "headline": {"member": members[0].label, **scores[0]},
+        "members": {m.label: s for m, s in zip(members, scores)},
+        "aggregate": aggregated,
+        "histograms": histograms,
+        "final_bounds": bounds,
+        **extra,
+    })
+    if make_figures:
+        draw_figures(config, run, members, arrays, scores)
 
 
 def run_study(config: PushingConfig, *, out: str | None = None, resume: bool = False,
@@ -199,39 +251,118 @@ def run_study(config: PushingConfig, *, out: str | None = None, resume: bool = F
     state = train_members(config, run, resume=resume, env=env, members=members,
                           after_chunk=after_chunk)
     episodes = evaluate_members(config, env, state, members)
-    scores = [score(_member_episodes(episodes, i), is_mass=env.is_mass)
-              for i in range(len(members))]
-    np.save(run.path / "box_paths.npy", np.asarray(episodes.box_path, np.float32))
-    np.save(run.path / "episode_poses.npy", np.asarray(episodes.poses[:, 0], np.float32))
-    np.save(run.path / "eval_steps.npy", np.asarray(episodes.steps))
-    np.save(run.path / "eval_success.npy", np.asarray(episodes.success))
-    aggregated = aggregate(members, scores)
-    histograms = {}
-    for group in aggregated:
-        mine = [s for m, s in zip(members, scores) if m.group == group]
-        if env.is_mass:
-            values = [s["heavy_boxes"] for s in mine]
-            histograms[group] = {"heavy_boxes": np.bincount(values, minlength=5).tolist(),
-                                 "agents_solving_all_directions":
-                                 sum(s["solved_directions"] == 4 for s in mine)}
-        else:
-            values = success_alphas(members, episodes, scores, group)
-            counts, edges = np.histogram(values, bins=10, range=(0.0, 1.0))
-            histograms[group] = {"alpha_success_counts": counts.tolist(),
-                                 "alpha_edges": edges.tolist()}
-    env_steps = int(np.asarray(state.env_steps)[0])
-    write_json(run.metrics, {
-        "task": config.task,
-        "env_steps_per_member": env_steps,
-        "member_order": [m.label for m in members],
-        "headline": {"member": members[0].label, **scores[0]},
-        "members": {m.label: s for m, s in zip(members, scores)},
-        "aggregate": aggregated,
-        "histograms": histograms,
-        "final_bounds": final_bounds(state),
-    })
-    if make_figures:
-        draw_figures(config, run, members, episodes, scores)
+    scores = [score(jax.tree.map(lambda x, i=i: np.asarray(x)[i], episodes),
+                    is_mass=env.is_mass) for i in range(len(members))]
+    write_results(config, run, members, episode_arrays(episodes), scores, final_bounds(state),
+                  int(np.asarray(state.env_steps)[0]), make_figures=make_figures)
+    return run
+
+
+# The config fields in which the parts of one sweep may differ; their union is the sweep's.
+PART_FIELDS = ("reward", "seeds", "configurations")
+
+
+def _union(values, order=None) -> tuple:
+    """The values of every part, once each, sorted (by their index in ``order`` if given)."""
+    merged = {v for part in values for v in part}
+    return tuple(sorted(merged, key=None if order is None else order.index))
+
+
+def _finished_part(path: str) -> tuple[PushingConfig, RunDir, dict, dict]:
+    """A part's config, run directory, metrics and evaluation arrays, checked for use."""
+    run = RunDir(path)
+    if not run.config.exists():
+        raise RunDirError(f"merge: {run.path} holds no run (no config.json)")
+    config = config_lib.from_dict(PushingConfig, json.loads(run.config.read_text()))
+    if not run.metrics.exists():
+        raise RunDirError(f"merge: {run.path} has not finished (no metrics.json): resume it "
+                          "with --resume first")
+    metrics = json.loads(run.metrics.read_text())
+    arrays = {}
+    for name in EPISODE_ARRAYS:
+        file = run.path / f"{name}.npy"
+        try:
+            arrays[name] = np.load(file)
+        except (OSError, ValueError) as err:
+            raise RunDirError(f"merge: {file} is missing or unreadable ({err})") from None
+        if len(arrays[name]) != len(metrics["member_order"]):
+            raise RunDirError(f"merge: {file} holds {len(arrays[name])} members, but "
+                              f"{run.metrics} lists {len(metrics['member_order'])}")
+    return config, run, metrics, arrays
+
+
+def merge_runs(parts: list[str], out: str) -> RunDir:
+    """Joins finished runs of one sweep's disjoint parts into ``out``, as the whole sweep's run.
+
+    The parts must share every config field but :data:`PART_FIELDS`, and their members
+    together must be exactly the members of the config whose reward variants, seeds and
+    configurations are the parts' unions (in the order of ``REWARD_VARIANTS``, then sorted;
+    that config is ``out/config.json``). Members come in that config's order, whatever the
+    order of ``parts``; ``metrics.jsonl`` rows join chunk by chunk; ``metrics.json`` and the
+    figures are recomputed from the parts' scores and arrays, and name the parts under
+    ``merged_from``. Checkpoints are not merged: resume the parts, not the merged run.
+
+    Raises:
+        RunDirError: if a part is missing or unfinished, the parts differ in another field or
+            in their chunks, share a member, or do not make up one sweep; or ``out`` holds a run.
+    """
+    if len(parts) < 2:
+        raise RunDirError(f"merge: give two or more runs to merge, got {len(parts)}")
+    loaded = [_finished_part(path) for path in parts]
+    first = config_lib.to_dict(loaded[0][0])
+    for config, run, _, _ in loaded[1:]:
+        mine = config_lib.to_dict(config)
+        for key in first:
+            if key not in PART_FIELDS and mine[key] != first[key]:
+                raise RunDirError(f"merge: {key} is {mine[key]!r} in {run.path} but "
+                                  f"{first[key]!r} in {loaded[0][1].path}; only "
+                                  f"{', '.join(PART_FIELDS)} may differ between parts")
+    configs = [config for config, *_ in loaded]
+    whole = config_lib.validate(dataclasses.replace(
+        configs[0], reward=_union((c.reward for c in configs), REWARD_VARIANTS),
+        seeds=_union(c.seed_list for c in configs),
+        configurations=(_union(c.configuration_list for c in configs)
+                        if configs[0].task == "mass" else None)))
+    members = sweep_members(whole)
+    where = {}  # member label -> (part index, its index in the part)
+    for p, (_, run, metrics, _) in enumerate(loaded):
+        for i, label in enumerate(metrics["member_order"]):
+            if label in where:
+                other = loaded[where[label][0]][1].path
+                raise RunDirError(f"merge: member {label} is in both {other} and {run.path}")
+            where[label] = (p, i)
+    wanted = [m.label for m in members]
+    if set(where) != set(wanted):
+        missing = sorted(set(wanted) - set(where))
+        raise RunDirError("merge: the parts do not make up one sweep of reward variants x "
+                          f"seeds x configurations; missing {', '.join(missing)}")
+    order = [where[label] for label in wanted]
+    curves = [[json.loads(line) for line in run.curves.read_text().splitlines() if line.strip()]
+              for _, run, _, _ in loaded]
+    chunks = {len(rows) for rows in curves}
+    steps = {metrics["env_steps_per_member"] for _, _, metrics, _ in loaded}
+    if len(chunks) != 1 or len(steps) != 1:
+        raise RunDirError("merge: the parts logged different numbers of chunks or env steps "
+                          f"({sorted(chunks)} chunks, {sorted(steps)} env steps)")
+
+    def pick(per_part):  # per part, a sequence over its members -> the whole run's order
+        return [per_part[p][i] for p, i in order]
+
+    run = prepare_run_dir(out, "pushing", whole, resume=False)
+    with run.curves.open("w") as f:
+        for rows in zip(*curves):
+            row = {k: pick([r[k] for r in rows]) if isinstance(v, list) else v
+                   for k, v in rows[0].items()}
+            f.write(json.dumps(row) + "\n")
+    arrays = {name: np.stack(pick([part[name] for *_, part in loaded]))
+              for name in EPISODE_ARRAYS}
+    part_metrics = [metrics for _, _, metrics, _ in loaded]
+    scores = pick([[m["members"][label] for label in m["member_order"]] for m in part_metrics])
+    bounds = {name: {k: pick([m["final_bounds"][name][k] for m in part_metrics])
+                     for k in kinds}
+              for name, kinds in part_metrics[0]["final_bounds"].items()}
+    write_results(whole, run, members, arrays, scores, bounds, steps.pop(),
+                  merged_from=[str(r.path) for _, r, _, _ in loaded])
     return run
 
 

@@ -16,6 +16,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -194,6 +195,75 @@ def test_sharded_over_four_devices_resumes_on_one(tiny_run, tmp_path):
         "member_order"]
     assert len(metrics["final_bounds"]["bounds.step"]["low"]) == 2
     assert np.load(out / "box_paths.npy").shape == np.load(tiny_run / "box_paths.npy").shape
+
+
+def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
+    """The basic and physics-aware agents trained as two runs, then merged, make the tiny run's
+    directory: its config, member order, curves, arrays and figures; a bad merge is refused
+    before anything is written. As across device counts, the one-member program starts a
+    rounding error away from the two-member one and contacts amplify it, so the scores are
+    compared as counts and first-chunk figures, not whole trajectories."""
+    parts = []
+    for reward in ("basic", "physics"):
+        part = tmp_path / reward
+        argv = [*TINY, "--out", str(part)]
+        argv[argv.index("--reward") + 1:argv.index("--seeds")] = [reward]
+        assert cli.main(["pushing", *argv]) == 0
+        parts.append(str(part))
+    merged = tmp_path / "merged"
+    # the physics-aware part first: members still come in the whole sweep's order
+    assert cli.main(["pushing-merge", parts[1], parts[0], "--out", str(merged)]) == 0
+    assert (json.loads((merged / "config.json").read_text())
+            == json.loads((tiny_run / "config.json").read_text()))
+    metrics = json.loads((merged / "metrics.json").read_text())
+    whole = json.loads((tiny_run / "metrics.json").read_text())
+    assert metrics["member_order"] == whole["member_order"]
+    assert metrics["merged_from"] == [parts[1], parts[0]]
+    for i, part in enumerate(parts):  # member i of the merged run is part i's only member
+        mine = json.loads((Path(part) / "metrics.json").read_text())
+        assert (metrics["members"][whole["member_order"][i]]
+                == mine["members"][mine["member_order"][0]])
+        for name in ("box_paths", "eval_steps", "eval_success", "episode_poses"):
+            np.testing.assert_array_equal(np.load(merged / f"{name}.npy")[i],
+                                          np.load(Path(part) / f"{name}.npy")[0])
+        for row, own in zip(_rows(merged), _rows(Path(part))):
+            assert row["chunk"] == own["chunk"] and row["kl"][i] == own["kl"][0]
+        assert (metrics["final_bounds"]["bounds.step"]["high"][i]
+                == mine["final_bounds"]["bounds.step"]["high"][0])
+    rows, ref = _rows(merged), _rows(tiny_run)
+    assert [r["env_steps"] for r in rows] == [r["env_steps"] for r in ref]
+    np.testing.assert_allclose(rows[0]["robot_energy_min"], ref[0]["robot_energy_min"],
+                               rtol=1e-3)
+    assert set(metrics["aggregate"]) == {"basic", "physics"}
+    successes = np.load(merged / "eval_success.npy")
+    assert sum(metrics["histograms"]["physics"]["alpha_success_counts"]) == successes[1].sum()
+    for name in ("fig1_3_training_curves", "fig1_4_box_paths", "fig1_6_alpha",
+                 "figA_1_member_curves", "episode_basic", "episode_physics"):
+        assert (merged / "figures" / f"{name}.png").stat().st_size > 10_000
+
+    def refused(message, *argv, out=tmp_path / "refused"):
+        capsys.readouterr()
+        assert cli.main(["pushing-merge", *argv, "--out", str(out)]) == 2
+        assert message in capsys.readouterr().err
+        assert out == merged or not out.exists()
+
+    refused("member basic,kl=0.3,clip=0.34,seed=1 is in both", parts[0], parts[0])
+    refused("give two or more runs", parts[0])
+    refused("member basic,kl=0.3,clip=0.34,seed=1 is in both", parts[0], str(tiny_run))
+    other = tmp_path / "other"
+    shutil.copytree(parts[1], other)
+    config = json.loads((other / "config.json").read_text())
+    (other / "config.json").write_text(json.dumps(config | {"num_envs": 3}))
+    refused("num_envs is 3", parts[0], str(other))
+    (other / "config.json").write_text(json.dumps(config | {"seeds": [4]}))
+    refused("missing basic,kl=0.3,clip=0.35,seed=4", parts[0], str(other))
+    (other / "config.json").write_text(json.dumps(config))
+    saved = other / "eval_steps.npy"
+    saved.write_bytes(saved.read_bytes()[:-4])  # a truncated copy
+    refused("eval_steps.npy is missing or unreadable", parts[0], str(other))
+    (other / "metrics.json").unlink()
+    refused("has not finished", parts[0], str(other))
+    refused("already holds a run", *parts, out=merged)
 
 
 def test_members_get_their_configuration_and_variant():

@@ -48,19 +48,75 @@ def test_every_jaxthesis_command_parses_and_its_config_validates():
             config_lib.from_args(MakeConfig, args)
 
 
-def test_the_friction_job_is_the_paper_sweep_and_resumes_an_existing_run(tmp_path):
-    done = subprocess.run(["bash", str(SCRIPT), "friction"], capture_output=True, text=True,
-                          cwd=ROOT, env={"DRY_RUN": "1", "PATH": "/usr/bin:/bin",
-                                         "RUNS": str(tmp_path)})
-    first = shlex.split(done.stdout)
-    assert "--resume" not in first
-    assert first[first.index("--seeds") + 1:first.index("--num-envs")] == ["1", "4", "8"]
+def _job_lines(job: str, runs: Path) -> list[list[str]]:
+    done = subprocess.run(["bash", str(SCRIPT), job], capture_output=True, text=True, cwd=ROOT,
+                          env={"DRY_RUN": "1", "PATH": "/usr/bin:/bin", "RUNS": str(runs)})
+    assert done.returncode == 0, done.stderr
+    return [shlex.split(line) for line in done.stdout.splitlines()]
+
+
+def _values(command: list[str], flag: str) -> list[str]:
+    start = command.index(flag) + 1
+    end = next((i for i in range(start, len(command)) if command[i].startswith("--")),
+               len(command))
+    return command[start:end]
+
+
+@pytest.mark.parametrize("job, rewards, seeds, configurations", [
+    ("friction", {"basic", "physics", "physics-fixed-bound", "robot-energy"}, {"1", "4", "8"},
+     None),
+    ("mass", {"basic", "physics"}, None, {"0", "2", "3", "4", "5", "7", "12", "13", "14", "15"}),
+    ("mass-ablations", {"physics-fixed-bound", "robot-energy"}, None,
+     {"0", "2", "3", "4", "5", "7", "12", "13", "14", "15"}),
+])
+def test_a_pushing_job_trains_the_paper_sweep_in_parts_and_merges_them(
+        tmp_path, job, rewards, seeds, configurations):
+    *parts, merge = _job_lines(job, tmp_path)
+    members = set()
+    for part in parts:
+        assert part[:2] == ["jaxthesis", "pushing"] and "--resume" not in part
+        assert _values(part, "--num-iterations") == ["250"]
+        part_seeds = _values(part, "--seeds") if "--seeds" in part else ["default"]
+        part_configs = (_values(part, "--configurations") if "--configurations" in part
+                        else ["default"])
+        agents = {(r, s, c) for r in _values(part, "--reward") for s in part_seeds
+                  for c in part_configs}
+        assert len(agents) <= 6 and not agents & members  # a part of at most six new agents
+        members |= agents
+    assert {r for r, _, _ in members} == rewards
+    assert {s for _, s, _ in members} == (seeds or {"default"})
+    assert {c for _, _, c in members} == (configurations or {"default"})
+    assert len(members) == len(rewards) * len(seeds or [1]) * len(configurations or [1])
+    assert merge[:2] == ["jaxthesis", "pushing-merge"]
+    assert merge[2:-2] == [p[p.index("--out") + 1] for p in parts]
+    assert merge[-2:] == ["--out", str(tmp_path / job)]
+    # A part already started resumes; the others start afresh.
+    started = Path(parts[0][parts[0].index("--out") + 1])
+    started.mkdir()
+    (started / "config.json").write_text("{}")
+    again = _job_lines(job, tmp_path)
+    assert again[0] == [*parts[0], "--resume"] and again[1:] == [*parts[1:], merge]
+
+
+def test_the_merge_waits_for_every_part_and_runs_once(tmp_path):
+    def run() -> str:  # the job for real, with `echo` standing in for the CLI
+        done = subprocess.run(["bash", str(SCRIPT), "friction"], capture_output=True, text=True,
+                              cwd=ROOT, env={"JAXTHESIS": "echo", "PATH": "/usr/bin:/bin",
+                                             "RUNS": str(tmp_path)})
+        assert done.returncode == 0, done.stderr
+        return done.stdout
+
+    out = run()
+    assert f"{tmp_path}/friction: waits for {tmp_path}/friction-basic" in out
+    assert "pushing-merge" not in out
+    for part in ("friction-basic", "friction-ablations"):
+        (tmp_path / part).mkdir()
+        (tmp_path / part / "metrics.json").write_text("{}")
+    assert (f"pushing-merge {tmp_path}/friction-basic {tmp_path}/friction-ablations --out "
+            f"{tmp_path}/friction") in run()
     (tmp_path / "friction").mkdir()
-    (tmp_path / "friction" / "config.json").write_text("{}")
-    again = subprocess.run(["bash", str(SCRIPT), "friction"], capture_output=True, text=True,
-                           cwd=ROOT, env={"DRY_RUN": "1", "PATH": "/usr/bin:/bin",
-                                          "RUNS": str(tmp_path)})
-    assert shlex.split(again.stdout) == [*first, "--resume"]
+    (tmp_path / "friction" / "metrics.json").write_text("{}")
+    assert "pushing-merge" not in run()
 
 
 def test_benchmark_commands_name_existing_scripts_and_their_options():

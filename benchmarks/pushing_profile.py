@@ -7,12 +7,13 @@ Each row is :func:`pushing_throughput.bench_raw` (``jax.vmap(env.step)`` plus re
 random discrete actions, no policy) of one task config that differs from the default in one
 field:
 
-- ``default``: 1/240 s physics (24 substeps per action), Newton 12 iterations / 4 line
+- ``default``: 1/240 s physics (24 substeps per action), Newton 12 iterations / 8 line
   search, the 32 deepest contacts kept;
 - ``contacts 16`` / ``contacts all``: ``max_contact_points`` 16 or 0 (every candidate);
-- ``solver N/L``: Newton N iterations / L line-search iterations. 12/8, 10/8 and 10/4 pass both
-  tables of ``pushing_solver_check.py`` like the default; 8/4 (the default until 2026-12-16)
-  tips and throws boxes under random pushes; 4/8 leaves the converged path;
+- ``solver N/L``: Newton N iterations / L line-search iterations. 10/8 and 10/4 pass both
+  tables of ``pushing_solver_check.py`` like the default; 12/4 (the default until 2026-12-16)
+  tips boxes on the GPU; 8/4 tips and throws boxes under random pushes; 4/8 leaves the
+  converged path;
 - ``physics 1/120``: a coarser physics step, 12 substeps per action (at 8 Newton iterations it
   leaves the converged path; it needs 16: ``pushing_solver_check.py``).
 - ``matmul default``: MJX's matrix products at XLA's default precision (TF32 on an H100)
@@ -36,7 +37,7 @@ VARIANTS = {
     "contacts 16": {"max_contact_points": 16},
     "contacts all": {"max_contact_points": 0},
     **{f"solver {n}/{ls}": {"solver_iterations": n, "ls_iterations": ls}
-       for n, ls in ((12, 8), (10, 8), (10, 4), (8, 4), (4, 8))},
+       for n, ls in ((12, 4), (10, 8), (10, 4), (8, 4), (4, 8))},
     "physics 1/120": {"physics_dt": 1 / 120},
     "matmul default": {"matmul_precision": "default"},
 }

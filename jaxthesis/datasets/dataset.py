@@ -249,13 +249,19 @@ def summary_lines(path: str | Path) -> tuple[list[str], bool]:
         f"worker time ({m['created']})",
         f"checksums  {len(checks) - len(bad)}/{len(checks)} files ok"
         + "".join(f"\n  {f}: {p}" for f, p in bad),
-        "task  split  param              return   expert   random   "
-        + "  ".join(sorted(recs[0].get("stats", {}))) if recs else "",
     ]
-    for r in recs:
-        stats = "  ".join(f"{r['stats'][k]:.2f}" for k in sorted(r.get("stats", {})))
-        param = "[" + ", ".join(f"{v:g}" for v in r["param"]) + "]"
-        lines.append(f"{r['task']:4d}  {r['split']:5s}  {param:17s}  {r['returns']['mean']:7.2f}"
-                     f"  {r['reference']['expert']:7.2f}  {r['reference']['random']:7.2f}   "
-                     f"{stats}")
+    lines.extend(_task_table(recs))
     return lines, not bad
+
+
+def _task_table(recs: list[dict]) -> list[str]:
+    """One line per task under a header: numbers right-aligned, split and param left-aligned."""
+    stat_names = sorted(recs[0].get("stats", {})) if recs else []
+    header = ["task", "split", "param", "return", "expert", "random", *stat_names]
+    rows = [[str(r["task"]), r["split"], "[" + ", ".join(f"{v:g}" for v in r["param"]) + "]",
+             f"{r['returns']['mean']:.2f}", f"{r['reference']['expert']:.2f}",
+             f"{r['reference']['random']:.2f}", *(f"{r['stats'][k]:.2f}" for k in stat_names)]
+            for r in recs]
+    widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
+    return ["  ".join(cell.ljust(w) if i in (1, 2) else cell.rjust(w)
+                      for i, (cell, w) in enumerate(zip(row, widths))) for row in [header, *rows]]

@@ -98,7 +98,12 @@ def test_cli_make_then_info(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "suite      maze2d   quality expert   seed 3" in out
     assert "26 (21 train, 5 test)" in out and "checksums  26/26 files ok" in out
-    assert "  25  test   [6, 6]" in out
+    lines = out.splitlines()
+    table = lines[next(i for i, line in enumerate(lines) if line.startswith("task  split")):]
+    assert len(table) == 27 and len({len(line) for line in table}) == 1  # aligned columns
+    assert table[0].split() == ["task", "split", "param", "return", "expert", "random",
+                                "expert_success", "random_success", "success"]
+    assert table[26].startswith("  25  test   [6, 6]")
     assert cli.main(["data", "make", "maze2d", "--quality", "medium", "--data-dir",
                      str(tmp_path)]) == 2
     assert "'expert', 'random'" in capsys.readouterr().err

@@ -113,7 +113,7 @@ def generation(suite: str, data_dir: Path, workers: int, tiny: bool) -> dict:
             "dataset_success": float(np.mean([r["stats"]["success"] for r in recs])),
             "expert_return": float(np.mean([r["reference"]["expert"] for r in recs])),
             "random_return": float(np.mean([r["reference"]["random"] for r in recs])),
-            "dropped": list(collect.dropped_tasks(ds.manifest)), "path": str(report.path),
+            "dropped": list(ds.dropped_indices), "path": str(report.path),
             "settings": {k: ds.manifest[k] for k in ("trajectories_per_task",
                                                      "prompt_trajectories_per_task",
                                                      "reference_episodes", "episode_length")}}

@@ -104,6 +104,15 @@ class Dataset:
         return tuple(self.manifest["test"])
 
     @property
+    def dropped_indices(self) -> tuple[int, ...]:
+        """Tasks whose expert failed the suite's keep rule (``kept`` stat 0), ascending.
+
+        The Meta-World suites record ``kept`` per task (:mod:`jaxthesis.metaworld.collect`);
+        the other suites drop none."""
+        return tuple(sorted(r["task"] for r in self.manifest["tasks"]
+                            if not r.get("stats", {}).get("kept", 1)))
+
+    @property
     def params(self) -> np.ndarray:
         """[n_tasks, d] float32 task parameters of every task in the suite."""
         return np.asarray([t["param"] for t in self.manifest["tasks"]], np.float32)

@@ -15,7 +15,7 @@ suites ``ml1-reach``, ``ml1-push``, ``ml1-pick-place``, ``ml10`` (process; 100 +
 expert): :func:`jaxthesis.metaworld.collect.collect_task` builds the task's CPU env in the worker,
 runs Meta-World's scripted policy fed the true target (plus N(0, 0.1^2) action noise), and
 reports success rates in ``stats``; every task is stored, and its ``kept`` stat records whether
-its expert succeeded (:func:`jaxthesis.metaworld.collect.kept_split` gives the tasks to use).
+its expert succeeded (``Dataset.dropped_indices``: the tasks training and evaluation leave out).
 Their task suites (:func:`jaxthesis.metaworld.tasks.task_suite`) need Meta-World
 (``pip install 'jaxthesis[metaworld]'``); listing the names does not.
 

@@ -25,6 +25,10 @@ Choices (documented here because the dissertation leaves them open):
   (``dataset-max``); for medium/random data, whose episodes are not expert ones, the mean
   return of the task's expert reference episodes (``expert-mean``), the closest figure the
   dataset stores.
+- **Dropped tasks**: a task whose expert failed its dataset's keep rule (Meta-World: success
+  on under half its reference episodes, :mod:`jaxthesis.metaworld.collect`) is left out of
+  training and of both evaluation splits, since its eq. (2.2) score would divide by an expert
+  return near the random one; the run's ``metrics.json`` lists the tasks it left out.
 - **Delayed rewards** (table B.3, the original DT's sparse setting): the whole return arrives at
   the last step, so every return-to-go of an episode equals its total return.
 """
@@ -74,7 +78,8 @@ class SuiteData:
 
     Attributes:
         suite, quality: the dataset's names.
-        train_tasks, test_tasks: task indices (table B.6).
+        train_tasks, test_tasks: task indices (table B.6), less the dropped ones.
+        dropped_tasks: the dataset's tasks left out because their expert failed.
         params: [n_tasks, d] task parameters c.
         train: the training tasks' training episodes, [n_train, N, T, ...].
         prompts: every task's prompt episodes, [n_tasks, N_prompt, T, ...] (N_prompt may be 0).
@@ -90,6 +95,7 @@ class SuiteData:
     quality: str
     train_tasks: tuple[int, ...]
     test_tasks: tuple[int, ...]
+    dropped_tasks: tuple[int, ...]
     params: np.ndarray
     train: Episodes
     prompts: Episodes
@@ -161,7 +167,14 @@ def suite_data(dataset: Dataset, *, return_scale: float | None = None, target: s
         raise ValueError(f"target: {target!r}; expected one of {TARGETS}")
     by_index = {t.index: t for t in dataset.tasks}
     all_tasks = [by_index[i] for i in range(len(by_index))]
-    train = [by_index[i] for i in dataset.train_indices]
+    dropped = dataset.dropped_indices
+    train_tasks = tuple(i for i in dataset.train_indices if i not in dropped)
+    test_tasks = tuple(i for i in dataset.test_indices if i not in dropped)
+    if not train_tasks or not test_tasks:
+        raise ValueError(f"{dataset.path}: its expert failed on every "
+                         f"{'training' if not train_tasks else 'test'} task (dropped tasks "
+                         f"{list(dropped)}); regenerate it or use another suite")
+    train = [by_index[i] for i in train_tasks]
     def training(task):
         eps = task.train_episodes()
         if train_episodes is None:
@@ -187,8 +200,8 @@ def suite_data(dataset: Dataset, *, return_scale: float | None = None, target: s
         targets = np.array([t.expert_return for t in all_tasks], np.float32)
     args = (mean, std, return_scale, delayed)
     return SuiteData(
-        suite=dataset.suite, quality=dataset.quality, train_tasks=dataset.train_indices,
-        test_tasks=dataset.test_indices, params=dataset.params,
+        suite=dataset.suite, quality=dataset.quality, train_tasks=train_tasks,
+        test_tasks=test_tasks, dropped_tasks=dropped, params=dataset.params,
         train=_stack(train, training, *args),
         prompts=_stack(all_tasks, lambda t: t.prompt_episodes(), *args),
         state_mean=mean, state_std=std, return_scale=float(return_scale), targets=targets,

@@ -338,6 +338,7 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
         "suite": config.suite, "quality": config.quality, "iterations": last["iteration"],
         "member_order": [m.label for m in members],
         "test_tasks": list(data.test_tasks), "train_tasks": list(data.train_tasks),
+        "dropped_tasks": list(data.dropped_tasks),
         "members": {m.label: {split: last[f"{split}_score"][m.label]
                               for split in ("test", "train") if f"{split}_score" in last}
                     for m in members},

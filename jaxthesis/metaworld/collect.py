@@ -22,16 +22,15 @@ and ``random_success`` (the reference episodes'), ``mean_return`` (dataset episo
 Dropping. A task is kept (``kept`` = 1) when its expert's success rate over the reference expert
 episodes is at least :data:`KEEP_MIN_SUCCESS` (0.5): the expert succeeds on most episodes of it.
 Every task is still generated and stored, with its original index, so indices keep naming the
-same Meta-World task; the dataset records which tasks are dropped and :func:`kept_split` gives
-the train and test tasks to use. With the scripts fed the true target, nearly every task is kept
-(the README lists the measured rates and what was dropped).
+same Meta-World task; the dataset records which tasks are dropped
+(:attr:`~jaxthesis.datasets.dataset.Dataset.dropped_indices`) and the decision transformer
+leaves them out of training and evaluation. With the scripts fed the true target, nearly every
+task is kept (the README lists the measured rates and what was dropped).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
-from typing import Any
 
 import numpy as np
 
@@ -105,19 +104,3 @@ def collect_task(suite: str, task: int, param: np.ndarray,
                         expert_returns=np.array([r.ret for r in ref_expert]),
                         random_returns=np.array([r.ret for r in ref_random]),
                         stats=stats, seconds=time.perf_counter() - start)
-
-
-def dropped_tasks(manifest: Mapping[str, Any]) -> tuple[int, ...]:
-    """Tasks of a Meta-World dataset whose expert failed (``kept`` = 0), ascending.
-
-    Args:
-        manifest: the dataset's manifest (``Dataset.manifest`` or ``read_manifest(path)``).
-    """
-    return tuple(sorted(r["task"] for r in manifest["tasks"] if not r["stats"]["kept"]))
-
-
-def kept_split(manifest: Mapping[str, Any]) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    """(train, test) task indices of a Meta-World dataset without its dropped tasks."""
-    dropped = set(dropped_tasks(manifest))
-    return (tuple(t for t in manifest["train"] if t not in dropped),
-            tuple(t for t in manifest["test"] if t not in dropped))

@@ -94,6 +94,13 @@ def test_state_normalisation_uses_training_tasks_only(tmp_path):
     delayed = D.suite_data(ds, return_scale=2.0, delayed=True)
     np.testing.assert_allclose(delayed.train.returns[0, 0], [2.0, 2.0, 2.0, 2.0])
     assert data.train.states.shape == (2, 1, 4, 1) and data.prompts.states.shape == (3, 1, 4, 1)
+    assert data.dropped_tasks == ()
+    # a task whose expert failed its keep rule is left out; with it every test task is gone
+    manifest["tasks"][1].update(task=1, stats={"kept": 0.0})
+    assert D.suite_data(ds, return_scale=2.0).train_tasks == (0,)
+    manifest["tasks"][2].update(task=2, stats={"kept": 0.0})
+    with pytest.raises(ValueError, match="expert failed on every test task"):
+        D.suite_data(ds)
 
 
 @pytest.mark.parametrize("compute_dtype", M.COMPUTE_DTYPES)

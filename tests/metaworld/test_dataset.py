@@ -12,6 +12,7 @@ from jaxthesis.datasets import storage  # noqa: E402
 from jaxthesis.datasets.dataset import load_dataset  # noqa: E402
 from jaxthesis.datasets.generate import generate  # noqa: E402
 from jaxthesis.datasets.storage import DatasetError  # noqa: E402
+from jaxthesis.dt.data import suite_data  # noqa: E402
 from jaxthesis.metaworld import collect, tasks  # noqa: E402
 
 # 45 steps: the noisy reach expert succeeds on some tasks by then, not all (both rule branches)
@@ -44,11 +45,13 @@ def test_round_trip(generated):
         np.testing.assert_allclose(stats["mean_return"], ep.returns.mean(), rtol=1e-5)
     kept = [t.record["stats"]["kept"] for t in ds.tasks]
     assert 0 < sum(kept) < 50
-    dropped = collect.dropped_tasks(ds.manifest)
+    dropped = ds.dropped_indices
     assert dropped == tuple(t.index for t in ds.tasks if not t.record["stats"]["kept"])
-    train, test = collect.kept_split(ds.manifest)
-    assert set(train) | set(test) | set(dropped) == set(range(50))
-    assert not (set(train) | set(test)) & set(dropped)
+    data = suite_data(ds)  # what the decision transformer trains and scores on
+    assert data.dropped_tasks == dropped
+    assert set(data.train_tasks) | set(data.test_tasks) | set(dropped) == set(range(50))
+    assert not (set(data.train_tasks) | set(data.test_tasks)) & set(dropped)
+    assert data.train.states.shape[0] == len(data.train_tasks)
     expert = np.mean([t.expert_return for t in ds.tasks])
     rand = np.mean([t.random_return for t in ds.tasks])
     assert expert > 2 * rand

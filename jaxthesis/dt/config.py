@@ -56,7 +56,8 @@ class DTConfig:
         low=0, low_inclusive=False)
     weight_decay: float = param(1e-4, "AdamW weight decay (table B.9)", low=0)
     warmup_steps: int = param(10_000, "linear learning-rate warmup steps (table B.9)", low=0)
-    grad_clip: float = param(0.25, "global gradient-norm clip", low=0, low_inclusive=False)
+    grad_clip: float = param(0.25, "global gradient-norm clip (Prompt-DT's code; the "
+                             "dissertation gives none)", low=0, low_inclusive=False)
     prompt_episodes: int | None = param(
         None, "Trajectory-DT: prompt episodes J (unset: table B.11's)", low=1)
     prompt_steps: int | None = param(

@@ -4,9 +4,10 @@ The trajectory part is the original decision transformer (Chen et al. 2021, ``gy
 transformer/models/decision_transformer.py``): returns-to-go, states and actions each get
 their own linear embedding, a learned timestep embedding is added to all three tokens of a
 step, the interleaved sequence ``(R_0, s_0, a_0, R_1, s_1, a_1, ...)`` passes one LayerNorm,
-and a GPT-2 stack *without* position embeddings (table B.9: 3 layers, 1 head, width 128, inner
-512, ReLU, dropout 0.1) reads it causally; the action of step t is ``tanh(linear(.))`` of the
-output at the state token s_t, so it sees R_<=t, s_<=t and a_<t only.
+and a GPT-2 stack *without* position embeddings (table B.9: 3 layers, 1 head, width 128, ReLU,
+dropout 0.1; the inner size 512 = 4 x 128 is GPT-2's and the reference Prompt-DT code's, [43] of
+appendix B.3.1, since the table gives none) reads it causally; the action of step t is
+``tanh(linear(.))`` of the output at the state token s_t, so it sees R_<=t, s_<=t and a_<t only.
 
 A prompt is a block of tokens prepended to that sequence (Prompt-DT's layout; every trajectory
 token attends to every valid prompt token). One :class:`Prompt` module holds the parts of all

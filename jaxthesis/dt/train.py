@@ -8,9 +8,11 @@ Each gradient step draws ``per_task`` (16) K-step segments from every training t
 spans all tasks, each segment paired with its task's parameter c and, for Trajectory-DT, a
 prompt from that task's prompt episodes), and takes one AdamW step on the masked action loss
 (eq. 2.4) with table B.9's settings: weight decay 1e-4 (on every parameter, as torch's AdamW
-in the reference code), 10^4 linear warmup steps (Prompt-DT's ``min((step + 1) / warmup, 1)``),
-global gradient-norm clip 0.25. The learning rate is a per-member array (1e-3 for a 30-token
-learned prompt, else 1e-4), so members of different methods share one program.
+in the reference code), 10^4 linear warmup steps (Prompt-DT's ``min((step + 1) / warmup, 1)``);
+and a global gradient-norm clip of 0.25, which the dissertation never mentions: it is the
+reference Prompt-DT code's, whose settings appendix B.3.1 says it keeps ([43]). The learning
+rate is a per-member array (1e-3 for a 30-token learned prompt, else 1e-4), so members of
+different methods share one program.
 
 The batch is sampled inside the step from :class:`TrainData` passed as an argument (not a
 closed-over constant), so a dataset of hundreds of MB stays a device buffer.

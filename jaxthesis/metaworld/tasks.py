@@ -15,6 +15,11 @@ suite                     tasks        split       task index -> Meta-World task
                                                    of that meta-task, the (index % 50)-th
 ========================= ============ =========== =============================================
 
+Versions. Table B.8 names the v2 environments of the Meta-World release the dissertation used;
+Meta-World 3.0, the release that installs beside MuJoCo 3.3, has only their v3 successors (the
+same tasks; rewards and details may differ), so the scores here are not on exactly the
+dissertation's environments.
+
 Reproducibility. Meta-World draws a benchmark's 50 goals per environment from NumPy's global
 RNG seeded with the benchmark seed (:data:`TASK_SEED`), so an index always names the same
 ``rand_vec`` (object and goal positions); a test pins a few of them. Resetting a v3 env whose task

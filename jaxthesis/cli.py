@@ -99,11 +99,13 @@ def _data_make(args: argparse.Namespace) -> None:
                           prompt_trajectories=config.prompt_trajectories,
                           reference_episodes=config.reference_episodes,
                           episode_length=config.episode_length, workers=config.workers,
-                          tasks_per_batch=config.tasks_per_batch)
+                          tasks_per_batch=config.tasks_per_batch, only_tasks=config.tasks)
     except DatasetError as err:
         _data_error(err)
     print(f"dataset: {report.path.resolve()} ({len(report.generated)} tasks generated, "
-          f"{len(report.skipped)} already complete)")
+          f"{len(report.skipped)} already complete"
+          + (f", {len(report.remaining)} still to generate: rerun without --tasks to finish it)"
+             if report.remaining else ")"))
 
 
 def _data_info(args: argparse.Namespace) -> None:

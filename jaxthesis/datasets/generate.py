@@ -11,7 +11,9 @@ The driver is suite-agnostic (suites come from :mod:`jaxthesis.datasets.registry
 2. It collects the pending tasks -- batched suites as jitted batches of ``tasks_per_batch``
    tasks, process suites in a pool of ``workers`` spawned processes -- and writes each task as
    soon as it arrives: its ``.npz`` atomically, then its record. A run killed at any point
-   leaves only complete tasks behind, and the same command resumes after them.
+   leaves only complete tasks behind, and the same command resumes after them. ``only_tasks``
+   (``--tasks``) collects just those tasks now: a suite can be split over calls or machines
+   sharing the directory, or a few tasks of each ML10 meta-task checked first.
 3. When every task is complete it writes the manifest ``dataset.json`` (storage layout:
    :mod:`jaxthesis.datasets.storage`).
 
@@ -65,6 +67,9 @@ class MakeConfig:
     tasks_per_batch: int | None = param(
         None, "MJX suites: tasks per jitted batch (unset: ~8k episodes a batch, ~1k on a CPU)",
         low=1)
+    tasks: tuple[int, ...] | None = param(
+        None, "generate only these task indices in this call (unset: every task); the dataset "
+        "is usable once a later call has generated the rest", low=0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,11 +80,14 @@ class GenerationReport:
         path: the dataset directory.
         generated: tasks collected in this call.
         skipped: tasks found complete and kept.
+        remaining: tasks still to generate (``tasks`` left them out); the manifest is written,
+            and the dataset loads, once none remain.
     """
 
     path: Path
     generated: tuple[int, ...]
     skipped: tuple[int, ...]
+    remaining: tuple[int, ...] = ()
 
 
 def _package_version() -> str:
@@ -217,7 +225,8 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
              data_dir: str | Path = "data", seed: int = 0, *,
              prompt_trajectories: int | None = None, reference_episodes: int = 100,
              episode_length: int | None = None, workers: int | None = None,
-             tasks_per_batch: int | None = None, progress: bool = True) -> GenerationReport:
+             tasks_per_batch: int | None = None, only_tasks: Sequence[int] | None = None,
+             progress: bool = True) -> GenerationReport:
     """Generates (or resumes) the ``quality`` dataset of ``suite`` under ``data_dir``.
 
     Args:
@@ -231,10 +240,12 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
         episode_length: the time limit (default: the suite's).
         workers: process suites: worker processes (default: all available cores).
         tasks_per_batch: batched suites: tasks per jitted batch.
+        only_tasks: generate only these task indices in this call (default: every task).
         progress: show a tqdm bar.
 
     Raises:
-        ConfigError: for an unknown suite or quality, or a bad size.
+        ConfigError: for an unknown suite or quality, a bad size or a task index outside the
+            suite.
         DatasetError: if the directory holds a dataset generated with other settings.
     """
     spec = registry.get_suite(suite)
@@ -252,14 +263,20 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
             raise ConfigError(f"{name}: {value} is out of range; expected >= {low}")
     workers = available_cores() if workers is None else workers
     tasks = spec.task_suite()
+    outside = [t for t in (only_tasks or ()) if not 0 <= t < tasks.num_tasks]
+    if outside:
+        raise ConfigError(f"tasks: {outside[0]} is out of range; {suite} has tasks "
+                          f"0..{tasks.num_tasks - 1}")
     settings = _settings(spec, quality, n_main, n_prompt, reference_episodes, horizon, seed)
     root = storage.dataset_dir(data_dir, suite, quality)
     task_dir = root / storage.TASK_DIR
     task_dir.mkdir(parents=True, exist_ok=True)
     manifest_path = root / storage.MANIFEST
     done = [t for t in range(tasks.num_tasks) if _task_complete(task_dir, t, settings)]
-    pending = [t for t in range(tasks.num_tasks) if t not in set(done)]
-    if pending and manifest_path.exists():
+    wanted = range(tasks.num_tasks) if only_tasks is None else sorted(set(only_tasks))
+    pending = [t for t in wanted if t not in set(done)]
+    remaining = [t for t in range(tasks.num_tasks) if t not in set(done) | set(pending)]
+    if (pending or remaining) and manifest_path.exists():
         manifest_path.unlink()  # stale until every task is complete again
     sizes = {"N": n_main + n_prompt, "T": horizon, "obs": spec.observation_size,
              "act": spec.action_size, "d": len(tasks.param_names)}
@@ -275,6 +292,9 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
             _write_task(task_dir, task, tasks, settings, sizes, rollouts, wall)
             generated.append(task)
             bar.update(1)
+    if remaining:
+        return GenerationReport(path=root, generated=tuple(sorted(generated)),
+                                skipped=tuple(done), remaining=tuple(remaining))
     records = [storage.read_json(task_dir / f"{storage.task_stem(t)}.json", "task record")
                for t in range(tasks.num_tasks)]
     manifest = {

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from jaxthesis import cli
+from jaxthesis.core.config import ConfigError
 from jaxthesis.datasets import storage
 from jaxthesis.datasets.dataset import load_dataset, normalized_score, summary_lines
 from jaxthesis.datasets.generate import generate
@@ -130,6 +131,25 @@ def test_resume_skips_complete_tasks_and_redoes_the_rest(dataset):
     assert len(load_dataset(dataset).tasks) == 26
     with pytest.raises(DatasetError, match="trajectories_per_task = 1, not 2"):
         generate("maze2d", "expert", 2, dataset.parent.parent, 0, **TINY)
+
+
+def test_a_generation_split_over_calls_by_task(tmp_path, capsys):
+    first = generate("maze2d", "expert", 1, tmp_path, 0, only_tasks=(7, 2, 7), **TINY)
+    assert first.generated == (2, 7) and first.skipped == ()
+    assert first.remaining == tuple(t for t in range(26) if t not in (2, 7))
+    with pytest.raises(DatasetError, match="no manifest"):
+        load_dataset(first.path)  # not usable until every task is there
+    cli.main(["data", "make", "maze2d", "--trajectories-per-task", "1", "--prompt-trajectories",
+              "1", "--reference-episodes", "1", "--tasks-per-batch", "2", "--data-dir",
+              str(tmp_path), "--tasks", "2", "3"])
+    out = capsys.readouterr().out  # 3 is new; 2 and 7 were there
+    assert "1 tasks generated, 2 already complete, 23 still to generate" in out
+    rest = generate("maze2d", "expert", 1, tmp_path, 0, **TINY)
+    assert rest.skipped == (2, 3, 7) and rest.remaining == ()
+    assert len(rest.generated) == 23 and len(load_dataset(rest.path).tasks) == 26
+    with pytest.raises(ConfigError, match="tasks: 26 is out of range; maze2d has tasks 0..25"):
+        generate("maze2d", "expert", 1, tmp_path / "other", 0, only_tasks=(1, 26), **TINY)
+    assert not (tmp_path / "other").exists()  # refused before any work
 
 
 def test_cpu_suite_in_a_process_pool_with_terminations(tmp_path):

@@ -68,8 +68,8 @@ class MakeConfig:
         None, "MJX suites: tasks per jitted batch (unset: ~8k episodes a batch, ~1k on a CPU)",
         low=1)
     tasks: tuple[int, ...] | None = param(
-        None, "generate only these task indices in this call (unset: every task); the dataset "
-        "is usable once a later call has generated the rest", low=0)
+        None, "generate only these task indices in this call, in this order (unset: every "
+        "task); the dataset is usable once a later call has generated the rest", low=0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -240,7 +240,8 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
         episode_length: the time limit (default: the suite's).
         workers: process suites: worker processes (default: all available cores).
         tasks_per_batch: batched suites: tasks per jitted batch.
-        only_tasks: generate only these task indices in this call (default: every task).
+        only_tasks: generate only these task indices in this call, in this order (default:
+            every task).
         progress: show a tqdm bar.
 
     Raises:
@@ -273,7 +274,7 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
     task_dir.mkdir(parents=True, exist_ok=True)
     manifest_path = root / storage.MANIFEST
     done = [t for t in range(tasks.num_tasks) if _task_complete(task_dir, t, settings)]
-    wanted = range(tasks.num_tasks) if only_tasks is None else sorted(set(only_tasks))
+    wanted = range(tasks.num_tasks) if only_tasks is None else list(dict.fromkeys(only_tasks))
     pending = [t for t in wanted if t not in set(done)]
     remaining = [t for t in range(tasks.num_tasks) if t not in set(done) | set(pending)]
     if (pending or remaining) and manifest_path.exists():

@@ -80,8 +80,8 @@ class GenerationReport:
         path: the dataset directory.
         generated: tasks collected in this call.
         skipped: tasks found complete and kept.
-        remaining: tasks still to generate (``tasks`` left them out); the manifest is written,
-            and the dataset loads, once none remain.
+        remaining: tasks still to generate (``only_tasks`` left them out); the manifest is
+            written, and the dataset loads, once none remain.
     """
 
     path: Path
@@ -275,8 +275,8 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
     manifest_path = root / storage.MANIFEST
     done = [t for t in range(tasks.num_tasks) if _task_complete(task_dir, t, settings)]
     wanted = range(tasks.num_tasks) if only_tasks is None else list(dict.fromkeys(only_tasks))
-    pending = [t for t in wanted if t not in set(done)]
-    remaining = [t for t in range(tasks.num_tasks) if t not in set(done) | set(pending)]
+    pending = [t for t in wanted if t not in done]
+    remaining = [t for t in range(tasks.num_tasks) if t not in done and t not in pending]
     if (pending or remaining) and manifest_path.exists():
         manifest_path.unlink()  # stale until every task is complete again
     sizes = {"N": n_main + n_prompt, "T": horizon, "obs": spec.observation_size,

@@ -88,7 +88,7 @@ run_job() {
       done ;;
     ant-data) job "$1" $JAXTHESIS data make ant-direction --data-dir "$DATA" ;;
     maze-data) job "$1" $JAXTHESIS data make maze2d --data-dir "$DATA" ;;
-    # CPU work on the device's 16 cores, by the 2-core machine's worker time: 4-8 min per ML1
+    # CPU work on the device's 16 cores, by the 2-core machine's worker time: 3.6-8.4 min per ML1
     # suite, about 60 min for ML10, more than a session's device time (benchmarks/RESULTS.md)
     metaworld-data) for suite in ml1-reach ml1-push ml1-pick-place ml10; do
         job "$1" $JAXTHESIS data make $suite --data-dir "$DATA"

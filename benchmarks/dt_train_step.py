@@ -6,8 +6,8 @@
     python benchmarks/dt_train_step.py --no-train       # only the evaluation rounds
 
 Training: table B.9's model (3 layers, 1 head, width 128, ReLU, dropout 0.1, K = 20), inner 512
-(Prompt-DT's code), at the paper's batch, 16 segments x the suite's training tasks (cheetah-velocity: 35 -> 560),
-on synthetic data already on the device. Ours samples each batch inside the jitted step (the
+(Prompt-DT's code), at the paper's batch, 16 segments x the suite's training tasks
+(cheetah-velocity: 35 -> 560), on synthetic data already on the device. Ours samples each batch inside the jitted step (the
 real pipeline: segment gather, masks, prompts) and runs ``--chunk`` steps per call as a
 ``lax.scan``; rows: plain DT (60 tokens, the peer's layout) and Task-Learned-DT (Cheetah: n
 = 15, 48 prompt tokens more), one member and three seeds vmapped (the paper's 3 seeds in one

@@ -7,18 +7,18 @@
 
 Training: table B.9's model (3 layers, 1 head, width 128, ReLU, dropout 0.1, K = 20), inner 512
 (Prompt-DT's code), at the paper's batch, 16 segments x the suite's training tasks
-(cheetah-velocity: 35 -> 560), on synthetic data already on the device. Ours samples each batch inside the jitted step (the
-real pipeline: segment gather, masks, prompts) and runs ``--chunk`` steps per call as a
-``lax.scan``; rows: plain DT (60 tokens, the peer's layout) and Task-Learned-DT (Cheetah: n
-= 15, 48 prompt tokens more), one member and three seeds vmapped (the paper's 3 seeds in one
-program). Prompt sizes are the suite's (tables B.10, B.11). ``--methods-row`` adds the other
-three methods alone and all five as one vmapped program in their union layout (every member
-pays for the longest prompt; what ``jaxthesis dt --methods ...`` runs), to weigh that against
-one program per method (what ``jaxthesis table`` runs), each method as ``--methods-seeds``
-vmapped seeds (a table's run: 3); ``--microbatches M`` times every row with each step's
-gradient in M pieces (what ``jaxthesis table`` runs for ML10).
-The peer runs the same model size and batch, fixed tensors on the GPU, AdamW with warmup, clip
-0.25 and the masked MSE; steps/s over ``--torch-steps`` steps after a warmup.
+(cheetah-velocity: 35 -> 560), on synthetic data already on the device. Ours samples each batch
+inside the jitted step (the real pipeline: segment gather, masks, prompts) and runs ``--chunk``
+steps per call as a ``lax.scan``; rows: plain DT (60 tokens, the peer's layout) and
+Task-Learned-DT (Cheetah: n = 15, 48 prompt tokens more), one member and three seeds vmapped
+(the paper's 3 seeds in one program). Prompt sizes are the suite's (tables B.10, B.11).
+``--methods-row`` adds the other three methods alone and all five as one vmapped program in
+their union layout (every member pays for the longest prompt; what ``jaxthesis dt --methods
+...`` runs), to weigh that against one program per method (what ``jaxthesis table`` runs), each
+method as ``--methods-seeds`` vmapped seeds (a table's run: 3); ``--microbatches M`` times every
+row with each step's gradient in M pieces (what ``jaxthesis table`` runs for ML10). The peer
+runs the same model size and batch, fixed tensors on the GPU, AdamW with warmup, clip 0.25 and
+the masked MSE; steps/s over ``--torch-steps`` steps after a warmup.
 
 Evaluation: one round of Algorithm 2 (5 test tasks x 20 episodes, the suite's horizon) of an
 untrained Task-Learned-DT through :func:`jaxthesis.dt.evaluate.make_evaluate`, first call

@@ -39,6 +39,7 @@ job() {  # job NAME COMMAND...: run COMMAND under what is left of BUDGET
 # pushing_part JOB NAME OPTIONS...: one part of a paper-scale pushing sweep, in $RUNS/NAME
 pushing_part() {
   local name=$1 out=$RUNS/$2; shift 2
+  if [ -f "$out/metrics.json" ]; then echo "== $out: finished"; return 0; fi
   job "$name" $JAXTHESIS pushing "$@" --num-envs 200 --unroll-length 20 --num-iterations 250 \
     --out "$out" $(resume "$out")
 }

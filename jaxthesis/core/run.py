@@ -156,6 +156,12 @@ def run_chunks(
     start = 0
     if resume:
         latest = checkpointer.latest_step()
+        if latest is None and run.metrics.exists():
+            checkpointer.close()
+            raise RunDirError(
+                f"--resume: the run in {run.path} has finished (metrics.json) but holds no "
+                "checkpoint to resume from; resuming would train it again from scratch and "
+                "overwrite its results: use a new --out to train again")
         if latest is not None:
             state = from_saved(checkpointer.restore(latest, to_saved(state)))
             start = latest

@@ -112,8 +112,11 @@ def test_the_merge_waits_for_every_part_and_runs_once(tmp_path):
     for part in ("friction-basic", "friction-ablations"):
         (tmp_path / part).mkdir()
         (tmp_path / part / "metrics.json").write_text("{}")
+    out = run()
     assert (f"pushing-merge {tmp_path}/friction-basic {tmp_path}/friction-ablations --out "
-            f"{tmp_path}/friction") in run()
+            f"{tmp_path}/friction") in out
+    assert f"== {tmp_path}/friction-basic: finished" in out  # a finished part is not run again
+    assert "pushing --task" not in out
     (tmp_path / "friction").mkdir()
     (tmp_path / "friction" / "metrics.json").write_text("{}")
     assert "pushing-merge" not in run()

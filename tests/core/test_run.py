@@ -1,5 +1,6 @@
 import dataclasses
 import json
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -57,3 +58,16 @@ def test_interrupted_run_resumes_to_the_same_end(tmp_path):
     np.testing.assert_array_equal(resumed["x"], full["x"])
     chunks = [json.loads(line)["chunk"] for line in run.curves.read_text().splitlines()]
     assert chunks == [1, 2, 3, 4, 5]
+
+
+def test_a_finished_run_without_checkpoints_is_not_trained_again(tmp_path):
+    init = {"key": jax.random.PRNGKey(0), "x": jnp.zeros(2)}
+    run = prepare_run_dir(str(tmp_path / "a"), "toy", Cfg(), resume=False)
+    run_chunks(state=init, chunk=_chunk, num_chunks=2, run=run, summarize=lambda m: m)
+    run.metrics.write_text("{}")
+    shutil.rmtree(run.checkpoints)
+    curves = run.curves.read_text()
+    with pytest.raises(RunDirError, match="has finished .* no checkpoint"):
+        run_chunks(state=init, chunk=_chunk, num_chunks=2, run=run, summarize=lambda m: m,
+                   resume=True)
+    assert run.curves.read_text() == curves and run.metrics.read_text() == "{}"

@@ -21,6 +21,8 @@ JAXTHESIS=${JAXTHESIS:-jaxthesis}
 START=$(date +%s)
 
 resume() { [ -f "$1/config.json" ] && echo --resume; }
+# finished DIR: whether the run in DIR has finished (it is then not run again)
+finished() { [ -f "$1/metrics.json" ] && echo "== $1: finished"; }
 
 job() {  # job NAME COMMAND...: run COMMAND under what is left of BUDGET
   local name=$1; shift
@@ -39,7 +41,7 @@ job() {  # job NAME COMMAND...: run COMMAND under what is left of BUDGET
 # pushing_part JOB NAME OPTIONS...: one part of a paper-scale pushing sweep, in $RUNS/NAME
 pushing_part() {
   local name=$1 out=$RUNS/$2; shift 2
-  if [ -f "$out/metrics.json" ]; then echo "== $out: finished"; return 0; fi
+  finished "$out" && return 0
   job "$name" $JAXTHESIS pushing "$@" --num-envs 200 --unroll-length 20 --num-iterations 250 \
     --out "$out" $(resume "$out")
 }
@@ -82,8 +84,8 @@ run_job() {
     # mass: figure 1.7's comparison (20 agents); mass-ablations: figure 1.5's other two variants
     mass) mass_parts "$1" mass basic physics ;;
     mass-ablations) mass_parts "$1" mass-ablations physics-fixed-bound robot-energy ;;
-    ant-expert) job "$1" $JAXTHESIS expert --suite ant-direction --checkpoint-every 1 \
-        --out "$RUNS/ant-expert" $(resume "$RUNS/ant-expert") ;;
+    ant-expert) finished "$RUNS/ant-expert" || job "$1" $JAXTHESIS expert --suite ant-direction \
+        --checkpoint-every 1 --out "$RUNS/ant-expert" $(resume "$RUNS/ant-expert") ;;
     cheetah-data) for quality in expert medium random; do
         job "$1" $JAXTHESIS data make cheetah-velocity --quality $quality --data-dir "$DATA"
       done ;;
@@ -99,9 +101,10 @@ run_job() {
     check-precision) for precision in default highest; do
         job "$1" python benchmarks/pushing_solver_check.py --settings 12/4 \
           --random-envs 2048 --random-steps 400 --matmul-precision $precision
-        job "$1" $JAXTHESIS pushing --task friction --reward basic physics --seeds 1 \
-          --num-envs 200 --unroll-length 20 --num-iterations 25 --matmul-precision $precision \
-          --out "$RUNS/precision-$precision" $(resume "$RUNS/precision-$precision")
+        finished "$RUNS/precision-$precision" || job "$1" $JAXTHESIS pushing --task friction \
+          --reward basic physics --seeds 1 --num-envs 200 --unroll-length 20 --num-iterations 25 \
+          --matmul-precision $precision --out "$RUNS/precision-$precision" \
+          $(resume "$RUNS/precision-$precision")
       done ;;
     # what else tips the box on the GPU: TF32 in cuBLAS / cuSOLVER (the Newton step's Cholesky
     # and triangular solves, which no matmul precision reaches), a solver that stops early

@@ -5,13 +5,15 @@
 #   RUNS=runs/paper DATA=data BUDGET=560 scripts/paper_runs.sh friction mass
 #   DRY_RUN=1 scripts/paper_runs.sh all               # print the commands, run nothing
 #
-# Jobs: friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data
+# Jobs: friction friction-box-wall mass mass-ablations ant-expert cheetah-data ant-data maze-data
+#       metaworld-data
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
 #       check-precision check-gpu-physics failure-replay bench-pushing bench-dt-methods
 #       bench-dt-profile, or `all`
 #       for every one in that order.
 # Jobs run in sequence, never side by side: sharing one H100 slowed each training 5-12x.
-# Every run resumes where it stopped, so the same command continues an interrupted sequence.
+# Every run resumes where it stopped and a finished one is skipped, so the same command
+# continues an interrupted sequence.
 # BUDGET (seconds, optional) bounds the whole sequence: each job is stopped when it runs out
 # (it resumes next time) and no job starts with less than a minute left.
 set -u
@@ -81,6 +83,10 @@ run_job() {
         pushing_part "$1" friction-ablations --task friction \
           --reward physics-fixed-bound robot-energy --seeds 1 4 8
         pushing_merge friction friction-basic friction-ablations ;;
+    # the friction sweep's first part with eq. (1.16)'s pinned-box trap closed (a departure:
+    # a box touching a wall is a collision; benchmarks/RESULTS.md, the repeat at 12/8)
+    friction-box-wall) pushing_part "$1" friction-box-wall --task friction \
+          --reward basic physics --seeds 1 4 8 --box-wall-collides ;;
     # mass: figure 1.7's comparison (20 agents); mass-ablations: figure 1.5's other two variants
     mass) mass_parts "$1" mass basic physics ;;
     mass-ablations) mass_parts "$1" mass-ablations physics-fixed-bound robot-energy ;;
@@ -135,7 +141,7 @@ run_job() {
   esac
 }
 
-ALL="friction mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data \
+ALL="friction friction-box-wall mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data \
 table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 \
 check-precision check-gpu-physics failure-replay bench-pushing bench-dt-methods bench-dt-profile"
 [ $# -gt 0 ] || { sed -n 2,15p "$0"; exit 2; }

@@ -150,6 +150,12 @@ class PushConfig:
     )
     success_reward: float = param(10.0, "R, reward on success", low=0, low_inclusive=False)
     collision_reward: float = param(-10.0, "r_n, reward when the robot touches a wall", high=0)
+    box_wall_collides: bool = param(
+        False,
+        "count a box touching a wall as a collision (r_n) too: eq. (1.16) charges nothing "
+        "for pushing a box pinned against a wall (it does no work), a trap; a departure "
+        "(off is the dissertation's reward)",
+    )
 
     def check(self) -> None:
         n = round(self.action_dt / self.physics_dt)
@@ -209,7 +215,8 @@ class PushEnv:
         def pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             return (a[:, None] & b[None, :]) | (b[:, None] & a[None, :])
 
-        self._wall_pair = pair(is_chassis, is_wall)  # [ngeom, ngeom]: "collides"
+        colliders = is_chassis | is_box if self._config.box_wall_collides else is_chassis
+        self._wall_pair = pair(colliders, is_wall)  # [ngeom, ngeom]: "collides"
         self._box_pair = pair(is_chassis, is_box)  # "pushes"
         self._v_max = scene_lib.WHEEL_RADIUS * scene_lib.MAX_WHEEL_SPEED  # m/s
 

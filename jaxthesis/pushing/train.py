@@ -54,7 +54,7 @@ _TASK_FIELDS = {
     "mass": ("light_mass", "heavy_mass"),
 }
 _SHARED_TASK_FIELDS = ("action_space", "physics_dt", "action_dt", "solver_iterations",
-                       "ls_iterations", "matmul_precision")
+                       "ls_iterations", "matmul_precision", "box_wall_collides")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,6 +95,9 @@ class PushingConfig:
     matmul_precision: str = param(physics.PHYSICS_MATMUL_PRECISION, "precision of the MJX "
                                   "step's matrix products: highest (full float32) or default "
                                   "(TF32 on recent NVIDIA GPUs)", choices=physics.PRECISIONS)
+    box_wall_collides: bool = param(False, "count a box touching a wall as a collision (r_n) "
+                                    "too: closes eq. (1.16)'s free push of a box pinned "
+                                    "against a wall (a departure; off is the dissertation)")
     box_mass: float = param(10.0, "friction task: box mass in kg (table A.4)", low=0,
                             low_inclusive=False)
     mu_low: float = param(0.2, "friction task: band y < 0 friction (table A.4)", low=0)

@@ -241,6 +241,32 @@ def test_push_reward_uses_bounds_shared_by_the_batch(friction):
     np.testing.assert_allclose(after.info["bounds"].step.high, state.info["bounds"].step.high)
 
 
+def _push_pinned_and_free_box(task):
+    """Env 0 pushes a box pinned against the x = 3.53 wall, env 1 one in the open (both on the
+    slippery band); returns the last of 4 steps' metrics and rewards."""
+    box_x = 3.53 - 0.225 - 0.002
+    state = place(task.env, task.state, robot=[(box_x - 0.482, -1.5, 0.0), (-0.482, -1.5, 0.0)],
+                  boxes=[[(box_x, -1.5, 0.0)], [(0.0, -1.5, 0.0)]])
+    state = run(task, state, [FORWARD, FORWARD], 4)
+    return {k: np.asarray(v) for k, v in state.metrics.items()}, np.asarray(state.reward)
+
+
+def test_a_box_pinned_against_a_wall_is_a_free_push_unless_it_collides(friction):
+    # eq. (1.16) as written: the pinned box does no work, so c(t) is about 0 and the push
+    # earns about 0, more than idling (r_e = -1): the trap of the 12/8 friction runs
+    m, reward = _push_pinned_and_free_box(friction)
+    np.testing.assert_array_equal(m["push"], [1, 1])
+    np.testing.assert_array_equal(m["collision"], [0, 0])
+    assert m["cost"][0] < 0.02 * m["cost"][1]
+    assert -0.02 < reward[0] <= 0 and reward[1] < -0.4
+    # --box-wall-collides charges it r_n; the box in the open is pushed as before
+    closed = _compile("friction", reward="physics", box_wall_collides=True)
+    m, reward = _push_pinned_and_free_box(closed)
+    np.testing.assert_array_equal(m["collision"], [1, 0])
+    np.testing.assert_allclose(reward[0], -10.0)
+    assert -0.5 <= reward[1] < -0.4
+
+
 def test_mass_reset_draws_directions_of_the_configuration(mass):
     env = mass.env
     params = env.default_params().replace(configuration=jnp.array(6, jnp.int32))  # 0b0110

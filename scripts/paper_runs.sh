@@ -8,9 +8,8 @@
 # Jobs: friction friction-box-wall mass mass-ablations ant-expert cheetah-data ant-data maze-data
 #       metaworld-data
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
-#       check-precision check-gpu-physics failure-replay bench-pushing bench-dt-methods
-#       bench-dt-profile, or `all`
-#       for every one in that order.
+#       check-precision check-determinism check-gpu-physics failure-replay bench-pushing
+#       bench-dt-methods bench-dt-profile, or `all` for every one in that order.
 # Jobs run in sequence, never side by side: sharing one H100 slowed each training 5-12x.
 # Every run resumes where it stopped and a finished one is skipped, so the same command
 # continues an interrupted sequence.
@@ -112,6 +111,17 @@ run_job() {
           --matmul-precision $precision --out "$RUNS/precision-$precision" \
           $(resume "$RUNS/precision-$precision")
       done ;;
+    # is GPU training repeatable with XLA's deterministic ops, and how much slower? (two runs
+    # with them and one without, of a short friction training; benchmarks/RESULTS.md)
+    check-determinism) local short=(--task friction --reward basic physics --seeds 1
+        --num-envs 200 --unroll-length 20 --num-iterations 25)
+      for run in deterministic-1 deterministic-2; do
+        finished "$RUNS/$run" || job "$1" env XLA_FLAGS=--xla_gpu_deterministic_ops=true \
+          $JAXTHESIS pushing "${short[@]}" --out "$RUNS/$run" $(resume "$RUNS/$run")
+      done
+      finished "$RUNS/default-ops" || job "$1" $JAXTHESIS pushing "${short[@]}" \
+        --out "$RUNS/default-ops" $(resume "$RUNS/default-ops")
+      job "$1" cmp "$RUNS/deterministic-1/metrics.jsonl" "$RUNS/deterministic-2/metrics.jsonl" ;;
     # what else tips the box on the GPU: TF32 in cuBLAS / cuSOLVER (the Newton step's Cholesky
     # and triangular solves, which no matmul precision reaches), a solver that stops early
     # (tolerance 0 runs every iteration), or too few solver iterations? (On an H200: too few
@@ -141,10 +151,11 @@ run_job() {
   esac
 }
 
-ALL="friction friction-box-wall mass mass-ablations ant-expert cheetah-data ant-data maze-data metaworld-data \
-table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 \
-check-precision check-gpu-physics failure-replay bench-pushing bench-dt-methods bench-dt-profile"
-[ $# -gt 0 ] || { sed -n 2,15p "$0"; exit 2; }
+ALL="friction friction-box-wall mass mass-ablations ant-expert cheetah-data ant-data maze-data \
+metaworld-data table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 \
+table-B.4 check-precision check-determinism check-gpu-physics failure-replay bench-pushing \
+bench-dt-methods bench-dt-profile"
+[ $# -gt 0 ] || { sed -n "2,/^set -u/p" "$0" | grep "^#"; exit 2; }
 for name in "$@"; do
   [ "$name" = all ] && set -- $ALL && break
 done

@@ -215,8 +215,8 @@ class PushEnv:
         def pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             return (a[:, None] & b[None, :]) | (b[:, None] & a[None, :])
 
-        colliders = is_chassis | is_box if self._config.box_wall_collides else is_chassis
-        self._wall_pair = pair(colliders, is_wall)  # [ngeom, ngeom]: "collides"
+        self._wall_pair = pair(is_chassis, is_wall)  # [ngeom, ngeom]: "collides"
+        self._box_wall_pair = pair(is_box, is_wall)  # a box touching a wall
         self._box_pair = pair(is_chassis, is_box)  # "pushes"
         self._v_max = scene_lib.WHEEL_RADIUS * scene_lib.MAX_WHEEL_SPEED  # m/s
 
@@ -355,25 +355,30 @@ class PushEnv:
         model = self._model(params)
         data = state.data.replace(ctrl=self._ctrl(action))
         wall_pair = jnp.asarray(self._wall_pair)
+        box_wall_pair = jnp.asarray(self._box_wall_pair)
         box_pair = jnp.asarray(self._box_pair)
         wheels = jnp.asarray(sc.wheel_qvel)
 
         def substep(carry, _):
-            d, collides, pushes, energy = carry
+            d, collides, at_wall, pushes, energy = carry
             omega = d.qvel[wheels]
             d = physics.step(model, d, precision=cfg.matmul_precision)
             contact = d._impl.contact
             touching = contact.dist < 0
             collides |= jnp.any(touching & wall_pair[contact.geom1, contact.geom2])
+            at_wall |= jnp.any(touching & box_wall_pair[contact.geom1, contact.geom2])
             pushes |= jnp.any(touching & box_pair[contact.geom1, contact.geom2])
             # eq. (1.21): the actuator force is computed from the pre-step velocity
             energy += cost_lib.robot_energy(omega, d.actuator_force, cfg.physics_dt)
-            return (d, collides, pushes, energy), None
+            return (d, collides, at_wall, pushes, energy), None
 
-        init = (data, jnp.zeros((), bool), jnp.zeros((), bool), jnp.zeros(()))
-        (data, collides, pushes, energy), _ = jax.lax.scan(
+        no = jnp.zeros((), bool)
+        init = (data, no, no, no, jnp.zeros(()))
+        (data, collides, at_wall, pushes, energy), _ = jax.lax.scan(
             substep, init, None, length=sc.n_substeps
         )
+        if cfg.box_wall_collides:
+            collides |= at_wall
 
         xy0, quat0 = self._box_xy_quat(state.data.qpos)
         xy1, quat1 = self._box_xy_quat(data.qpos)
@@ -437,6 +442,7 @@ class PushEnv:
             "cost_normalized": c_step,
             "robot_energy": energy,
             "box_tipped": jnp.any(cost_lib.tilt_cos(quat1) < TIPPED_COS).astype(f32),
+            "box_at_wall": at_wall.astype(f32),  # where eq. (1.16) pushes for free
             # successful-episode figures, 0 on other steps (average them over successes)
             "episode_cost": jnp.where(success, episode_cost, 0.0),
             "episode_cost_normalized": jnp.where(success, c_episode, 0.0),
@@ -498,6 +504,7 @@ class PushEnv:
             "cost_normalized",
             "robot_energy",
             "box_tipped",
+            "box_at_wall",
             "episode_cost",
             "episode_cost_normalized",
         ]

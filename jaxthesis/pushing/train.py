@@ -280,6 +280,7 @@ def summarize_chunk(metrics: dict, train_batch_size: int) -> dict:
         "vf_explained_var": m["vf_explained_var"].mean(-1),
     }
     row["box_tipped"] = m["env/box_tipped"].mean(-1)  # share of steps with a box on its side
+    row["box_at_wall"] = m["env/box_at_wall"].mean(-1)  # ... with a box touching a wall
     for name in ("cost", "robot_energy"):  # the range the running step bounds must span
         row[f"{name}_min"] = m[f"env_min/{name}"].min(-1)
         row[f"{name}_max"] = m[f"env_max/{name}"].max(-1)

@@ -256,6 +256,7 @@ def test_a_box_pinned_against_a_wall_is_a_free_push_unless_it_collides(friction)
     # earns about 0, more than idling (r_e = -1): the trap of the 12/8 friction runs
     m, reward = _push_pinned_and_free_box(friction)
     np.testing.assert_array_equal(m["push"], [1, 1])
+    np.testing.assert_array_equal(m["box_at_wall"], [1, 0])
     np.testing.assert_array_equal(m["collision"], [0, 0])
     assert m["cost"][0] < 0.02 * m["cost"][1]
     assert -0.02 < reward[0] <= 0 and reward[1] < -0.4
@@ -263,6 +264,7 @@ def test_a_box_pinned_against_a_wall_is_a_free_push_unless_it_collides(friction)
     closed = _compile("friction", reward="physics", box_wall_collides=True)
     m, reward = _push_pinned_and_free_box(closed)
     np.testing.assert_array_equal(m["collision"], [1, 0])
+    np.testing.assert_array_equal(m["box_at_wall"], [1, 0])
     np.testing.assert_allclose(reward[0], -10.0)
     assert -0.5 <= reward[1] < -0.4
 

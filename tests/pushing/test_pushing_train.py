@@ -346,13 +346,14 @@ def test_summarize_chunk_hand_computed():
          "kl_coeff": [[0.2, 0.1]], "vf_explained_var": [[0.0, 0.5]],
          "env/alpha": [[0.1, 0.0]], "env_min/cost": [[0.0, 0.5]], "env_max/cost": [[3.0, 2.0]],
          "env_min/robot_energy": [[1.0, 0.5]], "env_max/robot_energy": [[2.0, 4.0]],
-         "env/box_tipped": [[0.0, 0.5]]}
+         "env/box_tipped": [[0.0, 0.5]], "env/box_at_wall": [[0.2, 0.4]]}
     row = summarize_chunk(m, 10)
     np.testing.assert_allclose(row["success_rate"], [2 / 3])
     np.testing.assert_allclose(row["episode_cost"], [(5 + 10) / 2])
     np.testing.assert_allclose(row["episode_return"], [(2 * -4 + 1 * 2) / 3])
     np.testing.assert_allclose(row["alpha"], [1 / 3])  # alpha sums to 1.0 over 3 episodes
     np.testing.assert_allclose(row["box_tipped"], [0.25])  # share of the chunk's steps
+    np.testing.assert_allclose(row["box_at_wall"], [0.3])
     assert row["env_steps"] == [20] and row["cost_max"] == [3.0] and row["robot_energy_min"] == [
         0.5]
 

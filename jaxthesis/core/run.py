@@ -94,7 +94,9 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
     if resume:
         if not run.config.exists():
             raise RunDirError(f"--resume: {run.path} holds no run (no config.json)")
-        stored = json.loads(run.config.read_text())
+        # a field added since the run was written reads as its default
+        stored = config_lib.to_dict(
+            config_lib.from_dict(type(config), json.loads(run.config.read_text())))
         for key in sorted(set(stored) | set(wanted)):
             if stored.get(key) != wanted.get(key):
                 raise RunDirError(

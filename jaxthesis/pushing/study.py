@@ -348,11 +348,14 @@ def merge_runs(parts: list[str], out: str) -> RunDir:
     def pick(per_part):  # per part, a sequence over its members -> the whole run's order
         return [per_part[p][i] for p, i in order]
 
+    sizes = [len(metrics["member_order"]) for _, _, metrics, _ in loaded]
     run = prepare_run_dir(out, "pushing", whole, resume=False)
     with run.curves.open("w") as f:
         for rows in zip(*curves):
-            row = {k: pick([r[k] for r in rows]) if isinstance(v, list) else v
-                   for k, v in rows[0].items()}
+            row = {}
+            for key in dict.fromkeys(k for r in rows for k in r):  # a curve a part predates:
+                values = [r.get(key, [None] * n) for r, n in zip(rows, sizes)]  # None there
+                row[key] = pick(values) if isinstance(values[0], list) else values[0]
             f.write(json.dumps(row) + "\n")
     arrays = {name: np.stack(pick([part[name] for *_, part in loaded]))
               for name in EPISODE_ARRAYS}

@@ -26,6 +26,12 @@ def test_existing_run_needs_resume_and_the_same_config(tmp_path):
         prepare_run_dir(str(out), "toy", Cfg(steps=4), resume=True)
     with pytest.raises(RunDirError, match="holds no run"):
         prepare_run_dir(str(tmp_path / "nothing"), "toy", Cfg(), resume=True)
+    # a field added since the run was written reads as its default
+    run.config.write_text("{}")
+    prepare_run_dir(str(out), "toy", Cfg(), resume=True)
+    run.config.write_text("{}")
+    with pytest.raises(RunDirError, match="^--resume: steps is 4 but the run .* used 3"):
+        prepare_run_dir(str(out), "toy", Cfg(steps=4), resume=True)
 
 
 @jax.jit

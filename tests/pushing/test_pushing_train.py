@@ -264,6 +264,18 @@ def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
     (other / "metrics.json").unlink()
     refused("has not finished", parts[0], str(other))
     refused("already holds a run", *parts, out=merged)
+    # a part written before a config field and a curve existed merges: the field reads as its
+    # default, the curve is None for that part's members
+    older = tmp_path / "older"
+    shutil.copytree(parts[1], older)
+    config = json.loads((older / "config.json").read_text())
+    del config["box_wall_collides"]
+    (older / "config.json").write_text(json.dumps(config))
+    rows = [{k: v for k, v in row.items() if k != "box_at_wall"} for row in _rows(older)]
+    (older / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert cli.main(["pushing-merge", parts[0], str(older), "--out", str(tmp_path / "m2")]) == 0
+    for row, own in zip(_rows(tmp_path / "m2"), _rows(Path(parts[0]))):
+        assert row["box_at_wall"] == [own["box_at_wall"][0], None]
 
 
 def test_members_get_their_configuration_and_variant():

@@ -50,7 +50,7 @@ pushing_part() {
 # pushing_merge NAME PART...: $RUNS/NAME from the finished parts $RUNS/PART (once)
 pushing_merge() {
   local out=$RUNS/$1 part; shift
-  [ -f "$out/metrics.json" ] && return 0
+  finished "$out" && return 0
   if [ -z "${DRY_RUN:-}" ]; then
     for part in "$@"; do
       [ -f "$RUNS/$part/metrics.json" ] || { echo "== $out: waits for $RUNS/$part"; return 0; }

@@ -4,6 +4,7 @@
 #   scripts/paper_runs.sh JOB...                      # e.g. friction ant-expert table-B.1
 #   RUNS=runs/paper DATA=data BUDGET=560 scripts/paper_runs.sh friction mass
 #   DRY_RUN=1 scripts/paper_runs.sh all               # print the commands, run nothing
+#   TABLE_OPTIONS="--iterations 2000" RUNS=runs/short scripts/paper_runs.sh table-B.1
 #
 # Jobs: friction friction-box-wall mass mass-ablations ant-expert cheetah-data ant-data maze-data
 #       metaworld-data
@@ -13,6 +14,8 @@
 # Jobs run in sequence, never side by side: sharing one H100 slowed each training 5-12x.
 # Every run resumes where it stopped and a finished one is skipped, so the same command
 # continues an interrupted sequence.
+# TABLE_OPTIONS (optional) are added to every `jaxthesis table` command (shortened runs: keep
+# them in their own RUNS, since a table reuses the finished runs it finds).
 # BUDGET (seconds, optional) bounds the whole sequence: each job is stopped when it runs out
 # (it resumes next time) and no job starts with less than a minute left.
 set -u
@@ -101,7 +104,8 @@ run_job() {
     metaworld-data) for suite in ml1-reach ml1-push ml1-pick-place ml10; do
         job "$1" $JAXTHESIS data make $suite --data-dir "$DATA"
       done ;;
-    table-*) job "$1" $JAXTHESIS table "${1#table-}" --data-dir "$DATA" --out "$RUNS/tables" ;;
+    table-*) job "$1" $JAXTHESIS table "${1#table-}" --data-dir "$DATA" --out "$RUNS/tables" \
+        ${TABLE_OPTIONS:-} ;;
     # does the GPU's default matmul precision (TF32) tip the friction box? (benchmarks/RESULTS.md)
     check-precision) for precision in default highest; do
         job "$1" python benchmarks/pushing_solver_check.py --settings 12/4 \

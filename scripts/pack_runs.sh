@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Packs a directory of runs into one .tgz that continues them on another machine:
+#
+#   scripts/pack_runs.sh runs/paper state.tgz     # there: tar xzf state.tgz -C runs/paper
+#
+# A finished run (it has metrics.json) keeps no checkpoints, since it is never trained again; an
+# unfinished one keeps only its newest checkpoint and that checkpoint's checksum, which is what
+# --resume restores. A data/ folder at the top stays behind (datasets regenerate
+# deterministically with `jaxthesis data make`).
+set -eu
+[ $# -eq 2 ] || { sed -n "2,/^set -eu/p" "$0" | grep "^#"; exit 2; }
+src=${1%/} dest=$2
+[ -d "$src" ] || { echo "pack_runs.sh: no directory $src" >&2; exit 2; }
+excl=()
+while IFS= read -r ck; do
+  rel=./${ck#"$src"/}
+  if [ -f "${ck%/checkpoints}/metrics.json" ]; then excl+=("--exclude=$rel"); continue; fi
+  newest=$(ls "$ck" | grep -E '^[0-9]+$' | sort -n | tail -1 || true)
+  for f in $(ls "$ck"); do
+    case $f in "$newest"|"$newest.sha256") ;; *) excl+=("--exclude=$rel/$f") ;; esac
+  done
+done < <(find "$src" -type d -name checkpoints)
+tar czf "$dest" -C "$src" ${excl[@]+"${excl[@]}"} --exclude=./data .

@@ -136,3 +136,17 @@ def test_an_unknown_job_fails_and_is_named(job):
     done = _dry_run(job)
     assert done.returncode == 2
     assert f"unknown job '{job}'" in done.stderr
+
+
+def test_table_options_reach_every_table_command(tmp_path):
+    done = subprocess.run(["bash", str(SCRIPT), "table-B.1", "table-2.4"], capture_output=True,
+                          text=True, cwd=ROOT, env={"DRY_RUN": "1", "PATH": "/usr/bin:/bin",
+                                                    "RUNS": str(tmp_path),
+                                                    "TABLE_OPTIONS": "--iterations 2000"})
+    assert done.returncode == 0, done.stderr
+    lines = [shlex.split(line) for line in done.stdout.splitlines()]
+    assert [line[:3] for line in lines] == [["jaxthesis", "table", "B.1"],
+                                            ["jaxthesis", "table", "2.4"]]
+    assert all(line[-2:] == ["--iterations", "2000"] for line in lines)
+    args = cli.build_parser(lines[0][1:]).parse_args(lines[0][1:])
+    assert args.iterations == 2000

@@ -48,9 +48,10 @@ def test_every_jaxthesis_command_parses_and_its_config_validates():
             config_lib.from_args(MakeConfig, args)
 
 
-def _job_lines(job: str, runs: Path) -> list[list[str]]:
-    done = subprocess.run(["bash", str(SCRIPT), job], capture_output=True, text=True, cwd=ROOT,
-                          env={"DRY_RUN": "1", "PATH": "/usr/bin:/bin", "RUNS": str(runs)})
+def _job_lines(job: str, runs: Path, **env: str) -> list[list[str]]:
+    done = subprocess.run(["bash", str(SCRIPT), *job.split()], capture_output=True, text=True,
+                          cwd=ROOT, env={"DRY_RUN": "1", "PATH": "/usr/bin:/bin",
+                                         "RUNS": str(runs), **env})
     assert done.returncode == 0, done.stderr
     return [shlex.split(line) for line in done.stdout.splitlines()]
 
@@ -139,12 +140,7 @@ def test_an_unknown_job_fails_and_is_named(job):
 
 
 def test_table_options_reach_every_table_command(tmp_path):
-    done = subprocess.run(["bash", str(SCRIPT), "table-B.1", "table-2.4"], capture_output=True,
-                          text=True, cwd=ROOT, env={"DRY_RUN": "1", "PATH": "/usr/bin:/bin",
-                                                    "RUNS": str(tmp_path),
-                                                    "TABLE_OPTIONS": "--iterations 2000"})
-    assert done.returncode == 0, done.stderr
-    lines = [shlex.split(line) for line in done.stdout.splitlines()]
+    lines = _job_lines("table-B.1 table-2.4", tmp_path, TABLE_OPTIONS="--iterations 2000")
     assert [line[:3] for line in lines] == [["jaxthesis", "table", "B.1"],
                                             ["jaxthesis", "table", "2.4"]]
     assert all(line[-2:] == ["--iterations", "2000"] for line in lines)

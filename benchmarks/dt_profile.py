@@ -11,7 +11,10 @@ K = 20, synthetic data on the device, as ``dt_train_step.py``) under each ``--va
 - ``matmul highest`` / ``matmul bfloat16``: every matrix product at full float32 or at one
   bfloat16 pass, instead of XLA's default (TF32 on an H100);
 - ``bfloat16 activations``: ``compute_dtype="bfloat16"``, the model's mixed precision;
-- ``sampling only``: the steps' batches alone (segment sampling and gather), no model.
+- ``sampling only``: the steps' batches alone (segment sampling and gather), no model;
+- ``flat optimizer``: clipping, Adam and weight decay on one flat vector of the parameters
+  (``optax.flatten``: the same update up to rounding) instead of leaf by leaf: what the
+  optimizer's many small kernels cost.
 
 ``--trace`` then records a profile of the default step with ``jax.profiler`` and prints the
 kernels that take the most device time (from the Perfetto trace it writes), grouped by name.
@@ -35,13 +38,15 @@ import time
 
 import jax
 import numpy as np
+import optax
 from dt_train_step import SUITE_SIZES, model_config, sizes_and_data
 
 from jaxthesis.dt import model as M
+from jaxthesis.dt import train
 from jaxthesis.dt.train import Hypers, TrainSettings, make_batch, make_chunk, make_init
 
 VARIANTS = ("default", "dropout 0", "matmul highest", "matmul bfloat16", "bfloat16 activations",
-            "sampling only")
+            "sampling only", "flat optimizer")
 
 
 def variant_config(args, variant: str, dims) -> M.ModelConfig:
@@ -81,22 +86,33 @@ def step_cost(args, variant: str, data, dims) -> dict:
     config = variant_config(args, variant, dims)
     settings = TrainSettings(steps_per_chunk=1, num_chunks=1, per_task=args.per_task)
     hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
-    state = jax.jit(make_init(config, settings))(jax.random.PRNGKey(0), hypers)
-    with precision(variant):
+    with variant_context(variant):
+        state = jax.jit(make_init(config, settings))(jax.random.PRNGKey(0), hypers)
         cost = jax.jit(make_chunk(config, settings)).lower(state, data).compile().cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     return {"gflop": cost.get("flops", float("nan")) / 1e9,
             "gb_accessed": cost.get("bytes accessed", float("nan")) / 1e9}
 
 
-def precision(variant: str):
+@contextlib.contextmanager
+def variant_context(variant: str):
+    """The matrix-product precision, or the flattened optimizer, of a variant."""
     if variant.startswith("matmul "):
-        return jax.default_matmul_precision(variant.split()[1])
-    return contextlib.nullcontext()
+        with jax.default_matmul_precision(variant.split()[1]):
+            yield
+    elif variant == "flat optimizer":
+        leafwise = train.optimizer
+        train.optimizer = lambda settings: optax.flatten(leafwise(settings))
+        try:
+            yield
+        finally:
+            train.optimizer = leafwise
+    else:
+        yield
 
 
 def time_variant(args, variant: str, data, dims) -> dict:
-    with precision(variant):
+    with variant_context(variant):
         run = build(args, variant, data, dims)
         start = time.perf_counter()
         jax.block_until_ready(run())

@@ -16,9 +16,15 @@ none of 2,048 tips on an H200 (``jaxthesis.pushing.scene``). The pushing config'
 ``matmul_precision`` field ("default") brings XLA's choice back for the comparison. Full
 precision costs 4 % of the friction scene's stepping on an H100 and 6-10 % on the CPU, where
 the results are bit-identical.
+
+MJX's box-box collision writes ``jp.finfo(float).max``, a float64, into a float32 array, which
+NumPy reports while tracing as "overflow encountered in cast" (it becomes float32's inf, the
+"no contact" distance it stands for); :func:`step` silences that one warning while it traces.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import jax
 from mujoco import mjx
@@ -31,5 +37,6 @@ def step(model: mjx.Model, data: mjx.Data, *,
          precision: str = PHYSICS_MATMUL_PRECISION) -> mjx.Data:
     """``mjx.step(model, data)`` with its matrix products at ``precision`` (one of
     :data:`PRECISIONS`; the default, full float32, is what every scene uses)."""
-    with jax.default_matmul_precision(precision):
+    with jax.default_matmul_precision(precision), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "overflow encountered in cast", RuntimeWarning)
         return mjx.step(model, data)

@@ -44,6 +44,20 @@ def test_pushing_step_runs_its_physics_at_highest_precision():
     _assert_no_default_precision(_dot_precisions(env.step, state, jnp.asarray(0)))
 
 
+def test_pushing_step_traces_without_warnings():
+    """MJX's box-box collision casts float64's max to float32 while tracing; the step hides
+    that one warning, and no other appears."""
+    import warnings
+
+    from jaxthesis.pushing import registry
+
+    env = registry.make_env("friction")
+    state = env.reset(jax.random.PRNGKey(0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        jax.make_jaxpr(env.step)(state, jnp.asarray(0))
+
+
 @pytest.mark.parametrize("suite", ["maze2d", "cheetah-velocity"])
 def test_control_steps_run_their_physics_at_highest_precision(suite):
     from jaxthesis.control.registry import make_env, task_suite

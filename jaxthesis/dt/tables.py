@@ -26,7 +26,7 @@ from typing import Any
 from jaxthesis.core.config import ConfigError, from_dict, validate
 from jaxthesis.core.run import RunDir
 from jaxthesis.dt import paper_numbers
-from jaxthesis.dt.config import DTConfig
+from jaxthesis.dt.config import LEARNED_TOKENS, DTConfig
 from jaxthesis.dt.study import members_of, read_curves, run_study
 
 FIVE = ("ml1-pick-place", "ml1-reach", "ml1-push", "ant-direction", "cheetah-velocity")
@@ -64,9 +64,9 @@ def cells(table: str) -> list[Cell]:
     if table in ("2.1", "2.2", "fig2.2", "B.4"):
         split = "train" if table == "B.4" else "test"
         return [Cell(s, m, s, NAMES[m], split=split) for s in FIVE for m in METHOD_ORDER]
-    if table == "2.3":  # length 0 is Task-DT
+    if table == "2.3":  # length 0 is Task-DT; the suite's own length (B.10) is table 2.1's run
         return [Cell(s, "task" if n == 0 else "task-learned", s, str(n),
-                     prompt_length=None if n == 0 else n)
+                     prompt_length=None if n in (0, LEARNED_TOKENS[s]) else n)
                 for s in ("ml1-pick-place", "ml1-push", "ant-direction") for n in (0, 3, 15, 30)]
     if table == "2.4":
         return [Cell("ml10", m, "ml10", NAMES[m]) for m in ("task-learned", "task", "trajectory")]

@@ -14,6 +14,10 @@ and accumulators with it. Two consequences, both Brax's design:
   ``info`` (which auto-reset leaves alone) and puts them back before every step. Brax vmaps
   without an axis name, so each env keeps its own bounds (build the task without
   ``batch_axis``).
+
+An episode that reaches the step limit is not done here: Brax's ``EpisodeWrapper`` ends it and
+marks it truncated (its value bootstrapped), which it does only for an episode the env itself
+has not ended.
 """
 
 from __future__ import annotations
@@ -68,5 +72,6 @@ class BraxPushEnv(BraxEnv):
         inner = inner.replace(info={**inner.info, "bounds": state.info["push_bounds"]})
         nxt = self._env.step(inner, action)
         info = {**state.info, "push_bounds": nxt.info["bounds"]}
-        return state.replace(pipeline_state=nxt, obs=nxt.obs, reward=nxt.reward, done=nxt.done,
+        done = nxt.done * (1.0 - nxt.info["truncation"])  # success only; see the module doc
+        return state.replace(pipeline_state=nxt, obs=nxt.obs, reward=nxt.reward, done=done,
                              metrics=dict(nxt.metrics), info=info)

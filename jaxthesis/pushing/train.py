@@ -123,6 +123,9 @@ class PushingConfig:
     vf_clip_param: float = param(_PPO.vf_clip_param, "clip of the squared value error (A.5)",
                                  low=0, low_inclusive=False)
     entropy_coeff: float = param(_PPO.entropy_coeff, "entropy bonus weight (table A.5)", low=0)
+    rllib: str = param(_PPO.rllib, "RLlib release whose PPO loss to follow (the dissertation "
+                       "names none): 1.11 on, or 1.10 and before (jaxthesis.rl.losses)",
+                       choices=("1.11", "1.10"))
     hidden_size: int = param(_PPO.hidden_size, "hidden width of both networks (A.2.2)", low=1)
     hidden_layers: int = param(_PPO.hidden_layers, "tanh hidden layers per network", low=1)
     num_iterations: int = param(500, "PPO iterations (x train batch = env steps per member)",

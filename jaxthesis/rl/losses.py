@@ -12,13 +12,23 @@ with r_i = exp(log pi(a_i|s_i) - log pi_old(a_i|s_i)) and the defaults eps = 0.3
 A.6 tunes 0.3-0.35), c_vf = 1, vf_clip = 10 (table A.5), c_ent = 0 (table A.5), beta starting
 at 0.2 or 0.3 (table A.6).
 
-Two RLlib semantics worth stating, because they differ from other PPOs:
+Two RLlib semantics worth stating, because they differ from other PPOs and changed in RLlib
+1.11 (March 2022; ray-project/ray pull request 22171). The dissertation does not say which
+release it ran (its chapter appeared in mid-2022), so both are here, chosen by
+``PPOConfig.rllib``:
 
-- ``vf_clip_param`` clips the per-sample *squared error* at ``vf_clip`` (``torch.clamp(vf_loss,
-  0, vf_clip_param)``): samples whose squared error exceeds it contribute a constant and no
-  gradient. It is *not* the value clipping around the old prediction of OpenAI's baselines.
-- beta adapts once per train batch (:func:`update_kl_coeff`, RLlib's ``KLCoeffMixin``), from the
-  KL averaged over every minibatch step of that batch; it multiplies the KL term directly.
+- From 1.11 on (``rllib="1.11"``, the default), ``vf_clip_param`` clips the per-sample *squared
+  error* at ``vf_clip`` (``torch.clamp(vf_loss, 0, vf_clip_param)``, :func:`clipped_value_loss`):
+  samples whose squared error exceeds it contribute a constant and no gradient, so with table
+  A.5's clip of 10 a value more than sqrt(10) from its target does not learn. Up to 1.10
+  (``rllib="1.10"``) it was the value clipping of OpenAI's baselines,
+  max((V - G)^2, (V_old + clip(V - V_old, -vf_clip, vf_clip) - G)^2)
+  (:func:`value_loss_around_old`): each train batch may move a value by up to ``vf_clip`` from
+  the rollout's prediction V_old, with the full gradient until it has.
+- beta adapts once per train batch (:func:`update_kl_coeff`, RLlib's ``KLCoeffMixin``) and
+  multiplies the KL term directly; from 1.11 on it adapts from the KL averaged over every
+  minibatch step of the batch (``LearnerInfoBuilder``), up to 1.10 from the mean over the last
+  epoch's minibatches only (``do_minibatch_sgd`` kept the last epoch's statistics).
 """
 
 from __future__ import annotations
@@ -65,6 +75,26 @@ def clipped_value_loss(
     return jnp.clip(jnp.square(values - value_targets), 0.0, vf_clip_param)
 
 
+def value_loss_around_old(
+    values: jax.Array, old_values: jax.Array, value_targets: jax.Array,
+    vf_clip_param: float | jax.Array,
+) -> jax.Array:
+    """Per-sample max((V - G)^2, (V_old + clip(V - V_old, -c, c) - G)^2): RLlib's value loss up
+    to release 1.10 (and OpenAI baselines' PPO2), no 1/2 factor.
+
+    Args:
+        values: [N] V(s) under the current parameters.
+        old_values: [N] V_old(s), the prediction of the parameters that collected the rollout.
+        value_targets: [N] the GAE value targets G.
+        vf_clip_param: c, how far one train batch may move a value (table A.5: 10).
+
+    Returns:
+        [N] the losses; their mean is that RLlib's ``vf_loss``.
+    """
+    clipped = old_values + jnp.clip(values - old_values, -vf_clip_param, vf_clip_param)
+    return jnp.maximum(jnp.square(values - value_targets), jnp.square(clipped - value_targets))
+
+
 def ppo_loss(
     *,
     log_prob: jax.Array,
@@ -79,6 +109,7 @@ def ppo_loss(
     vf_clip_param: float | jax.Array = 10.0,
     vf_loss_coeff: float | jax.Array = 1.0,
     entropy_coeff: float | jax.Array = 0.0,
+    old_values: jax.Array | None = None,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """RLlib's total PPO loss on one minibatch (the module docstring's L).
 
@@ -90,13 +121,16 @@ def ppo_loss(
         kl_coeff: beta, the current adaptive KL coefficient.
         clip_param: eps.
         vf_clip_param, vf_loss_coeff, entropy_coeff: as in the module docstring.
+        old_values: [N] the rollout's value predictions: given, the value loss is RLlib
+            1.10's :func:`value_loss_around_old`; None, 1.11's :func:`clipped_value_loss`.
 
     Returns:
         (scalar loss, metrics): ``total_loss``, ``policy_loss``, ``vf_loss``, ``kl``,
         ``entropy`` and ``clip_fraction`` (the share of ratios outside [1 - eps, 1 + eps]).
     """
     surrogate = clipped_surrogate_loss(log_prob, old_log_prob, advantages, clip_param)
-    vf_loss = clipped_value_loss(values, value_targets, vf_clip_param)
+    vf_loss = (clipped_value_loss(values, value_targets, vf_clip_param) if old_values is None
+               else value_loss_around_old(values, old_values, value_targets, vf_clip_param))
     mean_kl = jnp.mean(kl)
     total = jnp.mean(surrogate + vf_loss_coeff * vf_loss - entropy_coeff * entropy)
     total = total + kl_coeff * mean_kl

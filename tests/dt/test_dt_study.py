@@ -166,6 +166,13 @@ def test_table_specs_group_cells_into_runs():
     assert len(runs) == 12  # 3 suites x (Task-DT, n = 3, 15, 30)
     lengths = sorted({c.prompt_length for c in runs.values() if c.prompt_length is not None})
     assert lengths == [3, 15, 30]
+    t21 = tables.run_configs(tables.cells("2.1"), data_dir="d")
+    shared = {key for key in runs if key in t21}  # Task-DT and the suite's own length (B.10)
+    assert {(key[0], key[4]) for key in shared} == {
+        (s, m) for s in ("ml1-pick-place", "ml1-push", "ant-direction")
+        for m in ("task", "task-learned")}
+    assert all(runs[cell.run_key].learned_tokens == int(cell.column)
+               for cell in tables.cells("2.3") if cell.method == "task-learned")
     b3 = tables.run_configs(tables.cells("B.3"), data_dir="d")
     assert sum(c.delayed_rewards for c in b3.values()) == 6  # 3 suites x 2 methods
     assert {c.quality for c in tables.run_configs(tables.cells("B.2"), data_dir="d").values()} \

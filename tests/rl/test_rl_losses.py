@@ -53,6 +53,27 @@ def test_clipped_value_loss_clips_the_squared_error():
     np.testing.assert_allclose(grad, [-4.0, -1.0, 0.0], rtol=1e-6)
 
 
+def test_value_loss_around_old_is_rllib_1_10s():
+    old = jnp.array([0.0, 1.0, 5.2])
+    # V - V_old = [1, -1, -0.2], clipped at c = 0.5 -> [0.5, -0.5, -0.2]: V_clip = [0.5, 0.5, 5]
+    # (V - G)^2 = [4, 0.25, 36]; (V_clip - G)^2 = [6.25, 0, 36]; max -> [6.25, 0.25, 36]
+    out = losses.value_loss_around_old(VALUES, old, TARGETS, 0.5)
+    np.testing.assert_allclose(out, [6.25, 0.25, 36.0], rtol=1e-6)
+    # i=0: the clipped term is the max and flat in V: no gradient; i=1: the unclipped term is
+    # the max, 2 (V - G) = -1; i=2: inside the clip both terms are (V - G)^2: 2 (V - G) = 12.
+    grad = jax.grad(lambda v: jnp.sum(losses.value_loss_around_old(v, old, TARGETS, 0.5)))(
+        VALUES)
+    np.testing.assert_allclose(grad, [0.0, -1.0, 12.0], rtol=1e-6)
+    # Unlike 1.11's clamp, a value far from its target still learns until it has moved c:
+    far = losses.value_loss_around_old(jnp.array([0.0]), jnp.array([0.0]), jnp.array([50.0]),
+                                       10.0)
+    assert float(far[0]) == 2500.0
+    assert float(jax.grad(lambda v: losses.clipped_value_loss(v, 50.0, 10.0)[0])(
+        jnp.array([0.0]))[0]) == 0.0
+    assert float(jax.grad(lambda v: losses.value_loss_around_old(
+        v, jnp.array([0.0]), jnp.array([50.0]), 10.0)[0])(jnp.array([0.0]))[0]) == -100.0
+
+
 def test_total_loss_with_kl_penalty():
     # policy: mean(-2.6, 0.7, 3.3) = 1.4 / 3 = 0.466667
     # vf:     mean(4, 0.25, 10) = 14.25 / 3 = 4.75, weighted by 0.5 -> 2.375

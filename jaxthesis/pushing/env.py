@@ -410,8 +410,8 @@ class PushEnv:
             ),
         )
         if cfg.reward == "physics-fixed-bound":
-            c_step = cost_lib.normalize_fixed(step_cost, self._fixed_step_bound())
-            c_episode = cost_lib.normalize_fixed(episode_cost, self._fixed_episode_bound())
+            c_step = cost_lib.normalize_fixed(step_cost, self.fixed_step_bound(params))
+            c_episode = cost_lib.normalize_fixed(episode_cost, self.fixed_episode_bound(params))
         else:
             c_step = bounds.step.normalize(signal)  # eq. (1.10)
             c_episode = bounds.episode.normalize(episode_signal)  # eq. (1.12)
@@ -510,12 +510,15 @@ class PushEnv:
         ]
         return base + [f"reward/{k}" for k in self.reward_scales()] + self._task_metric_names()
 
-    def _fixed_step_bound(self) -> float:
-        raise NotImplementedError
+    def fixed_step_bound(self, params: PushParams) -> jax.Array:
+        """E_max of eq. (1.22) for the task ``params``: their largest friction and box mass."""
+        return cost_lib.fixed_step_bound(mu_max=jnp.max(params.floor_mu),
+                                         mass_max=jnp.max(params.box_mass), v_max=self._v_max,
+                                         dt=self._config.action_dt)
 
-    def _fixed_episode_bound(self) -> float:
-        # E_max H_max of section 1.6.3, with H_max the episode's step limit (400)
-        return self._fixed_step_bound() * self._config.max_steps
+    def fixed_episode_bound(self, params: PushParams) -> jax.Array:
+        """E_max H_max of section 1.6.3, with H_max the episode's step limit (400)."""
+        return self.fixed_step_bound(params) * self._config.max_steps
 
     # task hooks
     def _initial_poses(self, key, params):

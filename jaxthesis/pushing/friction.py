@@ -146,12 +146,3 @@ class VariableFriction(PushEnv):
 
     def _task_metric_names(self):
         return ["alpha", "box_x", "box_y"]
-
-    def _fixed_step_bound(self) -> float:
-        cfg = self._config
-        return cost_lib.fixed_step_bound(
-            mu_max=max(cfg.mu_low, cfg.mu_high),
-            mass_max=cfg.box_mass,
-            v_max=self._v_max,
-            dt=cfg.action_dt,
-        )

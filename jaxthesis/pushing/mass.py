@@ -30,7 +30,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxthesis.core.config import param, validate
-from jaxthesis.pushing import cost as cost_lib
 from jaxthesis.pushing import rewards as rewards_lib
 from jaxthesis.pushing import scene as scene_lib
 from jaxthesis.pushing.env import PushConfig, PushEnv, PushParams
@@ -157,12 +156,3 @@ class VariableMass(PushEnv):
 
     def _task_metric_names(self):
         return ["light_pushed", "heavy_pushed"]
-
-    def _fixed_step_bound(self) -> float:
-        cfg = self._config
-        return cost_lib.fixed_step_bound(
-            mu_max=cfg.mu,
-            mass_max=max(cfg.light_mass, cfg.heavy_mass),
-            v_max=self._v_max,
-            dt=cfg.action_dt,
-        )

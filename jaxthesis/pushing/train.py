@@ -287,7 +287,7 @@ def summarize_chunk(metrics: dict, train_batch_size: int) -> dict:
     for name in ("cost", "robot_energy"):  # the range the running step bounds must span
         row[f"{name}_min"] = m[f"env_min/{name}"].min(-1)
         row[f"{name}_max"] = m[f"env_max/{name}"].max(-1)
-    if "env/alpha" in m:
+    if "env/alpha" in m:  # over every finished episode, failures too (figure 1.6: successes)
         row["alpha"] = per((m["env/alpha"] * steps).sum(-1), episodes)
     if "env/heavy_pushed" in m:
         row["heavy_share"] = per((m["env/heavy_pushed"] * steps).sum(-1), successes)

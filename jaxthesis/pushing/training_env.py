@@ -83,9 +83,6 @@ class TrainingEnv:
         self.discrete = env.discrete
         self._is_mass = isinstance(env, mass_lib.VariableMass)
         self._scales = env.reward_scales()
-        # eq. (1.22) and E_max H_max: plain floats, fixed by the task config
-        self._fixed_step = env._fixed_step_bound()
-        self._fixed_episode = env._fixed_episode_bound()
 
     @property
     def batch_axis(self) -> str | None:
@@ -160,7 +157,8 @@ class TrainingEnv:
                                           axis_name=axis))
         weight = variant_weight(info["reward_variant"], is_mass=self._is_mass, metrics=m,
                                 info=info, energy_bounds=energy,
-                                fixed_step=self._fixed_step, fixed_episode=self._fixed_episode)
+                                fixed_step=self.env.fixed_step_bound(info["params"]),
+                                fixed_episode=self.env.fixed_episode_bound(info["params"]))
         if self._is_mass:
             terms = rewards_lib.mass_terms(success, m["collision"] > 0, weight)
         else:

@@ -336,3 +336,19 @@ def test_mass_robot_pushes_a_box_out(mass):
     np.testing.assert_allclose(
         episode_cost, [0.5 * 10 * GRAVITY * 0.75, 0.5 * 50 * GRAVITY * 0.75], rtol=0.2
     )
+
+
+def test_fixed_bound_follows_the_task_params():
+    # eq. (1.22): E_max = mu_max m_max v_max g dt, v_max = 0.0605 m x 8.7 rad/s, dt = 0.1 s
+    v_max, dt = 0.0605 * 8.7, 0.1
+    friction_env = make_env("friction", reward="physics-fixed-bound")
+    params = friction_env.default_params()
+    np.testing.assert_allclose(friction_env.fixed_step_bound(params),
+                               0.8 * 10.0 * v_max * GRAVITY * dt, rtol=1e-6)
+    # a vmapped task of other physics gets its own bound, not the config's
+    heavier = params.replace(box_mass=jnp.array([25.0]), floor_mu=jnp.array([0.3, 0.5]))
+    np.testing.assert_allclose(friction_env.fixed_step_bound(heavier),
+                               0.5 * 25.0 * v_max * GRAVITY * dt, rtol=1e-6)
+    mass_env = make_env("mass", reward="physics-fixed-bound")
+    np.testing.assert_allclose(mass_env.fixed_episode_bound(mass_env.default_params()),
+                               0.5 * 50.0 * v_max * GRAVITY * dt * 400, rtol=1e-6)

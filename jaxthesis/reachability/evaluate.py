@@ -71,7 +71,7 @@ def evaluate_member(
     cells = layout.cells
     start = gridworld.cell_index(layout, layout.start)
     references = analysis.spread_cells(cells, start, config.references)
-    distances, labels, subgoals, per_reference = [], [], [], []
+    distances, labels, subgoals = [], [], []
     annotated = np.array(layout.bottlenecks)
     for reference in references:
         distance = analysis.reference_distance(sim, int(reference))
@@ -80,11 +80,14 @@ def evaluate_member(
         distances.append(distance)
         labels.append(label)
         subgoals.append(found)
-        per_reference.append(metrics.subgoal_scores(cells[found], annotated))
-    scores["subgoals"] = {k: float(np.mean([s[k] for s in per_reference]))
-                          for k in ("precision", "recall", "f1", "count")}
     baseline = metrics.betweenness_subgoals(layout, len(annotated))
-    scores["betweenness_baseline"] = metrics.subgoal_scores(baseline, annotated)
+    for suffix, tolerance in (("", 1), ("_exact", 0)):  # within one cell; the cells themselves
+        per = [metrics.subgoal_scores(cells[found], annotated, tolerance=tolerance)
+               for found in subgoals]
+        scores["subgoals" + suffix] = {k: float(np.mean([s[k] for s in per]))
+                                       for k in ("precision", "recall", "f1", "count")}
+        scores["betweenness_baseline" + suffix] = metrics.subgoal_scores(
+            baseline, annotated, tolerance=tolerance)
     goals = analysis.spread_cells(cells, start, config.plan_goals + 1)[1:]
     scores["planning"] = metrics.planning_scores(sim, logits, shortest, start, goals, member.C)
     return Evaluation(scores=scores, references=references, distances=np.stack(distances),

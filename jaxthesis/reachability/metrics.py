@@ -45,7 +45,9 @@ def subgoal_scores(
     """Precision, recall and F1 of predicted subgoal cells against annotated ones.
 
     A predicted cell is right if an annotated cell lies within ``tolerance`` cells of it
-    (Chebyshev distance); an annotated cell is found if a predicted one lies that close.
+    (Chebyshev distance); an annotated cell is found if a predicted one lies that close. At the
+    default tolerance of one cell a room cell beside (or diagonal to) a doorway counts as the
+    doorway; ``tolerance=0`` asks for the annotated cells themselves.
 
     Args:
         predicted: [P, 2] (row, col) cells; annotated: [A, 2].
@@ -84,8 +86,13 @@ def planning_scores(
     its length is the sum of its hops' true shortest lengths, compared with the true shortest
     path from start to goal.
 
+    Once C reaches the distance from start to goal, a planner that knows nothing and jumps
+    straight to the goal succeeds too (at C = 64 on every layout here), so the scores come with
+    ``direct_success``, that planner's success: planning tells something only where it is low.
+
     Returns:
-        success (share of goals), length_ratio (mean over successful plans; >= 1, nan if none).
+        success (share of goals), length_ratio (mean over successful plans; >= 1, nan if none),
+        direct_success (share of goals within C moves of the start).
     """
     ratios, successes = [], 0
     for goal in goals:
@@ -98,6 +105,8 @@ def planning_scores(
         if np.all(hops <= C):
             successes += 1
             ratios.append(hops.sum() / shortest[start, goal])
-    attempted = sum(1 for g in goals if g != start and np.isfinite(shortest[start, g]))
-    return {"success": successes / max(attempted, 1),
-            "length_ratio": float(np.mean(ratios)) if ratios else float("nan")}
+    attempted = [g for g in goals if g != start and np.isfinite(shortest[start, g])]
+    direct = sum(1 for g in attempted if shortest[start, g] <= C)
+    return {"success": successes / max(len(attempted), 1),
+            "length_ratio": float(np.mean(ratios)) if ratios else float("nan"),
+            "direct_success": direct / max(len(attempted), 1)}

@@ -202,10 +202,14 @@ def summary_lines(run: RunDir) -> list[str]:
                      f"over {head['asymmetric_pairs']} clearly asymmetric pairs")
     sub, base = head["subgoals"], head["betweenness_baseline"]
     lines.append(f"  subgoals F1 {sub['f1']:.2f} (P {sub['precision']:.2f}, R {sub['recall']:.2f})"
-                 f"; betweenness baseline F1 {base['f1']:.2f}")
+                 f"; betweenness baseline F1 {base['f1']:.2f} (within one cell)")
+    sub, base = head["subgoals_exact"], head["betweenness_baseline_exact"]
+    lines.append(f"  subgoals F1 {sub['f1']:.2f} (P {sub['precision']:.2f}, R {sub['recall']:.2f})"
+                 f"; betweenness baseline F1 {base['f1']:.2f} (the annotated cells exactly)")
     plan = head["planning"]
     lines.append(f"  planning success {plan['success']:.2f}, length ratio "
-                 f"{plan['length_ratio']:.3f}")
+                 f"{plan['length_ratio']:.3f}; jumping straight to the goal succeeds "
+                 f"{plan['direct_success']:.2f}")
     for member, score in itertools.islice(data["members"].items(), 1, None):
         lines.append(f"  {member}: spearman {score['spearman']:.3f}, subgoal F1 "
                      f"{score['subgoals']['f1']:.2f}")

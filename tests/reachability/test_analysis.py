@@ -45,6 +45,9 @@ def test_subgoal_scores_with_tolerance():
     predicted = np.array([[3, 7], [1, 1]])  # one within a cell of (3, 6), one wrong
     s = metrics.subgoal_scores(predicted, annotated)
     assert s["precision"] == 0.5 and s["recall"] == 0.5 and s["f1"] == pytest.approx(0.5)
+    assert metrics.subgoal_scores(predicted, annotated, tolerance=0)["f1"] == 0.0
+    exact = metrics.subgoal_scores(np.array([[3, 6], [1, 1]]), annotated, tolerance=0)
+    assert exact["precision"] == 0.5 and exact["recall"] == 0.5
     assert metrics.subgoal_scores(np.zeros((0, 2)), annotated)["f1"] == 0.0
 
 
@@ -70,7 +73,12 @@ def test_spearman_and_planning_with_the_exact_similarity():
     start = gridworld.cell_index(layout, (1, 1))
     goals = np.array([gridworld.cell_index(layout, cell) for cell in ((11, 11), (1, 11))])
     score = metrics.planning_scores(sim, sim, shortest, start, goals, C=1)
-    assert score == {"success": 1.0, "length_ratio": 1.0}
+    assert score["success"] == 1.0 and score["length_ratio"] == 1.0
+    # at C = 1 no goal is one move from the start, so jumping straight there never succeeds
+    assert score["direct_success"] == 0.0
+    far = max(shortest[start, g] for g in goals)
+    assert metrics.planning_scores(sim, sim, shortest, start, goals, C=int(far))[
+        "direct_success"] == 1.0
     # a planner that believes every pair is one step apart jumps through walls: it fails
     score = metrics.planning_scores(np.full_like(sim, 0.9), np.ones_like(sim), shortest, start,
                                     goals, C=1)

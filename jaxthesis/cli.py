@@ -27,6 +27,7 @@ import sys
 from jaxthesis.core import config as config_lib
 from jaxthesis.core.checkpoint import CheckpointError
 from jaxthesis.core.run import RunDirError
+from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.reachability.gridworld import LayoutError
 
 
@@ -83,25 +84,16 @@ def _table(args: argparse.Namespace) -> None:
         print(path.resolve())
 
 
-def _data_error(err: Exception) -> None:
-    print(f"jaxthesis data: error: {err}", file=sys.stderr)
-    raise SystemExit(2)
-
-
 def _data_make(args: argparse.Namespace) -> None:
     from jaxthesis.datasets.generate import MakeConfig, generate
-    from jaxthesis.datasets.storage import DatasetError
 
     config = config_lib.from_args(MakeConfig, args)
-    try:
-        report = generate(args.suite, config.quality, config.trajectories_per_task,
-                          config.data_dir, config.seed,
-                          prompt_trajectories=config.prompt_trajectories,
-                          reference_episodes=config.reference_episodes,
-                          episode_length=config.episode_length, workers=config.workers,
-                          tasks_per_batch=config.tasks_per_batch, only_tasks=config.tasks)
-    except DatasetError as err:
-        _data_error(err)
+    report = generate(args.suite, config.quality, config.trajectories_per_task,
+                      config.data_dir, config.seed,
+                      prompt_trajectories=config.prompt_trajectories,
+                      reference_episodes=config.reference_episodes,
+                      episode_length=config.episode_length, workers=config.workers,
+                      tasks_per_batch=config.tasks_per_batch, only_tasks=config.tasks)
     print(f"dataset: {report.path.resolve()} ({len(report.generated)} tasks generated, "
           f"{len(report.skipped)} already complete"
           + (f", {len(report.remaining)} still to generate: rerun without --tasks to finish it)"
@@ -110,12 +102,8 @@ def _data_make(args: argparse.Namespace) -> None:
 
 def _data_info(args: argparse.Namespace) -> None:
     from jaxthesis.datasets.dataset import summary_lines
-    from jaxthesis.datasets.storage import DatasetError
 
-    try:
-        lines, ok = summary_lines(args.path)
-    except DatasetError as err:
-        _data_error(err)
+    lines, ok = summary_lines(args.path)
     print("\n".join(lines))
     if not ok:
         print("jaxthesis data info: some files failed their checks", file=sys.stderr)
@@ -246,7 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         args.handler(args)
-    except (config_lib.ConfigError, LayoutError, RunDirError, CheckpointError) as err:
+    except (config_lib.ConfigError, LayoutError, RunDirError, CheckpointError,
+            DatasetError) as err:
         print(f"jaxthesis {args.study}: error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -3,7 +3,8 @@
 Orbax writes each step atomically, so a run killed mid-save leaves no half-visible step. On top
 of that, every finished step gets a SHA-256 manifest of its files; a step whose files no longer
 match it (truncated, edited, bit rot) is refused with :class:`CheckpointError` rather than
-silently restored, and a step without a manifest (a save cut short) is ignored.
+silently restored, and a step without a manifest (a save cut short) is ignored, and replaced
+when the resumed run saves that step again.
 """
 
 from __future__ import annotations
@@ -50,7 +51,11 @@ class Checkpointer:
         return self.directory / f"{step}.sha256"
 
     def save(self, step: int, state: Any) -> None:
-        """Writes ``state`` as ``step`` and blocks until it is on disk with its manifest."""
+        """Writes ``state`` as ``step`` and blocks until it is on disk with its manifest; a
+        ``step`` already there (one whose manifest a kill cut short) is replaced."""
+        if step in self._manager.all_steps():
+            self._manager.delete(step)
+            self._manifest(step).unlink(missing_ok=True)
         self._manager.save(step, args=ocp.args.StandardSave(state), force=True)
         self._manager.wait_until_finished()
         self._manifest(step).write_text(_digest(self.directory / str(step)))

@@ -35,6 +35,7 @@ def param(
     high: float | None = None,
     low_inclusive: bool = True,
     high_inclusive: bool = True,
+    unique: bool = False,
 ) -> Any:
     """Declares a config field with its help text and its allowed values.
 
@@ -44,6 +45,7 @@ def param(
         choices: the allowed values, if the field is an enumeration.
         low, high: the allowed numeric range; ``None`` leaves that side open.
         low_inclusive, high_inclusive: whether the range includes its ends.
+        unique: a list field (a sweep axis) whose values may appear only once.
     """
     meta = {
         "help": help,
@@ -52,6 +54,7 @@ def param(
         "high": high,
         "low_inclusive": low_inclusive,
         "high_inclusive": high_inclusive,
+        "unique": unique,
     }
     return dataclasses.field(default=default, metadata=meta)
 
@@ -116,6 +119,10 @@ def validate(config: Any) -> Any:
                 raise ConfigError(f"{field.name}: expected a non-empty list, got {value!r}")
             for v in value:
                 _check_value(field.name, v, elem_type, field.metadata)
+            twice = [v for i, v in enumerate(value) if v in value[:i]]
+            if field.metadata.get("unique") and twice:
+                raise ConfigError(f"{field.name}: {twice[0]!r} is listed twice; each value "
+                                  "may appear once")
         else:
             _check_value(field.name, value, elem_type, field.metadata)
     check = getattr(config, "check", None)

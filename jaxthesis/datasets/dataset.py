@@ -164,14 +164,15 @@ def _sizes(manifest: dict[str, Any]) -> dict[str, int]:
     }
 
 
-def verify(path: str | Path) -> list[tuple[str, str | None]]:
+def verify(path: str | Path, *, checksums: bool = True) -> list[tuple[str, str | None]]:
     """(file name, None or what is wrong) for every task file, checked against the manifest's
-    size and SHA-256 (the manifest itself must be readable)."""
+    size and SHA-256, or its size alone without ``checksums`` (a quick look that reads no
+    file); the manifest itself must be readable."""
     root = _resolve(path)
     manifest = read_manifest(root)
     task_dir = root / storage.TASK_DIR
     return [(rec["file"], storage.check_file(task_dir / rec["file"], size=rec["bytes"],
-                                             sha256=rec["sha256"]))
+                                             sha256=rec["sha256"] if checksums else None))
             for rec in manifest["tasks"]]
 
 

@@ -69,7 +69,8 @@ class MakeConfig:
         low=1)
     tasks: tuple[int, ...] | None = param(
         None, "generate only these task indices in this call, in this order (unset: every "
-        "task); the dataset is usable once a later call has generated the rest", low=0)
+        "task); the dataset is usable once a later call has generated the rest", low=0,
+        unique=True)
 
 
 @dataclasses.dataclass(frozen=True)

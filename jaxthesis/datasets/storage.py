@@ -143,8 +143,9 @@ def write_task_file(path: Path, episodes: Episodes, *, prompt: np.ndarray,
     return {"file": path.name, "bytes": path.stat().st_size, "sha256": sha256_of(path)}
 
 
-def check_file(path: Path, *, size: int, sha256: str) -> str | None:
-    """None if ``path`` has the recorded size and checksum, else what is wrong with it."""
+def check_file(path: Path, *, size: int, sha256: str | None) -> str | None:
+    """None if ``path`` has the recorded size and checksum (size only where ``sha256`` is
+    None), else what is wrong with it."""
     if not path.exists():
         return "missing"
     actual = path.stat().st_size
@@ -152,7 +153,7 @@ def check_file(path: Path, *, size: int, sha256: str) -> str | None:
         return f"truncated: {actual} bytes, the manifest records {size}"
     if actual != size:
         return f"wrong size: {actual} bytes, the manifest records {size}"
-    if sha256_of(path) != sha256:
+    if sha256 is not None and sha256_of(path) != sha256:
         return "corrupt: SHA-256 checksum mismatch"
     return None
 

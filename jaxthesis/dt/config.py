@@ -33,11 +33,12 @@ class DTConfig:
     suite: str = param("maze2d", "the task suite (table B.6)", choices=SUITES)
     methods: tuple[str, ...] = param(
         ("task-learned",), "prompt methods, trained together as one vmapped program",
-        choices=METHODS)
+        choices=METHODS, unique=True)
     prompt_length: int | None = param(
         None, "learned prompt tokens per token type n (unset: table B.10's for the suite)",
         low=0)
-    seeds: tuple[int, ...] = param((1, 6, 8), "random seeds (table B.9: 1 6 8)", low=0)
+    seeds: tuple[int, ...] = param((1, 6, 8), "random seeds (table B.9: 1 6 8)", low=0,
+                                   unique=True)
     quality: str = param("expert", "dataset quality (table B.2)", choices=QUALITIES)
     data_dir: str = param("data", "where datasets live: DATA_DIR/<suite>/<quality>/")
     train_episodes: int | None = param(

@@ -36,7 +36,7 @@ from jaxthesis.core.sharding import (
     unshard_members,
 )
 from jaxthesis.datasets import storage
-from jaxthesis.datasets.dataset import load_dataset, normalized_score, read_manifest
+from jaxthesis.datasets.dataset import load_dataset, normalized_score, read_manifest, verify
 from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.dt.config import METAWORLD_SUITES, DTConfig
 from jaxthesis.dt.data import SuiteData, suite_data
@@ -102,6 +102,12 @@ def check_inputs(config: DTConfig) -> dict:
     if manifest["suite"] != config.suite:
         raise ConfigError(f"data_dir: {path} holds suite {manifest['suite']!r}, not "
                           f"{config.suite!r}")
+    bad = [(file, problem) for file, problem in verify(path, checksums=False) if problem]
+    if bad:  # sizes now; the checksums when the files are loaded
+        raise ConfigError(f"data_dir: {len(bad)} task file(s) of {path} fail their check, first "
+                          f"{bad[0][0]}: {bad[0][1]}; `jaxthesis data make {config.suite} "
+                          f"--quality {config.quality} --data-dir {config.data_dir}` "
+                          "regenerates them")
     if "trajectory" in config.methods and manifest["prompt_trajectories_per_task"] == 0:
         raise ConfigError(f"methods: 'trajectory' needs prompt episodes, but the dataset at "
                           f"{path} has none (generate it with --prompt-trajectories >= 1)")

@@ -64,13 +64,13 @@ class PushingConfig:
 
     task: str = param("friction", "which task (section 1.5)", choices=registry.ENV_NAMES)
     reward: tuple[str, ...] = param(REWARD_VARIANTS, "reward variants (figures 1.3, 1.5)",
-                                    choices=REWARD_VARIANTS)
+                                    choices=REWARD_VARIANTS, unique=True)
     seeds: tuple[int, ...] | None = param(
         None, "random seeds (default: 1 4 8 for friction, figure 1.3; 1 for mass, whose figure "
-        "1.5 averages over configurations)", low=0)
+        "1.5 averages over configurations)", low=0, unique=True)
     configurations: tuple[int, ...] | None = param(
         None, "mass task: configurations 0-15 (default: a fixed 10 of 16, section 1.6.2)",
-        low=0, high=mass_lib.NUM_CONFIGURATIONS - 1)
+        low=0, high=mass_lib.NUM_CONFIGURATIONS - 1, unique=True)
     kl_coeff: tuple[float, ...] | None = param(
         None, "initial KL coefficients beta (default: tables A.6/A.7 per seed and reward)",
         low=0)
@@ -143,6 +143,12 @@ class PushingConfig:
     def check(self) -> None:
         if self.task != "mass" and self.configurations is not None:
             raise ConfigError("configurations: only the mass task has configurations")
+        defaults = {f.name: f.default for f in dataclasses.fields(self)}
+        for task, names in _TASK_FIELDS.items():
+            changed = [n for n in names if task != self.task and getattr(self, n) != defaults[n]]
+            if changed:
+                raise ConfigError(f"{changed[0]}: only the {task} task has it (this run's task "
+                                  f"is {self.task})")
         validate(self.ppo_config())
         validate(dataclasses.replace(registry.get_default_config(self.task),
                                      **self.task_overrides()))

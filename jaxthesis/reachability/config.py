@@ -21,18 +21,20 @@ class ReachabilityConfig:
     T: int = param(153_600, "steps per random walk (figure 3.4 uses one walk of 153,600)",
                    low=2)
     N: int = param(1, "number of random walks, all from s_0", low=1)
-    C: tuple[int, ...] = param((64, 16, 1), "look-ahead steps of C-step reachability", low=1)
+    C: tuple[int, ...] = param((64, 16, 1), "look-ahead steps of C-step reachability", low=1,
+                               unique=True)
     negatives: tuple[str, ...] = param(
         ("px", "py", "uniform"), "negative distributions P_n: P_X, P_Y or uniform U",
-        choices=NEGATIVE_DISTRIBUTIONS)
+        choices=NEGATIVE_DISTRIBUTIONS, unique=True)
     K: tuple[float, ...] = param((1.0,), "ratio of negative to positive samples", low=0,
-                                 low_inclusive=False)
+                                 low_inclusive=False, unique=True)
     temperature: tuple[float, ...] = param(
         (1.0,), "tau: logits are cosine / tau; 1 is the dissertation's plain cosine", low=0,
-        low_inclusive=False)
+        low_inclusive=False, unique=True)
     learn_temperature: bool = param(False, "learn tau, starting from the value given")
     symmetric: bool = param(False, "one encoder for X and Y, the undirected variant (eq. 3.13)")
-    seeds: tuple[int, ...] = param((0,), "random seeds; each gets its own walks", low=0)
+    seeds: tuple[int, ...] = param((0,), "random seeds; each gets its own walks", low=0,
+                                   unique=True)
     hidden: int = param(256, "width of each encoder's hidden layers", low=1)
     layers: int = param(2, "hidden layers per encoder", low=1)
     features: int = param(64, "embedding size (R^64 in section 3.8)", low=1)

@@ -47,3 +47,18 @@ def test_unfinished_save_is_ignored_and_shape_mismatch_refused(tmp_path):
     with pytest.raises(CheckpointError):
         ckpt.restore(1, wrong)
     ckpt.close()
+
+
+def test_a_step_cut_short_is_saved_again_on_resume(tmp_path):
+    ckpt = Checkpointer(tmp_path)
+    ckpt.save(1, _state(1))
+    ckpt.save(2, _state(2))
+    ckpt.close()
+    (tmp_path / "2.sha256").unlink()  # killed after orbax finished, before the manifest
+    resumed = Checkpointer(tmp_path)  # the resumed run: back at step 1, it trains step 2 again
+    assert resumed.latest_step() == 1
+    resumed.save(2, _state(5))
+    assert resumed.latest_step() == 2
+    np.testing.assert_array_equal(resumed.restore(2, _state())["params"]["w"],
+                                  _state(5)["params"]["w"])
+    resumed.close()

@@ -11,7 +11,7 @@ from jaxthesis.core.config import ConfigError, param
 class Toy:
     name: str = param("a", "a name", choices=("a", "b"))
     rate: float = param(0.5, "a rate", low=0, high=1, low_inclusive=False)
-    sizes: tuple[int, ...] = param((1, 2), "sizes", low=1)
+    sizes: tuple[int, ...] = param((1, 2), "sizes", low=1, unique=True)
     flag: bool = param(False, "a flag")
     pair: tuple[int, ...] | None = param(None, "optional pair")
 
@@ -33,12 +33,17 @@ def test_defaults_are_valid():
     ({"sizes": ()}, "sizes", "non-empty list"),
     ({"flag": 1}, "flag", "not a valid bool"),
     ({"pair": (1, 2, 3)}, "pair", "two numbers"),
+    ({"sizes": (1, 2, 1)}, "sizes", "1 is listed twice"),
 ])
 def test_bad_values_name_the_field(change, field, words):
     with pytest.raises(ConfigError) as err:
         config_lib.validate(dataclasses.replace(Toy(), **change))
     assert str(err.value).startswith(f"{field}:")
     assert words in str(err.value)
+
+
+def test_a_value_may_repeat_where_the_list_is_not_a_sweep_axis():
+    assert config_lib.validate(dataclasses.replace(Toy(), pair=(3, 3))).pair == (3, 3)
 
 
 def test_command_line_round_trip():

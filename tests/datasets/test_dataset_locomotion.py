@@ -217,10 +217,10 @@ def test_missing_or_bad_params_are_refused_clearly(tmp_path, monkeypatch, capsys
         assert f"{suite}_expert.npz" in str(err.value)
     assert not (tmp_path / "data").exists()  # refused before any directory is made
     argv = ["data", "make", "ant-direction", "--data-dir", str(tmp_path / "data")]
-    with pytest.raises(SystemExit) as exit_info:
-        cli.main(argv)
-    assert exit_info.value.code == 2
-    assert "jaxthesis expert --suite ant-direction" in capsys.readouterr().err
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("jaxthesis data: error:")
+    assert "jaxthesis expert --suite ant-direction" in err
     # a corrupt file, a file of the wrong quality, a missing medium policy
     (empty / "cheetah-velocity_expert.npz").write_bytes(b"not an npz")
     with pytest.raises(DatasetError, match="not a readable expert file.*jaxthesis expert"):

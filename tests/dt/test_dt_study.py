@@ -110,8 +110,14 @@ def test_missing_inputs_are_refused_before_any_work(tiny, data_dir, tmp_path):
     record = json.loads(manifest.read_text())
     record["prompt_trajectories_per_task"] = 0
     manifest.write_text(json.dumps(record))
+    truncated = tmp_path / "truncated"
+    shutil.copytree(data_dir, truncated)
+    victim = truncated / "maze2d" / "expert" / "tasks" / "task_003.npz"
+    victim.write_bytes(victim.read_bytes()[:1000])
     cases = [
         (dict(data_dir=str(no_prompts)), "methods: 'trajectory' needs prompt episodes"),
+        (dict(data_dir=str(truncated)), "data_dir: 1 task file(s) of"),
+        (dict(data_dir=str(truncated)), "task_003.npz: truncated: 1000 bytes"),
         (dict(data_dir=str(tmp_path / "nothing")), "data_dir: no usable maze2d/expert dataset"),
         (dict(suite="ml1-reach"), "data_dir: no usable ml1-reach/expert dataset"),
         (dict(train_episodes=5), "train_episodes: 5 exceeds the dataset's 1 per task"),

@@ -428,6 +428,10 @@ def no_scene(monkeypatch):
     (["--task", "mass", "--configurations", "3", "16"], "configurations"),
     (["--task", "mass", "--configurations", "-1"], "configurations"),
     (["--task", "friction", "--configurations", "2"], "configurations"),
+    (["--task", "mass", "--box-mass", "3"], "box_mass"),  # a friction-task option
+    (["--task", "friction", "--heavy-mass", "40"], "heavy_mass"),
+    (["--seeds", "1", "1"], "seeds"),
+    (["--reward", "basic", "physics", "basic"], "reward"),
     (["--minibatch-size", "100000"], "minibatch_size"),
     (["--num-iterations", "7", "--iterations-per-chunk", "2"], "num_iterations"),
     (["--kl-coeff", "-0.1"], "kl_coeff"),

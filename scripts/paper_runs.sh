@@ -6,7 +6,7 @@
 #   DRY_RUN=1 scripts/paper_runs.sh all               # print the commands, run nothing
 #   TABLE_OPTIONS="--iterations 2000" RUNS=runs/short scripts/paper_runs.sh table-B.1
 #
-# Jobs: friction friction-box-wall friction-rllib-1.10 mass mass-ablations ant-expert cheetah-data
+# Jobs: friction friction-box-wall friction-value-clip mass mass-ablations ant-expert cheetah-data
 #       ant-data maze-data metaworld-data
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
 #       check-precision check-determinism check-gpu-physics failure-replay bench-pushing
@@ -89,10 +89,10 @@ run_job() {
     # a box touching a wall is a collision; benchmarks/RESULTS.md, the repeat at 12/8)
     friction-box-wall) pushing_part "$1" friction-box-wall --task friction \
           --reward basic physics --seeds 1 4 8 --box-wall-collides ;;
-    # the same part under RLlib 1.10's PPO loss (value clipped around the rollout's, beta from
-    # the last epoch's KL): the dissertation names no RLlib release (jaxthesis.rl.losses)
-    friction-rllib-1.10) pushing_part "$1" friction-rllib-1.10 --task friction \
-          --reward basic physics --seeds 1 4 8 --rllib 1.10 ;;
+    # the same part with RLlib's value loss before 1.11 (the value clipped around the rollout's
+    # instead of its squared error): the dissertation names no RLlib release (jaxthesis.rl.losses)
+    friction-value-clip) pushing_part "$1" friction-value-clip --task friction \
+          --reward basic physics --seeds 1 4 8 --value-clip around-old ;;
     # mass: figure 1.7's comparison (20 agents); mass-ablations: figure 1.5's other two variants
     mass) mass_parts "$1" mass basic physics ;;
     mass-ablations) mass_parts "$1" mass-ablations physics-fixed-bound robot-energy ;;
@@ -159,7 +159,7 @@ run_job() {
   esac
 }
 
-ALL="friction friction-box-wall friction-rllib-1.10 mass mass-ablations ant-expert cheetah-data ant-data maze-data \
+ALL="friction friction-box-wall friction-value-clip mass mass-ablations ant-expert cheetah-data ant-data maze-data \
 metaworld-data table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 \
 table-B.4 check-precision check-determinism check-gpu-physics failure-replay bench-pushing \
 bench-dt-methods bench-dt-profile"

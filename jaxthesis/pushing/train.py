@@ -123,9 +123,11 @@ class PushingConfig:
     vf_clip_param: float = param(_PPO.vf_clip_param, "clip of the squared value error (A.5)",
                                  low=0, low_inclusive=False)
     entropy_coeff: float = param(_PPO.entropy_coeff, "entropy bonus weight (table A.5)", low=0)
-    rllib: str = param(_PPO.rllib, "RLlib release whose PPO loss to follow (the dissertation "
-                       "names none): 1.11 on, or 1.10 and before (jaxthesis.rl.losses)",
-                       choices=("1.11", "1.10"))
+    value_clip: str = param(_PPO.value_clip, "what vf_clip_param clips: the squared value error "
+                            "(RLlib since 1.11) or the value's move (before; jaxthesis.rl.losses)",
+                            choices=ppo.VALUE_CLIPS)
+    kl_from: str = param(_PPO.kl_from, "the KL that adapts beta: every epoch's (RLlib since late "
+                         "2021) or the last epoch's (before)", choices=ppo.KL_FROM)
     hidden_size: int = param(_PPO.hidden_size, "hidden width of both networks (A.2.2)", low=1)
     hidden_layers: int = param(_PPO.hidden_layers, "tanh hidden layers per network", low=1)
     num_iterations: int = param(500, "PPO iterations (x train batch = env steps per member)",

@@ -12,23 +12,24 @@ with r_i = exp(log pi(a_i|s_i) - log pi_old(a_i|s_i)) and the defaults eps = 0.3
 A.6 tunes 0.3-0.35), c_vf = 1, vf_clip = 10 (table A.5), c_ent = 0 (table A.5), beta starting
 at 0.2 or 0.3 (table A.6).
 
-Two RLlib semantics worth stating, because they differ from other PPOs and changed in RLlib
-1.11 (March 2022; ray-project/ray pull request 22171). The dissertation does not say which
-release it ran (its chapter appeared in mid-2022), so both are here, chosen by
-``PPOConfig.rllib``:
+Two RLlib semantics worth stating: they differ from other PPOs, and each changed during RLlib's
+1.x releases, which the dissertation (its chapter appeared in mid-2022) does not name. So both
+are options of :class:`jaxthesis.rl.ppo.PPOConfig`, their defaults today's RLlib:
 
-- From 1.11 on (``rllib="1.11"``, the default), ``vf_clip_param`` clips the per-sample *squared
-  error* at ``vf_clip`` (``torch.clamp(vf_loss, 0, vf_clip_param)``, :func:`clipped_value_loss`):
-  samples whose squared error exceeds it contribute a constant and no gradient, so with table
-  A.5's clip of 10 a value more than sqrt(10) from its target does not learn. Up to 1.10
-  (``rllib="1.10"``) it was the value clipping of OpenAI's baselines,
+- ``value_clip="squared-error"``: since RLlib 1.11 (March 2022; ray-project/ray pull request
+  22171) ``vf_clip_param`` clips the per-sample *squared error* at ``vf_clip``
+  (``torch.clamp(vf_loss, 0, vf_clip_param)``, :func:`clipped_value_loss`): a sample whose
+  squared error exceeds it contributes a constant and no gradient, so with table A.5's clip of
+  10 a value more than sqrt(10) from its target does not learn. Before, ``"around-old"``, it was
+  the value clipping of OpenAI's baselines,
   max((V - G)^2, (V_old + clip(V - V_old, -vf_clip, vf_clip) - G)^2)
   (:func:`value_loss_around_old`): each train batch may move a value by up to ``vf_clip`` from
   the rollout's prediction V_old, with the full gradient until it has.
-- beta adapts once per train batch (:func:`update_kl_coeff`, RLlib's ``KLCoeffMixin``) and
-  multiplies the KL term directly; from 1.11 on it adapts from the KL averaged over every
-  minibatch step of the batch (``LearnerInfoBuilder``), up to 1.10 from the mean over the last
-  epoch's minibatches only (``do_minibatch_sgd`` kept the last epoch's statistics).
+- ``kl_from="all-epochs"``: beta adapts once per train batch (:func:`update_kl_coeff`, RLlib's
+  ``KLCoeffMixin``) and multiplies the KL term directly; since RLlib gathered its learner
+  statistics in a ``LearnerInfoBuilder`` (late 2021) it adapts from the KL averaged over every
+  minibatch step of the batch; before, ``"last-epoch"``, from the mean over the last epoch's
+  minibatches only (``do_minibatch_sgd`` reset its statistics at every epoch).
 """
 
 from __future__ import annotations
@@ -79,8 +80,8 @@ def value_loss_around_old(
     values: jax.Array, old_values: jax.Array, value_targets: jax.Array,
     vf_clip_param: float | jax.Array,
 ) -> jax.Array:
-    """Per-sample max((V - G)^2, (V_old + clip(V - V_old, -c, c) - G)^2): RLlib's value loss up
-    to release 1.10 (and OpenAI baselines' PPO2), no 1/2 factor.
+    """Per-sample max((V - G)^2, (V_old + clip(V - V_old, -c, c) - G)^2): RLlib's value loss
+    before release 1.11 (and OpenAI baselines' PPO2), no 1/2 factor.
 
     Args:
         values: [N] V(s) under the current parameters.
@@ -121,8 +122,8 @@ def ppo_loss(
         kl_coeff: beta, the current adaptive KL coefficient.
         clip_param: eps.
         vf_clip_param, vf_loss_coeff, entropy_coeff: as in the module docstring.
-        old_values: [N] the rollout's value predictions: given, the value loss is RLlib
-            1.10's :func:`value_loss_around_old`; None, 1.11's :func:`clipped_value_loss`.
+        old_values: [N] the rollout's value predictions: given, the value loss is
+            :func:`value_loss_around_old` (RLlib before 1.11); None, :func:`clipped_value_loss`.
 
     Returns:
         (scalar loss, metrics): ``total_loss``, ``policy_loss``, ``vf_loss``, ``kl``,

@@ -14,9 +14,9 @@ iterations scanned. One iteration is RLlib's ``training_step`` on a synchronous 
    clipped surrogate + clipped value loss + beta * KL(pi_old || pi);
 4. the adaptive KL rule on beta, from the KL averaged over every minibatch step of the batch.
 
-``rllib="1.10"`` follows RLlib's PPO before release 1.11 instead: the value loss clipped around
-the rollout's predictions and beta adapted from the last epoch's KL (:mod:`jaxthesis.rl.losses`
-says what changed).
+``value_clip`` and ``kl_from`` select RLlib's earlier semantics of steps 3 and 4 instead (the
+value loss clipped around the rollout's predictions; beta adapted from the last epoch's KL):
+:mod:`jaxthesis.rl.losses` says what changed when.
 
 Two optional additions for locomotion, off by default (the pushing study never sets them):
 ``normalize_observations`` feeds both networks ``clip((obs - mean) / std, -10, 10)`` under
@@ -52,6 +52,10 @@ from jaxthesis.rl.networks import PPONetworks, make_networks
 from jaxthesis.rl.normalize import RunningStats, normalize
 from jaxthesis.rl.wrappers import METRIC_KEYS, wrap_for_training
 
+# PPOConfig.value_clip and .kl_from: today's RLlib first (jaxthesis.rl.losses)
+VALUE_CLIPS = ("squared-error", "around-old")
+KL_FROM = ("all-epochs", "last-epoch")
+
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
@@ -77,10 +81,11 @@ class PPOConfig:
     vf_clip_param: float = param(10.0, "clip on the per-sample squared value error (A.5)",
                                  low=0, low_inclusive=False)
     vf_loss_coeff: float = param(1.0, "weight of the value loss (RLlib default)", low=0)
-    rllib: str = param("1.11", "RLlib release whose PPO loss to follow: 1.11 on clamps the "
-                       "squared value error, adapts beta from every epoch's KL; 1.10 and before "
-                       "clips the value around the rollout's, beta from the last epoch's KL",
-                       choices=("1.11", "1.10"))
+    value_clip: str = param("squared-error", "what vf_clip_param clips: each squared value "
+                            "error (RLlib since 1.11) or the value's move from the rollout's "
+                            "(around-old, before)", choices=VALUE_CLIPS)
+    kl_from: str = param("all-epochs", "the KL that adapts beta: over every epoch (RLlib since "
+                         "late 2021) or the last epoch's (before)", choices=KL_FROM)
     entropy_coeff: float = param(0.0, "weight of the entropy bonus (table A.5)", low=0)
     standardize_advantages: bool = param(True, "standardise advantages per train batch (RLlib)")
     grad_clip: float | None = param(None, "global-norm gradient clip; None: off (RLlib)", low=0,
@@ -334,7 +339,7 @@ def make_train(config: PPOConfig, env: Any) -> Trainer:
             value_targets=mb.value_target, kl_coeff=kl_coeff, clip_param=clip_param,
             vf_clip_param=config.vf_clip_param, vf_loss_coeff=config.vf_loss_coeff,
             entropy_coeff=config.entropy_coeff,
-            old_values=mb.old_value if config.rllib == "1.10" else None)
+            old_values=mb.old_value if config.value_clip == "around-old" else None)
 
     def sgd(state: TrainState, batch: Batch, key: jax.Array) -> tuple[_SGDCarry, dict]:
         """``num_epochs`` shuffled passes of minibatch Adam; metrics are [E, M]."""
@@ -389,7 +394,7 @@ def make_train(config: PPOConfig, env: Any) -> Trainer:
 
         sgd_state, sgd_metrics = sgd(state, batch, key_sgd)
         kl = sgd_metrics["kl"]  # [epochs, minibatches]
-        mean_kl = jnp.mean(kl[-1] if config.rllib == "1.10" else kl)
+        mean_kl = jnp.mean(kl[-1] if config.kl_from == "last-epoch" else kl)
         kl_coeff = losses.update_kl_coeff(state.kl_coeff, mean_kl, config.kl_target)
         env_steps = state.env_steps + config.train_batch_size
         used_kl_coeff = state.kl_coeff
@@ -405,7 +410,7 @@ def make_train(config: PPOConfig, env: Any) -> Trainer:
         metrics.update({
             "kl_coeff": used_kl_coeff,  # beta in this iteration's loss (RLlib's cur_kl_coeff)
             "next_kl_coeff": kl_coeff,  # after the adaptive rule
-            "rule_kl": mean_kl,  # the KL that rule saw (config.rllib says over which epochs)
+            "rule_kl": mean_kl,  # the KL that rule saw (config.kl_from: which epochs)
             "env_steps": env_steps,
             "vf_explained_var": 1.0 - residual_var / jnp.maximum(jnp.var(value_targets), 1e-8),
             "episode_return": _masked_mean(traj.metrics["episode_return"], traj.done),

@@ -53,7 +53,7 @@ def test_clipped_value_loss_clips_the_squared_error():
     np.testing.assert_allclose(grad, [-4.0, -1.0, 0.0], rtol=1e-6)
 
 
-def test_value_loss_around_old_is_rllib_1_10s():
+def test_value_loss_around_old_is_earlier_rllibs():
     old = jnp.array([0.0, 1.0, 5.2])
     # V - V_old = [1, -1, -0.2], clipped at c = 0.5 -> [0.5, -0.5, -0.2]: V_clip = [0.5, 0.5, 5]
     # (V - G)^2 = [4, 0.25, 36]; (V_clip - G)^2 = [6.25, 0, 36]; max -> [6.25, 0.25, 36]
@@ -64,7 +64,8 @@ def test_value_loss_around_old_is_rllib_1_10s():
     grad = jax.grad(lambda v: jnp.sum(losses.value_loss_around_old(v, old, TARGETS, 0.5)))(
         VALUES)
     np.testing.assert_allclose(grad, [0.0, -1.0, 12.0], rtol=1e-6)
-    # Unlike 1.11's clamp, a value far from its target still learns until it has moved c:
+    # Unlike the squared error's clamp (RLlib 1.11 on), a value far from its target still
+    # learns until it has moved c:
     far = losses.value_loss_around_old(jnp.array([0.0]), jnp.array([0.0]), jnp.array([50.0]),
                                        10.0)
     assert float(far[0]) == 2500.0

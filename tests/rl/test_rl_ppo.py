@@ -90,15 +90,15 @@ def test_adaptive_kl_inside_training(discrete_fns):
     assert len(np.unique(np.round(beta, 8))) > 1  # it did adapt
 
 
-def test_rllib_1_10_semantics_learn_and_adapt_beta_on_the_last_epoch(discrete_fns):
-    config = dataclasses.replace(TINY, rllib="1.10")
+def test_earlier_rllib_semantics_learn_and_adapt_beta_on_the_last_epoch(discrete_fns):
+    config = dataclasses.replace(TINY, value_clip="around-old", kl_from="last-epoch")
     _, metrics = _run(_compiled(True, config), jax.random.PRNGKey(0), Hyper.from_config(config))
     assert _final_return(metrics) > LEARNED, metrics["episode_return"]
     beta, rule_kl = metrics["kl_coeff"], metrics["rule_kl"]
     np.testing.assert_allclose(metrics["next_kl_coeff"],
                                losses.update_kl_coeff(beta, rule_kl, config.kl_target), rtol=1e-6)
     # the rule sees the last epoch's KL, which the updates of the earlier epochs have grown
-    # past the mean over all epochs (1.11's)
+    # past the mean over all epochs (the default)
     assert np.all(rule_kl > metrics["kl"])
     _, current = _run(discrete_fns, jax.random.PRNGKey(0), Hyper.from_config(TINY))
     np.testing.assert_array_equal(current["rule_kl"], current["kl"])

@@ -138,9 +138,11 @@ def add_arguments(parser: argparse.ArgumentParser, config_cls: type) -> None:
         elem_type, is_list = _element_type(hints[field.name])
         flag = "--" + field.name.replace("_", "-")
         meta = field.metadata
-        text = f"{meta['help']} (default: {_format_default(field.default)}"
+        # an unset (None) default is what the help text says it means, not "None"
+        notes = [] if field.default is None else [f"default: {_format_default(field.default)}"]
         allowed = _allowed_text(meta)
-        text += f"; {allowed})" if allowed != "any value" else ")"
+        notes += [allowed] if allowed != "any value" else []
+        text = meta["help"] + (f" ({'; '.join(notes)})" if notes else "")
         kwargs: dict[str, Any] = {"dest": field.name, "default": None, "help": text}
         if elem_type is bool:
             kwargs["action"] = argparse.BooleanOptionalAction

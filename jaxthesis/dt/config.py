@@ -118,10 +118,6 @@ class DTConfig:
         return 1e-3 if method in LEARNED_METHODS and self.learned_tokens == 30 else 1e-4
 
     def check(self) -> None:
-        for name in ("methods", "seeds"):
-            values = getattr(self, name)
-            if len(set(values)) != len(values):
-                raise ConfigError(f"{name}: {list(values)} repeats a value")
         if self.width % self.heads:
             raise ConfigError(f"width: {self.width} is not a multiple of heads = {self.heads}")
         if self.num_iterations % self.eval_every:

@@ -94,7 +94,8 @@ def test_interrupted_run_resumes_to_the_same_results(tiny, finished, tmp_path):
     (dict(prompt_length=-1), "prompt_length: -1 is out of range"),
     (dict(prompt_length=0, methods=("pure-learned",)), "prompt_length: 0 leaves pure-learned"),
     (dict(iterations=10, eval_every=3), "eval_every: 3 does not divide iterations = 10"),
-    (dict(seeds=(1, 1)), "seeds: [1, 1] repeats a value"),
+    (dict(seeds=(1, 1)), "seeds: 1 is listed twice"),
+    (dict(methods=("dt", "task", "dt")), "methods: 'dt' is listed twice"),
 ])
 def test_bad_values_are_refused_by_validate(fields, message):
     with pytest.raises(ConfigError) as err:

@@ -47,7 +47,6 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 from jaxthesis.control.locomotion import (
     CONES,
@@ -57,6 +56,7 @@ from jaxthesis.control.locomotion import (
     task_params,
 )
 from jaxthesis.core.config import ConfigError, param, validate
+from jaxthesis.core.physics import mjx
 
 TEST_DIRECTIONS = (0.245, 1.778, 0.904, 3.569, 4.142)
 TRAIN_SEED = 0

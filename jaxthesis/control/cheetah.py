@@ -28,10 +28,10 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 from jaxthesis.control.locomotion import LocomotionEnv, task_params
 from jaxthesis.core.config import param, validate
+from jaxthesis.core.physics import mjx
 
 GOAL_VELOCITIES = np.linspace(0.075, 3.0, 40)
 TEST_TASKS = (2, 7, 15, 23, 26)

@@ -39,9 +39,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from jaxthesis.core import physics
+from jaxthesis.core.physics import mjx
 from jaxthesis.rl.env import Env, State
 
 INTEGRATORS = {"Euler": mujoco.mjtIntegrator.mjINT_EULER,

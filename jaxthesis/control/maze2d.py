@@ -41,10 +41,10 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from jaxthesis.core import physics
 from jaxthesis.core.config import ConfigError, param, validate
+from jaxthesis.core.physics import mjx
 from jaxthesis.rl.env import Env, State
 
 # D4RL's MEDIUM_MAZE; 'G' is D4RL's fixed goal marker, a free cell like 'O'.

@@ -20,14 +20,22 @@ the results are bit-identical.
 MJX's box-box collision writes ``jp.finfo(float).max``, a float64, into a float32 array, which
 NumPy reports while tracing as "overflow encountered in cast" (it becomes float32's inf, the
 "no contact" distance it stands for); :func:`step` silences that one warning while it traces.
+
+MJX also prints "Failed to import warp" on import when NVIDIA Warp (its optional second
+backend, which the project does not use) is missing; this module imports it without that notice,
+and every module of the project takes ``mjx`` from here.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import warnings
 
 import jax
-from mujoco import mjx
+
+with contextlib.redirect_stdout(io.StringIO()):  # only mujoco.mjx.warp's missing-Warp notice
+    from mujoco import mjx
 
 PHYSICS_MATMUL_PRECISION = "highest"
 PRECISIONS = ("highest", "default")  # "default": XLA's choice (TF32 on Ampere and later)

@@ -41,10 +41,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from mujoco import mjx
 
 from jaxthesis.core import physics
 from jaxthesis.core.config import ConfigError, param, validate
+from jaxthesis.core.physics import mjx
 from jaxthesis.pushing import cost as cost_lib
 from jaxthesis.pushing import rewards as rewards_lib
 from jaxthesis.pushing import scene as scene_lib

@@ -35,7 +35,8 @@ from collections.abc import Sequence
 
 import mujoco
 import numpy as np
-from mujoco import mjx
+
+from jaxthesis.core.physics import mjx
 
 # --- The room (table A.1) ---
 ROOM_X = (-3.42, 3.53)  # m, layout range

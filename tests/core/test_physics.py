@@ -6,6 +6,10 @@ in TF32 on an H100. Most carry ``Precision.HIGHEST``; MJX's box-box collision as
 ``Precision.HIGH`` itself (``collision_convex.py``), which the context cannot override.
 """
 
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import pytest
@@ -78,3 +82,11 @@ def test_pushing_precision_field_reaches_the_step_and_rejects_unknown_values():
     assert (lax.Precision.DEFAULT, lax.Precision.DEFAULT) in precisions
     with pytest.raises(ConfigError, match="matmul_precision"):
         registry.make_env("friction", matmul_precision="tf32")
+
+
+def test_importing_the_scenes_prints_nothing():
+    # MJX prints a notice on import when NVIDIA Warp, its unused second backend, is missing
+    code = "import jaxthesis.pushing.env, jaxthesis.control.ant, jaxthesis.control.maze2d"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env={**os.environ, "JAX_PLATFORMS": "cpu"}, check=True)
+    assert out.stdout == ""

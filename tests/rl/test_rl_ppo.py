@@ -102,6 +102,11 @@ def test_earlier_rllib_semantics_learn_and_adapt_beta_on_the_last_epoch(discrete
     assert np.all(rule_kl > metrics["kl"])
     _, current = _run(discrete_fns, jax.random.PRNGKey(0), Hyper.from_config(TINY))
     np.testing.assert_array_equal(current["rule_kl"], current["kl"])
+    # the value loss reaches the update: the default clamps each squared error at vf_clip = 10,
+    # so its mean cannot pass 10; clipped around V_old, the early errors (returns near -18
+    # against values near 0) count in full (80 on this seed)
+    assert current["vf_loss"][0] <= TINY.vf_clip_param
+    assert metrics["vf_loss"][0] > 3 * TINY.vf_clip_param
 
 
 def test_vmap_two_seeds_by_two_kl_coeffs(discrete_fns):

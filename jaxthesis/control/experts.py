@@ -46,7 +46,7 @@ from jaxthesis.control import expert_policy, registry
 from jaxthesis.control.locomotion import LocomotionEnv
 from jaxthesis.core.checkpoint import NonEmptyLeaves
 from jaxthesis.core.config import ConfigError, param, validate
-from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.run import RunDir, already_finished, prepare_run_dir, run_chunks, write_json
 from jaxthesis.core.sharding import batch_mesh
 from jaxthesis.rl import ppo
 from jaxthesis.rl.env import Env, State
@@ -292,6 +292,8 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
         raise ConfigError(f"num_envs: {config.num_envs} does not split over the {devices} "
                           f"devices of --data-parallel; use a multiple of {devices}")
     run = prepare_run_dir(out, f"expert-{config.suite}", config, resume=resume)
+    if already_finished(run, resume=resume):
+        return run
     env = make_env(config)
     suite = registry.task_suite(config.suite)
     goals = suite.params
@@ -354,6 +356,7 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
                       desc=f"expert {config.suite}", after_chunk=after_chunk,
                       to_saved=jax.device_get, from_saved=place)
     state = layout.unpack(kept)
+    # last: it marks the run finished
     write_json(run.metrics, final_report(config, run, evaluate, eval_key, state))
     return run
 

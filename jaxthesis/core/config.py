@@ -70,6 +70,24 @@ def _allowed_text(meta: dict) -> str:
     return " and ".join(parts) if parts else "any value"
 
 
+_UNSET = "none"  # what an optional field's option takes to set it back to None
+_NOT_GIVEN = object()
+
+
+def _optional(field_type: Any) -> bool:
+    """Whether a field annotation such as ``float | None`` allows None."""
+    return (typing.get_origin(field_type) in (typing.Union, types.UnionType)
+            and type(None) in typing.get_args(field_type))
+
+
+def _none_or(elem_type: type):
+    """An argparse type for an optional field: ``none`` is None, anything else ``elem_type``."""
+    def parse(text: str):
+        return None if text.lower() == _UNSET else elem_type(text)
+    parse.__name__ = elem_type.__name__  # argparse names the type in its error message
+    return parse
+
+
 def _element_type(field_type: Any) -> tuple[type, bool]:
     """Returns (element type, is_list) for a field annotation such as ``tuple[int, ...]``."""
     origin = typing.get_origin(field_type)
@@ -132,22 +150,29 @@ def validate(config: Any) -> Any:
 
 
 def add_arguments(parser: argparse.ArgumentParser, config_cls: type) -> None:
-    """Adds one ``--option`` per field of ``config_cls``, documented by the field's help."""
+    """Adds one ``--option`` per field of ``config_cls``, documented by the field's help.
+
+    An optional field with a set default (``grad_clip: float | None = 1.0``) also takes
+    ``none``, for None."""
     hints = typing.get_type_hints(config_cls)
     for field in dataclasses.fields(config_cls):
         elem_type, is_list = _element_type(hints[field.name])
+        takes_none = _optional(hints[field.name]) and not is_list and field.default is not None
         flag = "--" + field.name.replace("_", "-")
         meta = field.metadata
         # an unset (None) default is what the help text says it means, not "None"
         notes = [] if field.default is None else [f"default: {_format_default(field.default)}"]
         allowed = _allowed_text(meta)
         notes += [allowed] if allowed != "any value" else []
+        notes += [f"or {_UNSET}"] if takes_none else []
         text = meta["help"] + (f" ({'; '.join(notes)})" if notes else "")
-        kwargs: dict[str, Any] = {"dest": field.name, "default": None, "help": text}
+        # an option not given leaves no attribute, so that `none` can mean None
+        kwargs: dict[str, Any] = {"dest": field.name, "default": argparse.SUPPRESS,
+                                  "help": text}
         if elem_type is bool:
             kwargs["action"] = argparse.BooleanOptionalAction
         else:
-            kwargs["type"] = elem_type
+            kwargs["type"] = _none_or(elem_type) if takes_none else elem_type
             kwargs["metavar"] = field.name.upper() if len(field.name) == 1 else None
             if is_list:
                 kwargs["nargs"] = "+"
@@ -165,8 +190,8 @@ def from_args(config_cls: type, args: argparse.Namespace, base: Any = None) -> A
     base = base if base is not None else config_cls()
     overrides = {}
     for field in dataclasses.fields(config_cls):
-        value = getattr(args, field.name, None)
-        if value is not None:
+        value = getattr(args, field.name, _NOT_GIVEN)
+        if value is not _NOT_GIVEN:
             overrides[field.name] = tuple(value) if isinstance(value, list) else value
     return validate(dataclasses.replace(base, **overrides))
 

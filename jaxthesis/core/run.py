@@ -3,7 +3,7 @@
 A run directory holds (DESIGN.md, "Runs"):
 
     config.json      the resolved config
-    metrics.json     final figures, machine-readable
+    metrics.json     final figures, machine-readable; written last, it marks a finished run
     metrics.jsonl    one line per logged chunk: the curves
     figures/         PNGs
     checkpoints/     orbax steps, one per saved chunk
@@ -112,6 +112,15 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
     return run
 
 
+def already_finished(run: RunDir, *, resume: bool) -> bool:
+    """Whether ``--resume`` found a run that has finished: it holds ``metrics.json``, which
+    every study writes last, so there is nothing left to do and the study returns it as it is."""
+    if resume and run.metrics.exists():
+        print(f"--resume: the run in {run.path} has finished; nothing to do", file=sys.stderr)
+        return True
+    return False
+
+
 def _truncate_curves(path: Path, last_chunk: int) -> None:
     """Drops curve lines logged after ``last_chunk``: they are recomputed on resume."""
     if not path.exists():
@@ -158,12 +167,6 @@ def run_chunks(
     start = 0
     if resume:
         latest = checkpointer.latest_step()
-        if latest is None and run.metrics.exists():
-            checkpointer.close()
-            raise RunDirError(
-                f"--resume: the run in {run.path} has finished (metrics.json) but holds no "
-                "checkpoint to resume from; resuming would train it again from scratch and "
-                "overwrite its results: use a new --out to train again")
         if latest is not None:
             state = from_saved(checkpointer.restore(latest, to_saved(state)))
             start = latest

@@ -26,7 +26,7 @@ import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
 from jaxthesis.core.config import ConfigError
-from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.run import RunDir, already_finished, prepare_run_dir, run_chunks, write_json
 from jaxthesis.core.sharding import (
     BATCH_AXIS,
     batch_mesh,
@@ -295,6 +295,8 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
                           f"microbatches do not split over the {jax.device_count()} devices "
                           "of data_parallel")
     run = prepare_run_dir(out, "dt", config, resume=resume)
+    if already_finished(run, resume=resume):
+        return run
     members = members_of(config)
     mcfg = model_config(config, data)
     settings = train_settings(config)
@@ -340,7 +342,12 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
                from_saved=place)
     curves = read_curves(run)
     last = curves[-1]
-    write_json(run.metrics, {
+    if make_figures:
+        from jaxthesis.dt import figures
+
+        figures.curves(run.figures / "curves.png", [(curves, members)],
+                       title=f"{config.suite} ({config.quality}): mean and std over seeds")
+    write_json(run.metrics, {  # last: it marks the run finished
         "suite": config.suite, "quality": config.quality, "iterations": last["iteration"],
         "member_order": [m.label for m in members],
         "test_tasks": list(data.test_tasks), "train_tasks": list(data.train_tasks),
@@ -354,11 +361,6 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
         "reference": {"targets": data.targets, "expert": data.expert_returns,
                       "random": data.random_returns, "return_scale": data.return_scale},
     })
-    if make_figures:
-        from jaxthesis.dt import figures
-
-        figures.curves(run.figures / "curves.png", [(curves, members)],
-                       title=f"{config.suite} ({config.quality}): mean and std over seeds")
     return run
 
 

@@ -34,7 +34,14 @@ import numpy as np
 
 from jaxthesis.core import config as config_lib
 from jaxthesis.core.checkpoint import NonEmptyLeaves
-from jaxthesis.core.run import RunDir, RunDirError, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.run import (
+    RunDir,
+    RunDirError,
+    already_finished,
+    prepare_run_dir,
+    run_chunks,
+    write_json,
+)
 from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
 from jaxthesis.pushing import figures
 from jaxthesis.pushing.evaluate import Episodes, make_evaluate, score
@@ -227,7 +234,9 @@ def write_results(config: PushingConfig, run: RunDir, members: list[Member],
             counts, edges = np.histogram(values, bins=10, range=(0.0, 1.0))
             histograms[group] = {"alpha_success_counts": counts.tolist(),
                                  "alpha_edges": edges.tolist()}
-    write_json(run.metrics, {
+    if make_figures:
+        draw_figures(config, run, members, arrays, scores)
+    write_json(run.metrics, {  # last: it marks the run finished
         "task": config.task,
         "env_steps_per_member": env_steps,
         "member_order": [m.label for m in members],
@@ -238,14 +247,14 @@ def write_results(config: PushingConfig, run: RunDir, members: list[Member],
         "final_bounds": bounds,
         **extra,
     })
-    if make_figures:
-        draw_figures(config, run, members, arrays, scores)
 
 
 def run_study(config: PushingConfig, *, out: str | None = None, resume: bool = False,
               make_figures: bool = True, after_chunk=None) -> RunDir:
     """Trains, evaluates and writes the run directory; returns it."""
     run = prepare_run_dir(out, "pushing", config, resume=resume)
+    if already_finished(run, resume=resume):
+        return run
     env = make_env(config)
     members = sweep_members(config)
     state = train_members(config, run, resume=resume, env=env, members=members,

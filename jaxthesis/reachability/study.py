@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxthesis.core.run import RunDir, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.run import RunDir, already_finished, prepare_run_dir, run_chunks, write_json
 from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
 from jaxthesis.reachability import analysis, exact, figures, gridworld
 from jaxthesis.reachability.config import ReachabilityConfig
@@ -155,6 +155,8 @@ def run_study(config: ReachabilityConfig, *, out: str | None = None, resume: boo
     """Trains, evaluates and writes the run directory; returns it."""
     layout = layout_of(config)
     run = prepare_run_dir(out, "reachability", config, resume=resume)
+    if already_finished(run, resume=resume):
+        return run
     state = train_sweep(config, run, resume=resume, after_chunk=after_chunk)
     members = sweep_members(config)
     task = make_task(layout)
@@ -182,7 +184,7 @@ def run_study(config: ReachabilityConfig, *, out: str | None = None, resume: boo
     if make_figures:
         _figures(config, layout, members, evaluations, run, chain_cache, phis[0] @ psis[0].T)
     scores = [e.scores for e in evaluations]
-    write_json(run.metrics, {
+    write_json(run.metrics, {  # last: it marks the run finished
         "layout": layout.name,
         "headline": {"member": members[0].label, **scores[0]},
         "members": {m.label: s for m, s in zip(members, scores)},

@@ -14,6 +14,7 @@ class Toy:
     sizes: tuple[int, ...] = param((1, 2), "sizes", low=1, unique=True)
     flag: bool = param(False, "a flag")
     pair: tuple[int, ...] | None = param(None, "optional pair")
+    clip: float | None = param(1.0, "a clip; None: off", low=0, low_inclusive=False)
 
     def check(self):
         if self.pair is not None and len(self.pair) != 2:
@@ -55,6 +56,21 @@ def test_command_line_round_trip():
     assert config_lib.from_dict(Toy, config_lib.to_dict(cfg)) == cfg
     help_text = parser.format_help()
     assert "a rate (default: 0.5; > 0 and <= 1)" in " ".join(help_text.split())
+
+
+def test_an_optional_option_with_a_set_default_can_be_turned_off():
+    parser = argparse.ArgumentParser()
+    config_lib.add_arguments(parser, Toy)
+    assert config_lib.from_args(Toy, parser.parse_args([])).clip == 1.0
+    assert config_lib.from_args(Toy, parser.parse_args(["--clip", "none"])).clip is None
+    assert config_lib.from_args(Toy, parser.parse_args(["--clip", "0.5"])).clip == 0.5
+    with pytest.raises(ConfigError, match="^clip: -1.0 is out of range"):
+        config_lib.from_args(Toy, parser.parse_args(["--clip", "-1"]))
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--clip", "off"])  # argparse: invalid float value: 'off'
+    assert "(default: 1.0; > 0; or none)" in " ".join(parser.format_help().split())
+    # a field whose default is already None has no `none` to offer
+    assert "optional pair (" not in " ".join(parser.format_help().split())
 
 
 def test_from_dict_rejects_unknown_fields():

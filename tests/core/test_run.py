@@ -1,6 +1,5 @@
 import dataclasses
 import json
-import shutil
 
 import jax
 import jax.numpy as jnp
@@ -8,7 +7,7 @@ import numpy as np
 import pytest
 
 from jaxthesis.core.config import param
-from jaxthesis.core.run import RunDirError, prepare_run_dir, run_chunks
+from jaxthesis.core.run import RunDirError, already_finished, prepare_run_dir, run_chunks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,14 +65,10 @@ def test_interrupted_run_resumes_to_the_same_end(tmp_path):
     assert chunks == [1, 2, 3, 4, 5]
 
 
-def test_a_finished_run_without_checkpoints_is_not_trained_again(tmp_path):
-    init = {"key": jax.random.PRNGKey(0), "x": jnp.zeros(2)}
+def test_only_a_resumed_run_with_metrics_counts_as_finished(tmp_path, capsys):
     run = prepare_run_dir(str(tmp_path / "a"), "toy", Cfg(), resume=False)
-    run_chunks(state=init, chunk=_chunk, num_chunks=2, run=run, summarize=lambda m: m)
+    assert not already_finished(run, resume=True)  # killed before its results: resume trains on
     run.metrics.write_text("{}")
-    shutil.rmtree(run.checkpoints)
-    curves = run.curves.read_text()
-    with pytest.raises(RunDirError, match="has finished .* no checkpoint"):
-        run_chunks(state=init, chunk=_chunk, num_chunks=2, run=run, summarize=lambda m: m,
-                   resume=True)
-    assert run.curves.read_text() == curves and run.metrics.read_text() == "{}"
+    assert not already_finished(run, resume=False)
+    assert already_finished(run, resume=True)
+    assert "has finished; nothing to do" in capsys.readouterr().err

@@ -61,6 +61,21 @@ def test_interrupted_run_resumes_to_the_same_parameters(finished, tmp_path):
                                       np.load(finished.path / "embeddings.npz")[name])
 
 
+def test_resuming_a_finished_run_does_nothing(finished, tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(finished.path, out)
+    shutil.rmtree(out / "checkpoints")  # nothing to train from: it must not start again
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    results = [p for p in before if p.name != "config.json"]  # resume rewrites the config
+    times = {p: p.stat().st_mtime_ns for p in results}
+    assert run_study(TINY, out=str(out), resume=True).path == out
+    assert "has finished; nothing to do" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert {p: p.stat().st_mtime_ns for p in results} == times  # not even rewritten
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--layout", "five_rooms"], "layout: 'five_rooms' is not allowed"),
     (["--C", "16", "--T", "16"], "C: 16 must be smaller than T = 16"),
@@ -80,6 +95,7 @@ def test_corrupt_checkpoint_is_refused_on_resume(finished, tmp_path, capsys):
 
     out = tmp_path / "copy"
     shutil.copytree(finished.path, out)
+    (out / "metrics.json").unlink()  # killed before its results were written
     config = json.loads((out / "config.json").read_text())
     step_dir = out / "checkpoints" / "3"
     victim = max((p for p in step_dir.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)

@@ -7,7 +7,6 @@ in the order used everywhere), ``embeddings.npz`` (phi and psi of every cell for
 
 from __future__ import annotations
 
-import itertools
 import json
 from pathlib import Path
 
@@ -186,6 +185,7 @@ def run_study(config: ReachabilityConfig, *, out: str | None = None, resume: boo
     scores = [e.scores for e in evaluations]
     write_json(run.metrics, {  # last: it marks the run finished
         "layout": layout.name,
+        "member_order": [m.label for m in members],  # the keys below are sorted
         "headline": {"member": members[0].label, **scores[0]},
         "members": {m.label: s for m, s in zip(members, scores)},
         "aggregate": aggregate(members, scores),
@@ -212,7 +212,8 @@ def summary_lines(run: RunDir) -> list[str]:
     lines.append(f"  planning success {plan['success']:.2f}, length ratio "
                  f"{plan['length_ratio']:.3f}; jumping straight to the goal succeeds "
                  f"{plan['direct_success']:.2f}")
-    for member, score in itertools.islice(data["members"].items(), 1, None):
+    for member in data["member_order"][1:]:
+        score = data["members"][member]
         lines.append(f"  {member}: spearman {score['spearman']:.3f}, subgoal F1 "
                      f"{score['subgoals']['f1']:.2f}")
     figures_dir = Path(run.figures)

@@ -12,7 +12,7 @@ from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.study import run_study
 
 TINY = validate(ReachabilityConfig(
-    layout="one_way", T=4000, C=(8,), negatives=("px",), steps=900, steps_per_chunk=300,
+    layout="one_way", T=4000, C=(8, 2), negatives=("px",), steps=900, steps_per_chunk=300,
     temperature=(0.1,), batch_size=256, hidden=64, references=2, plan_goals=3))
 
 
@@ -30,10 +30,19 @@ def test_run_directory_holds_everything(finished):
             "score_fit.png"} <= figures
     cells = np.load(finished.path / "cells.npy")
     embeddings = np.load(finished.path / "embeddings.npz")
-    assert embeddings["phi"].shape == (1, len(cells), 64)
+    assert embeddings["phi"].shape == (2, len(cells), 64)
     subgoals = json.loads((finished.path / "subgoals.json").read_text())
     assert len(subgoals["by_member"][subgoals["headline"]]) == 2  # one entry per reference
     assert len(finished.curves.read_text().splitlines()) == 3  # one line per chunk
+
+
+def test_summary_names_the_headline_then_every_other_member_once(finished):
+    from jaxthesis.reachability.study import summary_lines
+
+    text = "\n".join(summary_lines(finished))
+    headline, other = "C=8,neg=px,K=1,tau=0.1,seed=0", "C=2,neg=px,K=1,tau=0.1,seed=0"
+    assert text.startswith(f"headline member {headline}:")
+    assert text.count(headline) == 1 and text.count(f"  {other}: spearman") == 1
 
 
 def test_tiny_run_learns_the_asymmetric_reachability(finished):

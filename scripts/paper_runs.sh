@@ -7,7 +7,7 @@
 #   TABLE_OPTIONS="--iterations 2000" RUNS=runs/short scripts/paper_runs.sh table-B.1
 #
 # Jobs: friction friction-box-wall friction-value-clip mass mass-ablations ant-expert cheetah-data
-#       ant-data maze-data metaworld-data
+#       ant-data maze-data metaworld-data reachability-T
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
 #       check-precision check-determinism check-gpu-physics failure-replay bench-pushing
 #       bench-dt-methods bench-dt-profile, or `all` for every one in that order.
@@ -103,6 +103,14 @@ run_job() {
       done ;;
     ant-data) job "$1" $JAXTHESIS data make ant-direction --data-dir "$DATA" ;;
     maze-data) job "$1" $JAXTHESIS data make maze2d --data-dir "$DATA" ;;
+    # figures 3.5-3.6's rows: the negatives at walk length T, N = 153,600 / T walks (the same
+    # environment steps); minutes each, on the CPU too
+    reachability-T) local walk t n out
+      for walk in "153600 1" "9600 16" "600 256" "150 1024"; do
+        read -r t n <<< "$walk"; out=$RUNS/reachability-T$t
+        finished "$out" || job "$1" $JAXTHESIS reachability --T "$t" --N "$n" --C 16 1 \
+          --negatives px py uniform --seeds 0 1 2 --out "$out" $(resume "$out")
+      done ;;
     # CPU work on the device's 16 cores, by the 2-core machine's worker time: 3.6-8.4 min per ML1
     # suite, about 60 min for ML10, more than a session's device time (benchmarks/RESULTS.md)
     metaworld-data) for suite in ml1-reach ml1-push ml1-pick-place ml10; do
@@ -160,7 +168,7 @@ run_job() {
 }
 
 ALL="friction friction-box-wall friction-value-clip mass mass-ablations ant-expert cheetah-data ant-data maze-data \
-metaworld-data table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 \
+metaworld-data reachability-T table-B.1 table-B.2 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 \
 table-B.4 check-precision check-determinism check-gpu-physics failure-replay bench-pushing \
 bench-dt-methods bench-dt-profile"
 [ $# -gt 0 ] || { sed -n "2,/^set -u/p" "$0" | grep "^#"; exit 2; }

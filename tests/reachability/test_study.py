@@ -45,6 +45,22 @@ def test_summary_names_the_headline_then_every_other_member_once(finished):
     assert text.count(headline) == 1 and text.count(f"  {other}: spearman") == 1
 
 
+def test_table_script_prints_each_setting_with_its_seed_statistics(finished):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).parents[2] / "scripts" / "reachability_table.py"
+    out = subprocess.run([sys.executable, str(script), str(finished.path)], check=True,
+                         capture_output=True, text=True).stdout.splitlines()
+    aggregate = json.loads(finished.metrics.read_text())["aggregate"]
+    assert len(out) == 2 + len(aggregate)
+    row = next(line for line in out if "C=8, neg=px" in line)
+    spearman = aggregate["C=8,neg=px,K=1,tau=0.1"]["spearman"]
+    assert row.startswith("| one_way | 4000 | 1 | C=8, neg=px, K=1, tau=0.1 | 1 | ")
+    assert f"{spearman['mean']:.3f} +- {spearman['std']:.3f}" in row
+
+
 def test_tiny_run_learns_the_asymmetric_reachability(finished):
     """Thresholds an untrained or broken learner fails (its Spearman is about 0)."""
     head = json.loads(finished.metrics.read_text())["headline"]

@@ -61,6 +61,37 @@ def test_table_script_prints_each_setting_with_its_seed_statistics(finished):
     assert f"{spearman['mean']:.3f} +- {spearman['std']:.3f}" in row
 
 
+def test_stacked_figures_put_each_run_below_the_last(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    import matplotlib.image
+
+    script = Path(__file__).parents[2] / "scripts" / "reachability_table.py"
+    spec = importlib.util.spec_from_file_location("reachability_table", script)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    runs = []
+    for index, width in enumerate((5, 3)):  # a narrower second figure is padded white
+        run = tmp_path / f"run{index}"
+        (run / "figures").mkdir(parents=True)
+        for name in table.STACKED:
+            image = np.zeros((2, width, 4))
+            image[..., index] = image[..., 3] = 1.0  # opaque red, then opaque green
+            matplotlib.image.imsave(run / "figures" / name, image)
+        runs.append(run)
+    written = table.stack_figures(runs, tmp_path / "out")
+    assert [p.name for p in written] == ["fig3_5_negatives_C16_by_T.png",
+                                         "fig3_6_negatives_C1_by_T.png"]
+    stacked = matplotlib.image.imread(written[0])
+    assert stacked.shape[:2] == (4, 5)
+    np.testing.assert_array_equal(stacked[:2, :, :3], [[[1, 0, 0]] * 5] * 2)
+    np.testing.assert_array_equal(stacked[2:, :3, :3], [[[0, 1, 0]] * 3] * 2)
+    np.testing.assert_array_equal(stacked[2:, 3:, :3], np.ones((2, 2, 3)))
+    with pytest.raises(SystemExit, match="no fig3_5_negatives_C16.png in"):
+        table.stack_figures([tmp_path / "out"], tmp_path / "again")
+
+
 def test_tiny_run_learns_the_asymmetric_reachability(finished):
     """Thresholds an untrained or broken learner fails (its Spearman is about 0)."""
     head = json.loads(finished.metrics.read_text())["headline"]

@@ -275,6 +275,9 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
               make_figures: bool = True, after_chunk=None) -> RunDir:
     """Trains every member, evaluates it every ``eval_every`` iterations, writes the run."""
     check_inputs(config)
+    run = prepare_run_dir(out, "dt", config, resume=True) if resume else None
+    if run is not None and already_finished(run, resume=True):
+        return run  # before the dataset is read: a finished run needs none of it
     dataset = load_dataset(dataset_path(config))
     data = suite_data(dataset, return_scale=config.return_scale, target=config.target_return,
                       delayed=config.delayed_rewards, train_episodes=config.train_episodes)
@@ -294,9 +297,8 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
                           f"training tasks = {batch} segments in {config.microbatches} "
                           f"microbatches do not split over the {jax.device_count()} devices "
                           "of data_parallel")
-    run = prepare_run_dir(out, "dt", config, resume=resume)
-    if already_finished(run, resume=resume):
-        return run
+    if run is None:  # a new run's directory is made only once its inputs are known good
+        run = prepare_run_dir(out, "dt", config, resume=False)
     members = members_of(config)
     mcfg = model_config(config, data)
     settings = train_settings(config)

@@ -12,6 +12,7 @@ import pytest
 from jaxthesis.core import config as config_lib
 from jaxthesis.core.config import ConfigError, validate
 from jaxthesis.datasets.generate import generate
+from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.dt.config import DTConfig
 from jaxthesis.dt.study import run_study, summary_lines
 
@@ -86,6 +87,27 @@ def test_interrupted_run_resumes_to_the_same_results(tiny, finished, tmp_path):
     ref = json.loads(finished.curves.read_text().splitlines()[-1])
     np.testing.assert_allclose(list(rows[-1]["loss"].values()), list(ref["loss"].values()),
                                rtol=1e-6)
+
+
+def test_a_finished_run_resumes_without_reading_its_dataset(tiny, finished, data_dir, tmp_path):
+    """A finished run given --resume is returned as it is, before its dataset is loaded and
+    checksummed; the same corrupt dataset still stops a run that has work left."""
+    corrupt = tmp_path / "data"
+    shutil.copytree(data_dir, corrupt)
+    victim = corrupt / "maze2d" / "expert" / "tasks" / "task_003.npz"
+    raw = bytearray(victim.read_bytes())
+    raw[-100] ^= 0xFF  # same size, so only the checksum on load can tell
+    victim.write_bytes(bytes(raw))
+    config = dataclasses.replace(tiny, data_dir=str(corrupt))
+    run = tmp_path / "run"
+    shutil.copytree(finished.path, run, ignore=shutil.ignore_patterns("checkpoints"))
+    stored = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**stored, "data_dir": str(corrupt)}))
+    before = (run / "metrics.json").read_bytes()
+    assert run_study(config, out=str(run), resume=True).metrics.read_bytes() == before
+    (run / "metrics.json").unlink()
+    with pytest.raises(DatasetError, match="task_003.npz: corrupt: SHA-256 checksum mismatch"):
+        run_study(config, out=str(run), resume=True, make_figures=False)
 
 
 @pytest.mark.parametrize("fields, message", [

@@ -104,6 +104,33 @@ def test_tiny_run_writes_its_run_directory(tiny_run):
                                                                (2, 3)), atol=1e-3)
 
 
+def test_table_script_prints_a_row_per_agent_from_its_run(tiny_run, tmp_path):
+    script = Path(__file__).parents[2] / "scripts" / "pushing_table.py"
+
+    def table(*args):
+        return subprocess.run([sys.executable, str(script), *map(str, args)],
+                              capture_output=True, text=True)
+
+    out = table(tiny_run, "--last", "1")
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0].startswith("| run | agent | value loss | success | E(tau), J | alpha")
+    metrics = json.loads((tiny_run / "metrics.json").read_text())
+    last = _rows(tiny_run)[-1]
+    assert len(lines) == 2 + len(metrics["member_order"])
+    for i, (label, line) in enumerate(zip(metrics["member_order"], lines[2:])):
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        assert cells[:4] == [str(tiny_run), label, "squared-error",
+                             f"{metrics['members'][label]['success_rate']:.2f}"]
+        assert cells[6] == f"{last['success_rate'][i]:.2f}"  # the last chunk's, with --last 1
+        assert cells[9] == f"{last['vf_explained_var'][i]:.2f}"
+    unfinished = tmp_path / "unfinished"
+    unfinished.mkdir()
+    out = table(tiny_run, unfinished)
+    assert out.returncode != 0 and "has not finished (no metrics.json)" in out.stderr
+    assert "--last: 0 is out of range" in table(tiny_run, "--last", "0").stderr
+
+
 def test_running_bounds_span_every_training_step(tiny_run):
     """The bounds in the final train state equal the extremes of every step taken by every
     env of the member (across episode resets), and every env holds the same bounds."""

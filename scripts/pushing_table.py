@@ -16,10 +16,11 @@ import argparse
 import json
 from pathlib import Path
 
-DEFAULT_VALUE_CLIP = "squared-error"  # runs written before the option existed used it
+from jaxthesis.core import config as config_lib
+from jaxthesis.pushing.train import PushingConfig
 
 
-def load(run: Path) -> tuple[dict, dict, list[dict]]:
+def load(run: Path) -> tuple[PushingConfig, dict, list[dict]]:
     """``run``'s config, metrics and curve rows; SystemExit if it is not a finished pushing run."""
     metrics_path = run / "metrics.json"
     if not metrics_path.exists():
@@ -27,7 +28,8 @@ def load(run: Path) -> tuple[dict, dict, list[dict]]:
     metrics = json.loads(metrics_path.read_text())
     if metrics.get("task") not in ("friction", "mass"):
         raise SystemExit(f"pushing_table: {run} is not a `jaxthesis pushing` run")
-    config = json.loads((run / "config.json").read_text())
+    # as --resume reads it: a field added since the run was written reads as its default
+    config = config_lib.from_dict(PushingConfig, json.loads((run / "config.json").read_text()))
     curves = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()
               if line.strip()]
     return config, metrics, curves
@@ -57,12 +59,11 @@ def rows(run: Path, task: str, last: int) -> list[str]:
     config, metrics, curves = load(run)
     if metrics["task"] != task:
         raise SystemExit(f"pushing_table: {run} is a {metrics['task']} run, the first was {task}")
-    value_clip = config.get("value_clip", DEFAULT_VALUE_CLIP)
     lines = []
     for i, label in enumerate(metrics["member_order"]):
         scores = metrics["members"][label]
         cost = scores["episode_cost"]
-        cells = [str(run), label, value_clip, number(scores["success_rate"], 2),
+        cells = [str(run), label, config.value_clip, number(scores["success_rate"], 2),
                  "-" if cost is None else f"{cost:.0f} +- {scores['episode_cost_std']:.0f}",
                  number(scores.get("alpha_success_mean") if task == "friction"
                         else scores.get("heavy_boxes"), 2)]

@@ -6,7 +6,7 @@
 #   DRY_RUN=1 scripts/paper_runs.sh all               # print the commands, run nothing
 #   TABLE_OPTIONS="--iterations 2000" RUNS=runs/short scripts/paper_runs.sh table-B.1
 #
-# Jobs: friction friction-box-wall friction-value-clip mass mass-ablations mass-value-clip
+# Jobs: friction friction-box-wall mass mass-ablations
 #       ant-expert cheetah-data ant-data maze-data metaworld-data reachability-T
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
 #       check-precision check-determinism check-gpu-physics failure-replay bench-pushing
@@ -62,13 +62,13 @@ pushing_merge() {
   job "merge $1" $JAXTHESIS pushing-merge "${@/#/$RUNS/}" --out "$out"
 }
 
-# mass_parts JOB NAME "OPTIONS" REWARD...: the ten configurations of section 1.6.2 in halves
+# mass_parts JOB NAME REWARD...: the ten configurations of section 1.6.2 in halves
 mass_parts() {
-  local job_name=$1 name=$2 options=$3 reward half parts=(); shift 3
+  local job_name=$1 name=$2 reward half parts=(); shift 2
   for reward in "$@"; do
     for half in "0 2 3 4 5" "7 12 13 14 15"; do
       pushing_part "$job_name" "$name-$reward-${half%% *}" --task mass --reward "$reward" \
-        --configurations $half $options
+        --configurations $half
       parts+=("$name-$reward-${half%% *}")
     done
   done
@@ -89,16 +89,9 @@ run_job() {
     # a box touching a wall is a collision; benchmarks/RESULTS.md, the repeat at 12/8)
     friction-box-wall) pushing_part "$1" friction-box-wall --task friction \
           --reward basic physics --seeds 1 4 8 --box-wall-collides ;;
-    # the same part with RLlib's value loss before 1.11 (the value clipped around the rollout's
-    # instead of its squared error): the dissertation names no RLlib release (jaxthesis.rl.losses)
-    friction-value-clip) pushing_part "$1" friction-value-clip --task friction \
-          --reward basic physics --seeds 1 4 8 --value-clip around-old ;;
     # mass: figure 1.7's comparison (20 agents); mass-ablations: figure 1.5's other two variants
-    mass) mass_parts "$1" mass "" basic physics ;;
-    mass-ablations) mass_parts "$1" mass-ablations "" physics-fixed-bound robot-energy ;;
-    # figure 1.7's comparison with the earlier value loss: with today's, eq. (1.17)'s R = 100
-    # puts every value target beyond sqrt(10) of a fresh value, whose fit then explains nothing
-    mass-value-clip) mass_parts "$1" mass-value-clip "--value-clip around-old" basic physics ;;
+    mass) mass_parts "$1" mass basic physics ;;
+    mass-ablations) mass_parts "$1" mass-ablations physics-fixed-bound robot-energy ;;
     ant-expert) finished "$RUNS/ant-expert" || job "$1" $JAXTHESIS expert --suite ant-direction \
         --checkpoint-every 1 --out "$RUNS/ant-expert" $(resume "$RUNS/ant-expert") ;;
     cheetah-data) for quality in expert medium random; do
@@ -170,7 +163,7 @@ run_job() {
   esac
 }
 
-ALL="friction friction-box-wall friction-value-clip mass mass-ablations mass-value-clip \
+ALL="friction friction-box-wall mass mass-ablations \
 ant-expert cheetah-data ant-data maze-data metaworld-data reachability-T table-B.1 table-B.2 \
 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 check-precision \
 check-determinism check-gpu-physics failure-replay bench-pushing bench-dt-methods \

@@ -120,11 +120,13 @@ class PushingConfig:
     gae_lambda: float = param(_PPO.gae_lambda, "GAE lambda (table A.5)", low=0, high=1)
     kl_target: float = param(_PPO.kl_target, "target of the adaptive KL rule (table A.5)",
                              low=0, low_inclusive=False)
-    vf_clip_param: float = param(_PPO.vf_clip_param, "clip of the squared value error (A.5)",
-                                 low=0, low_inclusive=False)
+    vf_clip_param: float = param(_PPO.vf_clip_param, "RLlib's vf_clip_param (table A.5); "
+                                 "value_clip says what it clips", low=0, low_inclusive=False)
     entropy_coeff: float = param(_PPO.entropy_coeff, "entropy bonus weight (table A.5)", low=0)
-    value_clip: str = param(_PPO.value_clip, "what vf_clip_param clips: the squared value error "
-                            "(RLlib since 1.11) or the value's move (before; jaxthesis.rl.losses)",
+    value_clip: str = param("around-old", "what vf_clip_param clips: the value's move from "
+                            "the rollout's (RLlib before 1.11) or the squared value error (since; "
+                            "with table A.5's clip of 10 the mass task's critic fits nothing: "
+                            "benchmarks/RESULTS.md; jaxthesis.rl.losses)",
                             choices=ppo.VALUE_CLIPS)
     kl_from: str = param(_PPO.kl_from, "the KL that adapts beta: every epoch's (RLlib since late "
                          "2021) or the last epoch's (before)", choices=ppo.KL_FROM)

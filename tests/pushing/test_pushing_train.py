@@ -120,7 +120,7 @@ def test_table_script_prints_a_row_per_agent_from_its_run(tiny_run, tmp_path):
     assert len(lines) == 2 + len(metrics["member_order"])
     for i, (label, line) in enumerate(zip(metrics["member_order"], lines[2:])):
         cells = [cell.strip() for cell in line.strip("|").split("|")]
-        assert cells[:4] == [str(tiny_run), label, "squared-error",
+        assert cells[:4] == [str(tiny_run), label, "around-old",
                              f"{metrics['members'][label]['success_rate']:.2f}"]
         assert cells[6] == f"{last['success_rate'][i]:.2f}"  # the last chunk's, with --last 1
         assert cells[9] == f"{last['vf_explained_var'][i]:.2f}"

@@ -2,6 +2,8 @@
 
 No physics is stepped here (nothing MJX-compiled), so these run in seconds."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -9,6 +11,8 @@ import pytest
 from jaxthesis.core.config import ConfigError
 from jaxthesis.pushing import mass, registry
 from jaxthesis.pushing import scene as scene_lib
+from jaxthesis.pushing.train import PushingConfig
+from jaxthesis.rl.ppo import PPOConfig
 
 
 @pytest.fixture
@@ -123,3 +127,13 @@ def test_action_maps_to_wheel_velocities():
         np.testing.assert_allclose(env._ctrl(jnp.array(index)), want, rtol=1e-6)
     cont = registry.make_env("friction", action_space="continuous")
     np.testing.assert_allclose(cont._ctrl(jnp.array([2.0, -0.5])), [v, -v / 2], rtol=1e-6)
+
+
+def test_pushing_trains_with_the_value_loss_its_config_names():
+    """The study's default is RLlib's value loss before 1.11; PPO's own default stays today's,
+    and whichever the config names is the one its PPO settings carry."""
+    assert PushingConfig().ppo_config().value_clip == "around-old"
+    assert PPOConfig().value_clip == "squared-error"
+    today = dataclasses.replace(PushingConfig(), value_clip="squared-error", kl_from="last-epoch")
+    assert (today.ppo_config().value_clip, today.ppo_config().kl_from) == ("squared-error",
+                                                                           "last-epoch")

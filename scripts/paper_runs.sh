@@ -42,12 +42,14 @@ job() {  # job NAME COMMAND...: run COMMAND under what is left of BUDGET
   echo "== $name: exit status $? at $(date +%T)"
 }
 
-# pushing_part JOB NAME OPTIONS...: one part of a paper-scale pushing sweep, in $RUNS/NAME
+# pushing_part JOB NAME OPTIONS...: one part of a paper-scale pushing sweep, in $RUNS/NAME,
+# checkpointed after every chunk (a chunk takes 12-14 s on an H100), so that a budget's end
+# loses at most one
 pushing_part() {
   local name=$1 out=$RUNS/$2; shift 2
   finished "$out" && return 0
   job "$name" $JAXTHESIS pushing "$@" --num-envs 200 --unroll-length 20 --num-iterations 250 \
-    --out "$out" $(resume "$out")
+    --checkpoint-every 1 --out "$out" $(resume "$out")
 }
 
 # pushing_merge NAME PART...: $RUNS/NAME from the finished parts $RUNS/PART (once)

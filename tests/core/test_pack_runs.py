@@ -13,13 +13,16 @@ def _touch(root: Path, *names: str) -> None:
         (root / name).write_text(name)
 
 
-def test_a_pack_keeps_results_and_only_the_newest_checkpoint_of_an_unfinished_run(tmp_path):
+def test_a_pack_keeps_results_and_only_the_newest_finished_checkpoint_of_an_unfinished_run(
+        tmp_path):
+    # going/checkpoints/15 has no checksum (its save was cut short), so 10 is what --resume finds
     runs = tmp_path / "runs"
     _touch(runs, "done/config.json", "done/metrics.json", "done/metrics.jsonl",
            "done/box_paths.npy", "done/checkpoints/50/state", "done/checkpoints/50.sha256",
            "going/config.json", "going/metrics.jsonl", "going/checkpoints/5/state",
            "going/checkpoints/5.sha256", "going/checkpoints/10/state",
            "going/checkpoints/10.sha256", "going/checkpoints/50.sha256",
+           "going/checkpoints/15/state",
            "tables/b1-dt/config.json", "tables/b1-dt/checkpoints/500/state",
            "tables/b1-dt/checkpoints/500.sha256", "data/maze2d/expert/manifest.json")
     dest = tmp_path / "state.tgz"

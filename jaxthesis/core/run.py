@@ -71,6 +71,11 @@ class RunDir:
         self.checkpoints = self.path / "checkpoints"
 
 
+# Config fields that say how often a run saves, not what it computes: --resume may change them
+# (config.json then holds the new value), and the parts of a merged sweep may differ in them.
+SAVE_FIELDS = ("checkpoint_every",)
+
+
 def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -> RunDir:
     """Creates (or, with ``resume``, reopens) a run directory and writes ``config.json``.
 
@@ -78,7 +83,8 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
         out: the directory; ``None`` means ``runs/<study>-<timestamp>``.
         study: the study's name, for the default directory.
         config: the validated config.
-        resume: continue the run already in ``out``; its config must equal ``config``.
+        resume: continue the run already in ``out``; its config must equal ``config`` but
+            for :data:`SAVE_FIELDS`.
 
     Raises:
         RunDirError: if ``out`` already holds a run and ``resume`` is off, if ``resume`` finds
@@ -97,7 +103,7 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
         # a field added since the run was written reads as its default
         stored = config_lib.to_dict(
             config_lib.from_dict(type(config), json.loads(run.config.read_text())))
-        for key in sorted(set(stored) | set(wanted)):
+        for key in sorted((set(stored) | set(wanted)) - set(SAVE_FIELDS)):
             if stored.get(key) != wanted.get(key):
                 raise RunDirError(
                     f"--resume: {key} is {wanted.get(key)!r} but the run in {run.path} used "

@@ -35,6 +35,7 @@ import numpy as np
 from jaxthesis.core import config as config_lib
 from jaxthesis.core.checkpoint import NonEmptyLeaves
 from jaxthesis.core.run import (
+    SAVE_FIELDS,
     RunDir,
     RunDirError,
     already_finished,
@@ -303,7 +304,8 @@ def _finished_part(path: str) -> tuple[PushingConfig, RunDir, dict, dict]:
 def merge_runs(parts: list[str], out: str) -> RunDir:
     """Joins finished runs of one sweep's disjoint parts into ``out``, as the whole sweep's run.
 
-    The parts must share every config field but :data:`PART_FIELDS`, and their members
+    The parts must share every config field but :data:`PART_FIELDS` (and how often they
+    saved, :data:`jaxthesis.core.run.SAVE_FIELDS`: the first part's is kept), and their members
     together must be exactly the members of the config whose reward variants, seeds and
     configurations are the parts' unions (in the order of ``REWARD_VARIANTS``, then sorted;
     that config is ``out/config.json``). Members come in that config's order, whatever the
@@ -322,10 +324,11 @@ def merge_runs(parts: list[str], out: str) -> RunDir:
     for config, run, _, _ in loaded[1:]:
         mine = config_lib.to_dict(config)
         for key in first:
-            if key not in PART_FIELDS and mine[key] != first[key]:
+            if key not in PART_FIELDS + SAVE_FIELDS and mine[key] != first[key]:
                 raise RunDirError(f"merge: {key} is {mine[key]!r} in {run.path} but "
                                   f"{first[key]!r} in {loaded[0][1].path}; only "
-                                  f"{', '.join(PART_FIELDS)} may differ between parts")
+                                  f"{', '.join(PART_FIELDS + SAVE_FIELDS)} may differ between "
+                                  "parts")
     configs = [config for config, *_ in loaded]
     whole = config_lib.validate(dataclasses.replace(
         configs[0], reward=_union((c.reward for c in configs), REWARD_VARIANTS),

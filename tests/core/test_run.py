@@ -33,6 +33,21 @@ def test_existing_run_needs_resume_and_the_same_config(tmp_path):
         prepare_run_dir(str(out), "toy", Cfg(steps=4), resume=True)
 
 
+@dataclasses.dataclass(frozen=True)
+class SavingCfg:
+    steps: int = param(3, "steps", low=1)
+    checkpoint_every: int = param(10, "save every this many chunks", low=1)
+
+
+def test_resume_may_change_how_often_the_run_saves_and_nothing_else(tmp_path):
+    out = str(tmp_path / "run")
+    prepare_run_dir(out, "toy", SavingCfg(), resume=False)
+    run = prepare_run_dir(out, "toy", SavingCfg(checkpoint_every=1), resume=True)
+    assert json.loads(run.config.read_text()) == {"steps": 3, "checkpoint_every": 1}
+    with pytest.raises(RunDirError, match="^--resume: steps is 4"):
+        prepare_run_dir(out, "toy", SavingCfg(steps=4, checkpoint_every=1), resume=True)
+
+
 @jax.jit
 def _chunk(state):
     key, sub = jax.random.split(state["key"])

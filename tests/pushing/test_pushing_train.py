@@ -292,15 +292,20 @@ def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
     refused("has not finished", parts[0], str(other))
     refused("already holds a run", *parts, out=merged)
     # a part written before a config field and a curve existed merges: the field reads as its
-    # default, the curve is None for that part's members
+    # default, the curve is None for that part's members; so does one that saved more often
+    # (the merged config keeps the first part's checkpoint_every)
     older = tmp_path / "older"
     shutil.copytree(parts[1], older)
     config = json.loads((older / "config.json").read_text())
     del config["box_wall_collides"]
+    first_saves = json.loads((Path(parts[0]) / "config.json").read_text())["checkpoint_every"]
+    config["checkpoint_every"] = first_saves + 1
     (older / "config.json").write_text(json.dumps(config))
     rows = [{k: v for k, v in row.items() if k != "box_at_wall"} for row in _rows(older)]
     (older / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert cli.main(["pushing-merge", parts[0], str(older), "--out", str(tmp_path / "m2")]) == 0
+    assert (json.loads((tmp_path / "m2" / "config.json").read_text())["checkpoint_every"]
+            == first_saves)
     for row, own in zip(_rows(tmp_path / "m2"), _rows(Path(parts[0]))):
         assert row["box_at_wall"] == [own["box_at_wall"][0], None]
 

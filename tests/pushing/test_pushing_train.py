@@ -292,8 +292,8 @@ def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
     refused("has not finished", parts[0], str(other))
     refused("already holds a run", *parts, out=merged)
     # a part written before a config field and a curve existed merges: the field reads as its
-    # default, the curve is None for that part's members; so does one that saved more often
-    # (the merged config keeps the first part's checkpoint_every)
+    # default, the curve is None for that part's members; so does one that saved at another
+    # interval (the merged config keeps the first part's checkpoint_every)
     older = tmp_path / "older"
     shutil.copytree(parts[1], older)
     config = json.loads((older / "config.json").read_text())

@@ -1,5 +1,5 @@
 """MJX's own harmless float32 overflow warning, silenced for the pushing tests (the
-compilation cache and compile flags are set suite-wide in tests/conftest.py)."""
+compilation cache is set suite-wide in tests/conftest.py)."""
 
 import pytest
 

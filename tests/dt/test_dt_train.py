@@ -103,34 +103,50 @@ def test_state_normalisation_uses_training_tasks_only(tmp_path):
         D.suite_data(ds)
 
 
-@pytest.mark.parametrize("compute_dtype", M.COMPUTE_DTYPES)
-def test_training_overfits_a_tiny_dataset(compute_dtype):
-    """Actions that are a fixed function of the state and the task parameter: Algorithm 1 must
-    fit them (a broken loss, mask, optimiser or batch pipeline does not), in float32 and in
-    bfloat16 mixed precision."""
+def fit_sign_task(method: str, context: int, compute_dtype: str = "float32"):
+    """Trains ``method`` for 300 steps on actions tanh(s * c) with c = +1 on task 0 and -1 on
+    task 1, both tasks visiting the same states; returns (state, first chunk's metrics,
+    second chunk's metrics)."""
     rng = np.random.default_rng(0)
     n, n_ep, horizon = 2, 4, 16
-    states = rng.normal(size=(n, n_ep, horizon, 3)).astype(np.float32)
+    states = np.repeat(rng.normal(size=(1, n_ep, horizon, 3)), n, axis=0).astype(np.float32)
     c = np.array([[1.0], [-1.0]], np.float32)
     actions = np.tanh(states[..., :2] * c[:, None, None, :]).astype(np.float32)
     eps = D.Episodes(states=states, actions=actions,
                      returns=np.zeros((n, n_ep, horizon), np.float32),
                      lengths=np.full((n, n_ep), horizon, np.int32))
     data = jax.device_put(T.TrainData(episodes=eps, task=jnp.asarray(c), prompts=eps))
-    config = M.config_for(("task",), learned=0, trajectory_steps=0, state_dim=3, act_dim=2,
-                          task_dim=1, max_timestep=horizon, context=4, layers=1, width=32,
+    config = M.config_for((method,), learned=0, trajectory_steps=0, state_dim=3, act_dim=2,
+                          task_dim=1, max_timestep=horizon, context=context, layers=1, width=32,
                           inner=64, dropout=0.0, compute_dtype=compute_dtype)
     settings = T.TrainSettings(steps_per_chunk=150, num_chunks=2, per_task=8, warmup_steps=10)
     trainer = T.make_train(config, settings, data)
-    hypers = T.Hypers(learning_rate=jnp.float32(3e-3), switch=M.switch_for("task", 0))
+    hypers = T.Hypers(learning_rate=jnp.float32(3e-3), switch=M.switch_for(method, 0))
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hypers)
     chunk = jax.jit(trainer.chunk)
     state, first = chunk(state)
     state, second = chunk(state)
+    return state, first, second
+
+
+@pytest.mark.parametrize("compute_dtype", M.COMPUTE_DTYPES)
+def test_training_overfits_a_tiny_dataset(compute_dtype):
+    """Actions that are a fixed function of the state and the task parameter: Algorithm 1 must
+    fit them (a broken loss, mask, optimiser or batch pipeline does not), in float32 and in
+    bfloat16 mixed precision."""
+    state, first, second = fit_sign_task("task", context=4, compute_dtype=compute_dtype)
     assert int(state.step) == 300
     start, end = float(first["loss"][0]), float(second["loss"][-20:].mean())
     assert end < 0.02 and end < start / 10, (start, end)
     np.testing.assert_allclose(first["learning_rate"][:2], [3e-4, 6e-4], rtol=1e-6)  # warmup
+
+
+def test_only_the_task_token_tells_the_tasks_apart_at_context_1():
+    """With one step of context nothing but c says which sign the action has: Task-DT fits it,
+    plain DT can at best predict 0, a loss of E[tanh(s)^2] ~ 0.39."""
+    (_, _, task), (_, _, dt) = (fit_sign_task(m, context=1) for m in ("task", "dt"))
+    task_end, dt_end = float(task["loss"][-20:].mean()), float(dt["loss"][-20:].mean())
+    assert task_end < 0.03 and dt_end > 0.3, (task_end, dt_end)
 
 
 def test_microbatches_give_the_whole_batch_gradient_in_less_memory():

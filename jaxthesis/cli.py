@@ -9,7 +9,7 @@
     jaxthesis dt [--suite maze2d] [--methods task-learned task ...] [--seeds 1 6 8] [--out DIR]
                  [--resume]
     jaxthesis table NAME [--out DIR] [--data-dir DIR] [--iterations N] [--eval-every N]
-                    [--seeds 1 6 8]
+                    [--seeds 1 6 8] [--score-reference expert-mean|dataset-max]
     jaxthesis data make SUITE [--quality expert|medium|random] [--trajectories-per-task N]
                               [--data-dir DIR] [--seed S]
     jaxthesis data info PATH
@@ -80,7 +80,8 @@ def _table(args: argparse.Namespace) -> None:
                                    ("seeds", tuple(args.seeds) if args.seeds else None))
                  if v is not None}
     for path in tables.reproduce(args.name, out=args.out, data_dir=args.data_dir,
-                                 overrides=overrides, progress_only=args.progress_only):
+                                 overrides=overrides, progress_only=args.progress_only,
+                                 score_reference=args.score_reference):
         print(path.resolve())
 
 
@@ -127,7 +128,7 @@ def _add_pushing_merge(merge: argparse.ArgumentParser) -> None:
 
 
 def _add_table(table: argparse.ArgumentParser) -> None:
-    from jaxthesis.dt.tables import TABLES
+    from jaxthesis.dt.tables import SCORE_REFERENCES, TABLES
 
     table.add_argument("name", metavar="NAME", choices=TABLES,
                        help=f"one of {', '.join(TABLES)}")
@@ -143,6 +144,10 @@ def _add_table(table: argparse.ArgumentParser) -> None:
     table.add_argument("--microbatches", type=int, default=None,
                        help="gradient pieces per step of every run (default: per suite, sized "
                             "for one 80 GB card; more pieces, less memory, same gradient)")
+    table.add_argument("--score-reference", default="expert-mean",
+                       choices=SCORE_REFERENCES,
+                       help="eq. (2.2)'s 100: each task's mean expert return (the text), or its "
+                            "highest dataset return (the author's code)")
     table.add_argument("--progress-only", action="store_true",
                        help="only write the table from the runs already finished")
     table.set_defaults(handler=_table)

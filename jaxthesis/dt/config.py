@@ -112,7 +112,11 @@ class DTConfig:
         return (self.prompt_episodes or j, self.prompt_steps or h)
 
     def learning_rate_of(self, method: str) -> float:
-        """Table B.9: 1e-3 when the learned prompt has 30 tokens, else 1e-4."""
+        """Table B.9: 1e-3 when the learned prompt has 30 tokens, else 1e-4.
+
+        Only the methods with a learned prompt have one, so only they get 1e-3; the author's
+        ML10 configs agree (``goal_learned_prompt`` at 1e-3, ``goal_prompt`` at 1e-4).
+        """
         if self.learning_rate is not None:
             return self.learning_rate
         return 1e-3 if method in LEARNED_METHODS and self.learned_tokens == 30 else 1e-4

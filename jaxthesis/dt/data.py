@@ -150,6 +150,13 @@ def _stack(tasks, select, mean, std, scale, delayed) -> Episodes:
                     returns=rtg / np.float32(scale), lengths=lengths)
 
 
+def resolve_target(target: str, quality: str) -> str:
+    """``dataset-max`` or ``expert-mean``: what ``auto`` means for data of ``quality``."""
+    if target != "auto":
+        return target
+    return "dataset-max" if quality == "expert" else "expert-mean"
+
+
 def suite_data(dataset: Dataset, *, return_scale: float | None = None, target: str = "auto",
                delayed: bool = False, train_episodes: int | None = None) -> SuiteData:
     """Builds :class:`SuiteData` from a loaded dataset (every task loaded).
@@ -192,9 +199,7 @@ def suite_data(dataset: Dataset, *, return_scale: float | None = None, target: s
         return_scale = RETURN_SCALES.get(dataset.suite)
     if return_scale is None:
         return_scale = float(max(np.abs(e.returns).max() for e in seen)) or 1.0
-    if target == "auto":
-        target = "dataset-max" if dataset.quality == "expert" else "expert-mean"
-    if target == "dataset-max":
+    if resolve_target(target, dataset.quality) == "dataset-max":
         targets = np.array([t.episodes.returns.max() for t in all_tasks], np.float32)
     else:
         targets = np.array([t.expert_return for t in all_tasks], np.float32)

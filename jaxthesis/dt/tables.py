@@ -11,8 +11,12 @@ union program: members then pay only for their own prompt tokens (the union prog
 as long on the CPU, ``benchmarks/RESULTS.md``), need a fifth of the memory, and each run's
 checkpoint (about 25 MB for 3 seeds) is small enough to carry between device sessions.
 Every value is the mean +/- std over the run's seeds of the normalised score (eq. 2.2) at the
-last iteration. ``2.2`` is computed from ``2.1``'s runs; ``fig2.2`` draws ``2.1``'s curves,
-one PNG per suite with every method.
+last iteration. Its 100 is each task's mean expert return, as the dissertation's text defines
+it (``score_reference="expert-mean"``); the author's code divides by each task's highest
+expert-dataset return instead (``prompt_dt``'s ``compute_max_return_random_return``), which
+``"dataset-max"`` rescores every run that way from its stored per-task scores and references, for a
+like-for-like comparison with the dissertation's numbers. ``2.2`` is computed from ``2.1``'s
+runs; ``fig2.2`` draws ``2.1``'s curves, one PNG per suite with every method.
 """
 
 from __future__ import annotations
@@ -23,10 +27,14 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from jaxthesis.core.config import ConfigError, from_dict, validate
 from jaxthesis.core.run import RunDir
+from jaxthesis.datasets.dataset import normalized_score
 from jaxthesis.dt import paper_numbers
 from jaxthesis.dt.config import LEARNED_TOKENS, DTConfig
+from jaxthesis.dt.data import resolve_target
 from jaxthesis.dt.study import members_of, read_curves, run_study
 
 FIVE = ("ml1-pick-place", "ml1-reach", "ml1-push", "ant-direction", "cheetah-velocity")
@@ -34,6 +42,12 @@ METHOD_ORDER = ("task-learned", "task", "trajectory", "pure-learned", "dt")
 NAMES = {"task-learned": "Task-Learned-DT", "task": "Task-DT", "trajectory": "Trajectory-DT",
          "pure-learned": "Pure-Learned-DT", "dt": "DT"}
 TABLES = ("2.1", "2.2", "2.3", "2.4", "B.1", "B.2", "B.3", "B.4", "fig2.2")
+# What eq. (2.2)'s 100 is: each task's mean expert return (the text) or its highest
+# expert-dataset return (the author's code).
+SCORE_REFERENCES = ("expert-mean", "dataset-max")
+REFERENCE_WORDS = {"expert-mean": "100 at each task's mean expert return",
+                   "dataset-max": "100 at each task's highest dataset return, as the author's "
+                                  "code scores"}
 # Gradient pieces per step (DTConfig.microbatches) of a suite's table runs, so that the largest
 # run (one method x 3 seeds) fits one 80 GB card. From XLA:CPU's buffer assignment
 # (benchmarks/dt_memory.py, RESULTS.md): ML10's Task-Learned-DT needs 166 GiB as one batch;
@@ -102,9 +116,50 @@ def run_configs(table_cells: list[Cell], *, data_dir: str,
     return configs
 
 
-def _score(run: RunDir, cell: Cell) -> dict | None:
+def _score(run: RunDir, cell: Cell, reference: str) -> dict | None:
+    """The cell's mean, std and seed count, eq. (2.2) with ``reference``'s 100."""
     metrics = json.loads(run.metrics.read_text())
-    return metrics["aggregate"].get(cell.method, {}).get(cell.split)
+    if reference == "expert-mean":
+        return metrics["aggregate"].get(cell.method, {}).get(cell.split)
+    scores = dataset_max_scores(metrics, cell.split)
+    values = np.array([scores[m.label] for m in members_of(stored_config(run))
+                       if m.method == cell.method and m.label in scores], np.float64)
+    if not values.size:
+        return None
+    return {"mean": float(values.mean()), "std": float(values.std()), "seeds": len(values)}
+
+
+def dataset_max_scores(metrics: dict, split: str) -> dict[str, float]:
+    """Each member's eq. (2.2) score on ``split`` (mean over its tasks) with 100 at the task's
+    highest dataset return, the run's target return, from the per-task scores of
+    ``metrics.json`` (100 at the expert mean)."""
+    reference = metrics["reference"]
+    rows = np.asarray(metrics[f"{split}_tasks"])
+    expert, random, top = (np.asarray(reference[k], np.float64)[rows]
+                           for k in ("expert", "random", "targets"))
+    out = {}
+    for label, scores in metrics["task_scores"].get(split, {}).items():
+        returns = random + np.asarray(scores, np.float64) / 100.0 * (expert - random)
+        out[label] = float(normalized_score(returns, random, top).mean())
+    return out
+
+
+def check_score_reference(reference: str, table: str, configs: dict[tuple, DTConfig]) -> None:
+    """Refuses, before any work, a reference the table's runs cannot be scored against."""
+    if reference not in SCORE_REFERENCES:
+        raise ConfigError(f"score_reference: {reference!r}; expected one of "
+                          f"{', '.join(SCORE_REFERENCES)}")
+    if reference == "expert-mean":
+        return
+    if table == "fig2.2":
+        raise ConfigError("score_reference: dataset-max rescores tables; figure 2.2's curves "
+                          "are drawn with expert-mean")
+    other = [run_name(key) for key, c in configs.items()
+             if resolve_target(c.target_return, c.quality) != "dataset-max"]
+    if other:
+        raise ConfigError("score_reference: dataset-max needs runs whose target return is each "
+                          "task's highest dataset return (expert data, target_return auto or "
+                          f"dataset-max); {', '.join(other)} store only the expert mean")
 
 
 def stored_config(run: RunDir) -> DTConfig:
@@ -132,13 +187,14 @@ def training_scale(runs: list[RunDir]) -> str:
 
 
 def _write(path: Path, title: str, rows: list[str], columns: list[str],
-           values: dict[tuple[str, str], str], scale: str) -> None:
+           values: dict[tuple[str, str], str], scale: str, reference: str) -> None:
     """Markdown with each cell as "ours (dissertation)" below a line on the training scale, and
     CSV with a dissertation column after each of ours."""
     paper = paper_numbers.paper_table(title)
     first = "Problem" if title != "B.2" else "Quality"
-    lines = [f"Table {title} (normalised score, mean ± std over seeds; in brackets the "
-             "dissertation's)", "", scale, "", "| " + " | ".join([first, *columns]) + " |",
+    lines = [f"Table {title} (normalised score, {REFERENCE_WORDS[reference]}; mean ± std over "
+             "seeds; in brackets the dissertation's)", "", scale, "",
+             "| " + " | ".join([first, *columns]) + " |",
              "|" + " --- |" * (len(columns) + 1)]
     for r in rows:
         cells = [values.get((r, c), "-") + (f" ({paper[r, c]})" if (r, c) in paper else "")
@@ -153,7 +209,8 @@ def _write(path: Path, title: str, rows: list[str], columns: list[str],
 
 
 def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
-              overrides: dict[str, Any] | None = None, progress_only: bool = False) -> list[Path]:
+              overrides: dict[str, Any] | None = None, progress_only: bool = False,
+              score_reference: str = "expert-mean") -> list[Path]:
     """Runs (or resumes, or reuses) every run of ``table`` and writes it.
 
     Args:
@@ -162,6 +219,8 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
         data_dir: where the datasets live.
         overrides: :class:`DTConfig` fields for every run (e.g. ``iterations``, ``seeds``).
         progress_only: only write the table from the runs already finished.
+        score_reference: eq. (2.2)'s 100, one of :data:`SCORE_REFERENCES`; ``dataset-max``
+            writes ``table_<name>_dataset_max.md`` / ``.csv``.
 
     Returns:
         The files written.
@@ -170,6 +229,7 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     configs = run_configs(table_cells, data_dir=data_dir, overrides=overrides)
+    check_score_reference(score_reference, table, configs)
     runs: dict[tuple, RunDir] = {}
     for key, config in configs.items():
         run = RunDir(out / run_name(key))
@@ -177,7 +237,8 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
             run = run_study(config, out=str(run.path), resume=run.config.exists())
         if run.metrics.exists():
             runs[key] = run
-    stem = out / f"table_{table.replace('.', '_')}"
+    stem = out / (f"table_{table.replace('.', '_')}"
+                  + ("_dataset_max" if score_reference == "dataset-max" else ""))
     if table == "fig2.2":
         from jaxthesis.dt import figures
 
@@ -189,7 +250,7 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
                            title=f"{suite}: zero-shot score through training")
             written.append(path)
         return written
-    scores = {cell: _score(runs[cell.run_key], cell) for cell in table_cells
+    scores = {cell: _score(runs[cell.run_key], cell, score_reference) for cell in table_cells
               if cell.run_key in runs}
     rows = list(dict.fromkeys(c.row for c in table_cells))
     if table == "2.2":
@@ -206,5 +267,6 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
         columns = list(dict.fromkeys(c.column for c in table_cells))
         values = {(c.row, c.column): f"{s['mean']:.2f} ± {s['std']:.2f}"
                   for c, s in scores.items() if s}
-    _write(stem, table, rows, columns, values, training_scale(list(runs.values())))
+    _write(stem, table, rows, columns, values, training_scale(list(runs.values())),
+           score_reference)
     return [stem.with_suffix(".md"), stem.with_suffix(".csv")]

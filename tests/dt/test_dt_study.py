@@ -251,6 +251,45 @@ def test_reproduce_writes_markdown_and_csv_from_finished_runs(finished, data_dir
     assert rows[1][9:] == [want, "2.21 ± 1.30"]
 
 
+def test_dataset_max_puts_100_at_each_task_s_highest_dataset_return(finished, data_dir,
+                                                                    tmp_path):
+    """``score_reference="dataset-max"`` (the author's code): each task's return, recovered from
+    its stored expert-mean score, over (highest dataset return - random), by a loop; on the
+    training tasks, where the tiny run scores are not all 0."""
+    from jaxthesis.dt import tables
+
+    metrics = json.loads(finished.metrics.read_text())
+    ref = metrics["reference"]
+    got = tables.dataset_max_scores(metrics, "train")
+    for label, scores in metrics["task_scores"]["train"].items():
+        total = 0.0
+        for task, score in zip(metrics["train_tasks"], scores):
+            expert, random, top = (ref[k][task] for k in ("expert", "random", "targets"))
+            total += 100 * (random + score * (expert - random) / 100 - random) / (top - random)
+        want = total / len(metrics["train_tasks"])
+        assert got[label] == pytest.approx(want, rel=1e-9)
+        assert got[label] != pytest.approx(metrics["members"][label]["train"])
+    shutil.copytree(finished.path, tmp_path / "maze2d-expert-dt")
+    md, csv_path = tables.reproduce("B.1", out=tmp_path, data_dir=str(data_dir),
+                                    progress_only=True, score_reference="dataset-max")
+    assert (md.name, csv_path.name) == ("table_B_1_dataset_max.md", "table_B_1_dataset_max.csv")
+    assert "100 at each task's highest dataset return" in md.read_text()
+
+
+@pytest.mark.parametrize("table, reference, message", [
+    ("B.1", "best", "score_reference: 'best'; expected one of expert-mean, dataset-max"),
+    ("B.2", "dataset-max", "cheetah-velocity-medium-task-learned"),
+    ("fig2.2", "dataset-max", "figure 2.2"),
+])
+def test_a_score_reference_the_runs_cannot_give_is_refused_before_any_work(
+        table, reference, message, data_dir, tmp_path):
+    from jaxthesis.dt import tables
+
+    with pytest.raises(ConfigError, match=message):
+        tables.reproduce(table, out=tmp_path, data_dir=str(data_dir), score_reference=reference)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_figure_2_2_draws_every_method_run_of_a_suite(finished, tmp_path):
     """fig2.2: one PNG per suite from all its method runs, each drawn with its own stored
     config (the runs here have 2 seeds where the table's default is 3)."""

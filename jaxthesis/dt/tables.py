@@ -226,10 +226,10 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
         The files written.
     """
     table_cells = cells(table)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     configs = run_configs(table_cells, data_dir=data_dir, overrides=overrides)
     check_score_reference(score_reference, table, configs)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     runs: dict[tuple, RunDir] = {}
     for key, config in configs.items():
         run = RunDir(out / run_name(key))

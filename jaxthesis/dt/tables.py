@@ -35,7 +35,7 @@ from jaxthesis.datasets.dataset import normalized_score
 from jaxthesis.dt import paper_numbers
 from jaxthesis.dt.config import LEARNED_TOKENS, DTConfig
 from jaxthesis.dt.data import resolve_target
-from jaxthesis.dt.study import members_of, read_curves, run_study
+from jaxthesis.dt.study import aggregate, members_of, read_curves, run_study
 
 FIVE = ("ml1-pick-place", "ml1-reach", "ml1-push", "ant-direction", "cheetah-velocity")
 METHOD_ORDER = ("task-learned", "task", "trajectory", "pure-learned", "dt")
@@ -121,12 +121,9 @@ def _score(run: RunDir, cell: Cell, reference: str) -> dict | None:
     metrics = json.loads(run.metrics.read_text())
     if reference == "expert-mean":
         return metrics["aggregate"].get(cell.method, {}).get(cell.split)
-    scores = dataset_max_scores(metrics, cell.split)
-    values = np.array([scores[m.label] for m in members_of(stored_config(run))
-                       if m.method == cell.method and m.label in scores], np.float64)
-    if not values.size:
-        return None
-    return {"mean": float(values.mean()), "std": float(values.std()), "seeds": len(values)}
+    scores = dataset_max_scores(metrics, cell.split)  # {} when the split was not evaluated
+    row = {f"{cell.split}_score": scores} if scores else {}
+    return aggregate(members_of(stored_config(run)), row).get(cell.method, {}).get(cell.split)
 
 
 def dataset_max_scores(metrics: dict, split: str) -> dict[str, float]:

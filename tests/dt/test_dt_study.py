@@ -261,14 +261,20 @@ def test_dataset_max_puts_100_at_each_task_s_highest_dataset_return(finished, da
     metrics = json.loads(finished.metrics.read_text())
     ref = metrics["reference"]
     got = tables.dataset_max_scores(metrics, "train")
+    want = {}
     for label, scores in metrics["task_scores"]["train"].items():
         total = 0.0
         for task, score in zip(metrics["train_tasks"], scores):
             expert, random, top = (ref[k][task] for k in ("expert", "random", "targets"))
             total += 100 * (random + score * (expert - random) / 100 - random) / (top - random)
-        want = total / len(metrics["train_tasks"])
-        assert got[label] == pytest.approx(want, rel=1e-9)
+        want[label] = total / len(metrics["train_tasks"])
+        assert got[label] == pytest.approx(want[label], rel=1e-9)
         assert got[label] != pytest.approx(metrics["members"][label]["train"])
+    # a table cell: mean and std over the method's seeds
+    cell = tables.Cell("maze2d", "dt", "maze2d", "DT", split="train")
+    seeds = [want["dt,seed=1"], want["dt,seed=2"]]
+    assert tables._score(finished, cell, "dataset-max") == pytest.approx(
+        {"mean": np.mean(seeds), "std": np.std(seeds), "seeds": 2})
     shutil.copytree(finished.path, tmp_path / "maze2d-expert-dt")
     md, csv_path = tables.reproduce("B.1", out=tmp_path, data_dir=str(data_dir),
                                     progress_only=True, score_reference="dataset-max")

@@ -16,6 +16,8 @@
 # continues an interrupted sequence.
 # TABLE_OPTIONS (optional) are added to every `jaxthesis table` command (shortened runs: keep
 # them in their own RUNS, since a table reuses the finished runs it finds).
+# MASS_PARTS (optional): "halves" (default) or "job", how the mass sweeps split into programs
+# (mass_parts below).
 # BUDGET (seconds, optional) bounds the whole sequence: each job is stopped when it runs out
 # (it resumes next time) and no job starts with less than a minute left.
 set -u
@@ -64,17 +66,32 @@ pushing_merge() {
   job "merge $1" $JAXTHESIS pushing-merge "${@/#/$RUNS/}" --out "$out"
 }
 
-# mass_parts JOB NAME REWARD...: the ten configurations of section 1.6.2 in halves
+# mass_parts JOB NAME REWARD...: the rewards on the ten configurations of section 1.6.2, as
+# MASS_PARTS says: "halves" (the default), one part per reward and half of the configurations
+# (5 agents, whose checkpoint carries to the next session), merged into $RUNS/NAME; or "job",
+# the whole of $RUNS/NAME as one program (2 rewards: 20 agents, about twice the env steps per
+# GPU second, but its checkpoint is too big to carry, so it must finish on one warm machine:
+# about 16 min of an H100). Then figure 1.5's four variants, once both jobs have finished.
 mass_parts() {
   local job_name=$1 name=$2 reward half parts=(); shift 2
-  for reward in "$@"; do
-    for half in "0 2 3 4 5" "7 12 13 14 15"; do
-      pushing_part "$job_name" "$name-$reward-${half%% *}" --task mass --reward "$reward" \
-        --configurations $half
-      parts+=("$name-$reward-${half%% *}")
+  local configurations=(0 2 3 4 5 7 12 13 14 15)
+  case ${MASS_PARTS:-halves} in halves|job) ;;
+    *) echo "paper_runs.sh: MASS_PARTS is '$MASS_PARTS'; expected halves or job" >&2; return 2 ;;
+  esac
+  if [ "${MASS_PARTS:-halves}" = job ]; then
+    pushing_part "$job_name" "$name" --task mass --reward "$@" \
+      --configurations "${configurations[@]}"
+  else
+    for reward in "$@"; do
+      for half in "${configurations[*]:0:5}" "${configurations[*]:5}"; do
+        pushing_part "$job_name" "$name-$reward-${half%% *}" --task mass --reward "$reward" \
+          --configurations $half
+        parts+=("$name-$reward-${half%% *}")
+      done
     done
-  done
-  pushing_merge "$name" "${parts[@]}"
+    pushing_merge "$name" "${parts[@]}"
+  fi
+  pushing_merge mass-four-rewards mass mass-ablations
 }
 
 run_job() {
@@ -92,6 +109,7 @@ run_job() {
     friction-box-wall) pushing_part "$1" friction-box-wall --task friction \
           --reward basic physics --seeds 1 4 8 --box-wall-collides ;;
     # mass: figure 1.7's comparison (20 agents); mass-ablations: figure 1.5's other two variants
+    # (MASS_PARTS=job: each as one program)
     mass) mass_parts "$1" mass basic physics ;;
     mass-ablations) mass_parts "$1" mass-ablations physics-fixed-bound robot-energy ;;
     ant-expert) finished "$RUNS/ant-expert" || job "$1" $JAXTHESIS expert --suite ant-direction \

@@ -72,7 +72,9 @@ def _values(command: list[str], flag: str) -> list[str]:
 ])
 def test_a_pushing_job_trains_the_paper_sweep_in_parts_and_merges_them(
         tmp_path, job, rewards, seeds, configurations):
-    *parts, merge = _job_lines(job, tmp_path)
+    lines = _job_lines(job, tmp_path)
+    tail = [lines.pop()] if job.startswith("mass") else []  # figure 1.5's merge, checked below
+    *parts, merge = lines
     members = set()
     for part in parts:
         assert part[:2] == ["jaxthesis", "pushing"] and "--resume" not in part
@@ -96,7 +98,34 @@ def test_a_pushing_job_trains_the_paper_sweep_in_parts_and_merges_them(
     started.mkdir()
     (started / "config.json").write_text("{}")
     again = _job_lines(job, tmp_path)
-    assert again[0] == [*parts[0], "--resume"] and again[1:] == [*parts[1:], merge]
+    assert again == [[*parts[0], "--resume"], *parts[1:], merge, *tail]
+
+
+def _four_rewards_merge(runs: Path) -> list[str]:
+    return ["jaxthesis", "pushing-merge", str(runs / "mass"), str(runs / "mass-ablations"),
+            "--out", str(runs / "mass-four-rewards")]
+
+
+@pytest.mark.parametrize("job, rewards", [("mass", ["basic", "physics"]),
+                                          ("mass-ablations", ["physics-fixed-bound",
+                                                              "robot-energy"])])
+def test_a_mass_job_ends_with_figure_1_5s_merge_and_can_run_as_one_program(
+        tmp_path, job, rewards):
+    assert _job_lines(job, tmp_path)[-1] == _four_rewards_merge(tmp_path)
+    program, merge = _job_lines(job, tmp_path, MASS_PARTS="job")
+    assert program[:2] == ["jaxthesis", "pushing"]
+    assert _values(program, "--reward") == rewards
+    assert _values(program, "--configurations") == "0 2 3 4 5 7 12 13 14 15".split()
+    assert _values(program, "--out") == [str(tmp_path / job)]
+    assert merge == _four_rewards_merge(tmp_path)
+
+
+def test_an_unknown_mass_parts_value_fails_and_is_named(tmp_path):
+    done = subprocess.run(["bash", str(SCRIPT), "mass"], capture_output=True, text=True,
+                          cwd=ROOT, env={"DRY_RUN": "1", "PATH": "/usr/bin:/bin",
+                                         "RUNS": str(tmp_path), "MASS_PARTS": "whole"})
+    assert done.returncode == 2
+    assert "MASS_PARTS is 'whole'; expected halves or job" in done.stderr
 
 
 def test_the_merge_waits_for_every_part_and_runs_once(tmp_path):

@@ -17,7 +17,10 @@ K = 20, synthetic data on the device, as ``dt_train_step.py``) under each ``--va
   optimizer's many small kernels cost.
 
 ``--trace`` then records a profile of the default step with ``jax.profiler`` and prints the
-kernels that take the most device time (from the Perfetto trace it writes), grouped by name.
+kernels that take the most device time (from the Perfetto trace it writes), grouped by name,
+each with its result shape and the model operation it came from, read from the step's
+compiled HLO (XLA's own kernels, such as a fusion rooted in a pad, name no operation of ours
+otherwise).
 Each variant's row also gives XLA's cost analysis of one step as compiled for the device
 (GFLOP and GB of memory traffic): with the card's peak rates, which of the two bounds it.
 Prints Markdown tables; writes ``$OUT/dt_profile.json`` when ``OUT`` is set.
@@ -33,6 +36,7 @@ import glob
 import gzip
 import json
 import os
+import re
 import tempfile
 import time
 
@@ -78,17 +82,22 @@ def build(args, variant: str, data, dims):
     return run
 
 
+def compiled_chunk(args, variant: str, data, dims, steps: int):
+    """The variant's jitted chunk of ``steps`` training steps, as compiled for this device."""
+    config = variant_config(args, variant, dims)
+    settings = TrainSettings(steps_per_chunk=steps, num_chunks=1, per_task=args.per_task)
+    hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
+    with variant_context(variant):
+        state = jax.jit(make_init(config, settings))(jax.random.PRNGKey(0), hypers)
+        return jax.jit(make_chunk(config, settings)).lower(state, data).compile()
+
+
 def step_cost(args, variant: str, data, dims) -> dict:
     """XLA's cost analysis of one training step of the variant, as compiled for this device:
     GFLOP and GB of memory traffic (its estimate; a scan of steps is counted once)."""
     if variant == "sampling only":
         return {}
-    config = variant_config(args, variant, dims)
-    settings = TrainSettings(steps_per_chunk=1, num_chunks=1, per_task=args.per_task)
-    hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
-    with variant_context(variant):
-        state = jax.jit(make_init(config, settings))(jax.random.PRNGKey(0), hypers)
-        cost = jax.jit(make_chunk(config, settings)).lower(state, data).compile().cost_analysis()
+    cost = compiled_chunk(args, variant, data, dims, steps=1).cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     return {"gflop": cost.get("flops", float("nan")) / 1e9,
             "gb_accessed": cost.get("bytes accessed", float("nan")) / 1e9}
@@ -148,6 +157,36 @@ def top_kernels(trace_dir: str, count: int) -> list[dict]:
             for name, us in total.most_common(count)]
 
 
+
+_INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=\s*(\S+)\s+([\w\-]+)\(")
+_COMPUTATION = re.compile(r"^\s*(?:ENTRY\s+)?%?([\w.\-]+)\s*\(.*\{\s*$")
+
+
+def kernel_origins(hlo_text: str) -> dict[str, dict]:
+    """Each instruction of a compiled HLO module, keyed as a profiler trace names its kernel
+    (``.`` as ``_``): its result shape and the operation of the traced program it came from
+    (``op_name`` metadata; a fusion's is its root's)."""
+    rows, roots, computation = {}, {}, None
+    for line in hlo_text.splitlines():
+        header = _COMPUTATION.match(line)
+        if header and " = " not in line:
+            computation = header.group(1)
+            continue
+        match = _INSTRUCTION.match(line)
+        if not match:
+            continue
+        name, shape, _ = match.groups()
+        op_name = re.search(r'op_name="([^"]*)"', line)
+        calls = re.search(r"calls=%?([\w.\-]+)", line)
+        rows[name] = {"shape": shape.split("{")[0], "from": op_name and op_name.group(1),
+                      "calls": calls and calls.group(1)}
+        if line.lstrip().startswith("ROOT") and computation is not None:
+            roots[computation] = rows[name]["from"]
+    return {name.replace(".", "_"): {"shape": row["shape"],
+                                     "from": row["from"] or roots.get(row["calls"])}
+            for name, row in rows.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--suite", default="cheetah-velocity", choices=sorted(SUITE_SIZES))
@@ -174,11 +213,15 @@ def main() -> None:
     if args.trace:
         run = build(args, "default", data, dims)
         jax.block_until_ready(run())
+        # the traced program itself (the same chunk compiles to the same kernel names)
+        origins = kernel_origins(
+            compiled_chunk(args, "default", data, dims, steps=args.chunk).as_text())
         with tempfile.TemporaryDirectory() as trace_dir:
             with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
                 jax.block_until_ready(run())
             try:
-                results["kernels"] = top_kernels(trace_dir, args.top)
+                results["kernels"] = [{**k, **origins.get(k["kernel"], {})}
+                                      for k in top_kernels(trace_dir, args.top)]
             except FileNotFoundError as error:
                 print(f"no kernel table: {error}", flush=True)
     out = os.environ.get("OUT")
@@ -194,11 +237,12 @@ def main() -> None:
               f"{r.get('gflop', float('nan')):.1f} | {r.get('gb_accessed', float('nan')):.2f} |")
     if results["kernels"]:
         steps = args.chunk
-        print("\n| kernel (default step) | us/step | calls/step | share |")
-        print("| --- | --- | --- | --- |")
+        print("\n| kernel (default step) | us/step | calls/step | share | shape | from |")
+        print("| --- | --- | --- | --- | --- | --- |")
         for k in results["kernels"]:
+            origin = (k.get("from") or "").split("/while/body/")[-1]  # the step's own part
             print(f"| {k['kernel'][:70]} | {k['us'] / steps:.1f} | {k['calls'] / steps:.1f} | "
-                  f"{100 * k['share']:.1f} % |")
+                  f"{100 * k['share']:.1f} % | {k.get('shape', '')} | {origin[-80:]} |")
 
 
 if __name__ == "__main__":

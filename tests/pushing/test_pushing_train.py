@@ -227,7 +227,7 @@ def test_sharded_over_four_devices_resumes_on_one(tiny_run, tmp_path):
 def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
     """The basic and physics-aware agents trained as two runs, then merged, make the tiny run's
     directory: its config, member order, curves, arrays and figures; a bad merge is refused
-    before anything is written. As across device counts, the one-member program starts a
+    before anything is written; a merged run is a part of a larger merge. As across device counts, the one-member program starts a
     rounding error away from the two-member one and contacts amplify it, so the scores are
     compared as counts and first-chunk figures, not whole trajectories."""
     parts = []
@@ -308,6 +308,19 @@ def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
             == first_saves)
     for row, own in zip(_rows(tmp_path / "m2"), _rows(Path(parts[0]))):
         assert row["box_at_wall"] == [own["box_at_wall"][0], None]
+    # a merged run is itself a part (scripts/paper_runs.sh merges mass and mass-ablations)
+    energy = tmp_path / "robot-energy"
+    argv = [*TINY, "--out", str(energy)]
+    argv[argv.index("--reward") + 1:argv.index("--seeds")] = ["robot-energy"]
+    assert cli.main(["pushing", *argv]) == 0
+    assert cli.main(["pushing-merge", str(energy), str(merged), "--out", str(tmp_path / "m3")]) == 0
+    three = json.loads((tmp_path / "m3" / "metrics.json").read_text())
+    assert three["member_order"] == [*whole["member_order"],
+                                     "robot-energy,kl=0.3,clip=0.34,seed=1"]
+    own = json.loads((energy / "metrics.json").read_text())
+    assert three["members"][three["member_order"][2]] == own["members"][own["member_order"][0]]
+    basic = whole["member_order"][0]
+    assert three["members"][basic] == metrics["members"][basic]
 
 
 def test_members_get_their_configuration_and_variant():

@@ -157,8 +157,7 @@ def top_kernels(trace_dir: str, count: int) -> list[dict]:
             for name, us in total.most_common(count)]
 
 
-
-_INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=\s*(\S+)\s+([\w\-]+)\(")
+_INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=\s*(\S+)\s+[\w\-]+\(")
 _COMPUTATION = re.compile(r"^\s*(?:ENTRY\s+)?%?([\w.\-]+)\s*\(.*\{\s*$")
 
 
@@ -175,7 +174,7 @@ def kernel_origins(hlo_text: str) -> dict[str, dict]:
         match = _INSTRUCTION.match(line)
         if not match:
             continue
-        name, shape, _ = match.groups()
+        name, shape = match.groups()
         op_name = re.search(r'op_name="([^"]*)"', line)
         calls = re.search(r"calls=%?([\w.\-]+)", line)
         rows[name] = {"shape": shape.split("{")[0], "from": op_name and op_name.group(1),

@@ -13,9 +13,9 @@ checkpoint (about 25 MB for 3 seeds) is small enough to carry between device ses
 Every value is the mean +/- std over the run's seeds of the normalised score (eq. 2.2) at the
 last iteration. Its 100 is each task's mean expert return, as the dissertation's text defines
 it (``score_reference="expert-mean"``); the author's code divides by each task's highest
-expert-dataset return instead (``prompt_dt``'s ``compute_max_return_random_return``), which
-``"dataset-max"`` rescores every run that way from its stored per-task scores and references, for a
-like-for-like comparison with the dissertation's numbers. ``2.2`` is computed from ``2.1``'s
+expert-dataset return instead (``prompt_dt``'s ``compute_max_return_random_return``), and
+``"dataset-max"`` rescores every run that way from its stored per-task scores and references,
+for a like-for-like comparison with the dissertation's numbers. ``2.2`` is computed from ``2.1``'s
 runs; ``fig2.2`` draws ``2.1``'s curves, one PNG per suite with every method.
 """
 

@@ -227,9 +227,10 @@ def test_sharded_over_four_devices_resumes_on_one(tiny_run, tmp_path):
 def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
     """The basic and physics-aware agents trained as two runs, then merged, make the tiny run's
     directory: its config, member order, curves, arrays and figures; a bad merge is refused
-    before anything is written; a merged run is a part of a larger merge. As across device counts, the one-member program starts a
-    rounding error away from the two-member one and contacts amplify it, so the scores are
-    compared as counts and first-chunk figures, not whole trajectories."""
+    before anything is written; a merged run is a part of a larger merge. As across device
+    counts, the one-member program starts a rounding error away from the two-member one and
+    contacts amplify it, so the scores are compared as counts and first-chunk figures, not whole
+    trajectories."""
     parts = []
     for reward in ("basic", "physics"):
         part = tmp_path / reward

@@ -10,6 +10,7 @@
                  [--resume]
     jaxthesis table NAME [--out DIR] [--data-dir DIR] [--iterations N] [--eval-every N]
                     [--seeds 1 6 8] [--score-reference expert-mean|dataset-max]
+                    [--suites SUITE...]
     jaxthesis data make SUITE [--quality expert|medium|random] [--trajectories-per-task N]
                               [--data-dir DIR] [--seed S]
     jaxthesis data info PATH
@@ -82,7 +83,7 @@ def _table(args: argparse.Namespace) -> None:
                  if v is not None}
     for path in tables.reproduce(args.name, out=args.out, data_dir=args.data_dir,
                                  overrides=overrides, progress_only=args.progress_only,
-                                 score_reference=args.score_reference):
+                                 score_reference=args.score_reference, suites=args.suites):
         print(path.resolve())
 
 
@@ -153,6 +154,9 @@ def _add_table(table: argparse.ArgumentParser) -> None:
                        choices=SCORE_REFERENCES,
                        help="eq. (2.2)'s 100: each task's mean expert return (the text), or its "
                             "highest dataset return (the author's code)")
+    table.add_argument("--suites", nargs="+", default=None, metavar="SUITE",
+                       help="train only these suites' runs (rows); the table is written from "
+                            "every finished run (default: all of the table's suites)")
     table.add_argument("--progress-only", action="store_true",
                        help="only write the table from the runs already finished, as they "
                             "are (without it a finished run that trained otherwise than the "

@@ -24,6 +24,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -244,7 +245,8 @@ def _write(path: Path, title: str, rows: list[str], columns: list[str],
 
 def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
               overrides: dict[str, Any] | None = None, progress_only: bool = False,
-              score_reference: str = "expert-mean") -> list[Path]:
+              score_reference: str = "expert-mean",
+              suites: Sequence[str] | None = None) -> list[Path]:
     """Runs (or resumes, or reuses) every run of ``table`` and writes it.
 
     Args:
@@ -255,15 +257,23 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
         progress_only: only write the table from the runs already finished.
         score_reference: eq. (2.2)'s 100, one of :data:`SCORE_REFERENCES`; ``dataset-max``
             writes ``table_<name>_dataset_max.md`` / ``.csv``.
+        suites: train only these suites' runs (rows, say, one device session at a time); the
+            table is written from every finished run, whatever its suite.
 
     Returns:
         The files written.
 
     Raises:
+        ConfigError: before any work, if one of ``suites`` has no cell in ``table``.
         RunDirError: before any work, if a run in ``out`` trained with other settings than the
             table's (and ``overrides``), unless ``progress_only``.
     """
     table_cells = cells(table)
+    table_suites = list(dict.fromkeys(cell.suite for cell in table_cells))
+    for suite in suites or ():
+        if suite not in table_suites:
+            raise ConfigError(f"suites: {suite!r} is not in table {table}; its suites are "
+                              f"{', '.join(table_suites)}")
     configs = run_configs(table_cells, data_dir=data_dir, overrides=overrides)
     check_score_reference(score_reference, table, configs)
     out = Path(out)
@@ -273,7 +283,8 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
     runs: dict[tuple, RunDir] = {}
     for key, config in configs.items():
         run = RunDir(out / run_name(key))
-        if not run.metrics.exists() and not progress_only:
+        trains = not progress_only and (suites is None or key[0] in suites)
+        if trains and not run.metrics.exists():
             run = run_study(config, out=str(run.path), resume=run.config.exists())
         if run.metrics.exists():
             runs[key] = run

@@ -5,12 +5,14 @@ import csv
 import dataclasses
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from jaxthesis.core import config as config_lib
 from jaxthesis.core.config import ConfigError, validate
+from jaxthesis.core.run import RunDir
 from jaxthesis.datasets.generate import generate
 from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.dt.config import DTConfig
@@ -497,3 +499,25 @@ def test_microbatched_run_trains_as_the_whole_batch(data_dir, tmp_path):
                         out=str(tmp_path / f"m{pieces}"), make_figures=False)
         losses.append(json.loads(run.curves.read_text().splitlines()[-1])["loss"])
     np.testing.assert_allclose(losses[1]["task,seed=1"], losses[0]["task,seed=1"], rtol=1e-5)
+
+
+def test_suites_trains_only_those_rows_and_an_unknown_suite_is_refused(tmp_path, monkeypatch):
+    """``suites`` trains only its rows' runs, in the table's order; a suite the table does not
+    hold fails before any work, naming the field and the table's suites."""
+    from jaxthesis.dt import tables
+
+    trained = []
+
+    def run_study(config, *, out, resume):
+        trained.append((config.suite, config.methods))
+        return RunDir(Path(out))  # unfinished: no metrics.json
+
+    monkeypatch.setattr(tables, "run_study", run_study)
+    with pytest.raises(ConfigError, match=r"^suites: 'maze2d' is not in table 2\.1; its suites "
+                       r"are ml1-pick-place, ml1-reach, ml1-push, ant-direction, "
+                       r"cheetah-velocity$"):
+        tables.reproduce("2.1", out=tmp_path, data_dir="unused",
+                         suites=["cheetah-velocity", "maze2d"])
+    assert trained == [] and list(tmp_path.iterdir()) == []
+    tables.reproduce("2.1", out=tmp_path, data_dir="unused", suites=["cheetah-velocity"])
+    assert trained == [("cheetah-velocity", (m,)) for m in tables.METHOD_ORDER]

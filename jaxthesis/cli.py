@@ -77,6 +77,7 @@ def _table(args: argparse.Namespace) -> None:
 
     overrides = {k: v for k, v in (("iterations", args.iterations),
                                    ("eval_every", args.eval_every),
+                                   ("train_eval_every", args.train_eval_every),
                                    ("microbatches", args.microbatches),
                                    ("compute_dtype", args.compute_dtype),
                                    ("seeds", tuple(args.seeds) if args.seeds else None))
@@ -142,6 +143,9 @@ def _add_table(table: argparse.ArgumentParser) -> None:
     table.add_argument("--eval-every", type=int, default=None,
                        help="evaluate every this many iterations (default: 500; it must divide "
                             "--iterations)")
+    table.add_argument("--train-eval-every", type=int, default=None,
+                       help="evaluate the seen training tasks only every this many iterations "
+                            "(default: at every evaluation)")
     table.add_argument("--seeds", type=int, nargs="+", default=None,
                        help="seeds of every run (default: 1 6 8)")
     table.add_argument("--microbatches", type=int, default=None,

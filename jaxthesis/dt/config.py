@@ -82,6 +82,10 @@ class DTConfig:
     eval_horizon: int | None = param(
         None, "steps per evaluation episode (unset: the dataset's episode length)", low=1)
     eval_train_tasks: bool = param(True, "also evaluate the seen training tasks (table B.4)")
+    train_eval_every: int | None = param(
+        None, "evaluate the seen training tasks only every this many iterations, a multiple of "
+        "eval_every that divides iterations (unset: at every evaluation); Meta-World's CPU "
+        "episodes make them most of a run's time", low=1)
     data_parallel: bool = param(False, "split each step's segments over every visible device "
                                 "(members then run on every device together); the batch, "
                                 "batch_per_task x training tasks, must divide the device count")
@@ -127,6 +131,16 @@ class DTConfig:
         if self.num_iterations % self.eval_every:
             raise ConfigError(f"eval_every: {self.eval_every} does not divide iterations = "
                               f"{self.num_iterations}")
+        if self.train_eval_every is not None:
+            if not self.eval_train_tasks:
+                raise ConfigError(f"train_eval_every: {self.train_eval_every} with "
+                                  "eval_train_tasks off; set one or the other")
+            if self.train_eval_every % self.eval_every or (
+                    self.num_iterations % self.train_eval_every):
+                raise ConfigError(
+                    f"train_eval_every: {self.train_eval_every}; expected a multiple of "
+                    f"eval_every = {self.eval_every} that divides iterations = "
+                    f"{self.num_iterations}")
         if self.learned_tokens == 0 and "pure-learned" in self.methods:
             raise ConfigError("prompt_length: 0 leaves pure-learned with no prompt at all; "
                               "expected >= 1 (or drop pure-learned)")

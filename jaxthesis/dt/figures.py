@@ -19,11 +19,12 @@ def curves(path: Path, runs: list[tuple[list[dict], list]], *, title: str) -> No
         runs: one ``(rows, members)`` per run drawn: its ``metrics.jsonl`` lines (each with
             ``iteration`` and ``<split>_score``) and its members (``method``, ``label``).
     """
-    first = runs[0][0] if runs else []
-    splits = [s for s in ("test", "train") if first and f"{s}_score" in first[0]]
+    splits = [s for s in ("test", "train")
+              if any(f"{s}_score" in row for rows, _ in runs for row in rows)]
     fig, axes = plt.subplots(1, len(splits), figsize=(5.5 * len(splits), 4), squeeze=False)
     for ax, split in zip(axes[0], splits):
         for rows, members in runs:
+            rows = [r for r in rows if f"{split}_score" in r]  # train: maybe at fewer points
             x = np.array([r["iteration"] for r in rows])
             for method in dict.fromkeys(m.method for m in members):
                 labels = [m.label for m in members if m.method == method]

@@ -237,17 +237,29 @@ class Evaluator:
             out.append(np.asarray(result.returns).reshape(m, e))
         return np.stack(out)
 
-    def __call__(self, params, switch) -> dict[str, np.ndarray]:
-        """{split: [members, M] per-task scores}."""
+    def splits_at(self, iteration: int) -> tuple[str, ...]:
+        """The splits evaluated at ``iteration``: the training tasks only every
+        ``train_eval_every`` iterations when that is set."""
+        every = self.config.train_eval_every
+        return tuple(split for split in self.splits
+                     if split == "test" or every is None or iteration % every == 0)
+
+    def __call__(self, params, switch, splits: tuple[str, ...] | None = None
+                 ) -> dict[str, np.ndarray]:
+        """{split: [members, M] per-task scores} for ``splits`` (default: every split)."""
+        splits = tuple(self.splits) if splits is None else splits
         if self.config.suite in METAWORLD_SUITES:
-            returns = {split: self.returns(params, switch, split) for split in self.splits}
-        else:
+            returns = {split: self.returns(params, switch, split) for split in splits}
+        elif splits == tuple(self.splits):
             out = np.asarray(self._jitted(params, switch, self._all, self.key).returns)
-            bounds = np.cumsum([0] + [len(t) for t in self.splits.values()])
+            bounds = np.cumsum([0] + [len(self.splits[split]) for split in splits])
             returns = {split: out[:, lo:hi]
-                       for split, lo, hi in zip(self.splits, bounds[:-1], bounds[1:])}
-        return {split: task_scores(returns[split], self.data, tasks)
-                for split, tasks in self.splits.items()}
+                       for split, lo, hi in zip(splits, bounds[:-1], bounds[1:])}
+        else:  # the test tasks alone: a second compiled program, of their shape
+            returns = {split: np.asarray(self._jitted(params, switch, self.tasks[split],
+                                                      self.key).returns) for split in splits}
+        return {split: task_scores(returns[split], self.data, self.splits[split])
+                for split in splits}
 
 
 # --- the study ------------------------------------------------------------------------------
@@ -339,10 +351,10 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
         losses = np.asarray(metrics["loss"])[:count].mean(axis=1)
         trained = time.perf_counter()
         real = unshard_members((state.params, state.hypers.switch), count)
-        scores = evaluator(*real)
+        iteration = int(np.asarray(state.step)[0]) // config.steps_per_iteration
+        scores = evaluator(*real, evaluator.splits_at(iteration))
         seconds = {"train_seconds": trained - start,
-                   "eval_seconds": time.perf_counter() - trained,
-                   "iteration": int(np.asarray(state.step)[0]) // config.steps_per_iteration}
+                   "eval_seconds": time.perf_counter() - trained, "iteration": iteration}
         return state, _row(members, losses, scores, seconds)
 
     desc = f"dt {config.suite} {'+'.join(config.methods)} x{count}"

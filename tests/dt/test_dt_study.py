@@ -62,6 +62,26 @@ def test_run_directory_holds_everything(finished):
     assert any(line.strip().startswith("task-learned  test") for line in lines)
 
 
+def test_the_training_tasks_are_evaluated_every_train_eval_every(tiny, finished, tmp_path):
+    """train_eval_every = 4 of eval_every = 2: the seen tasks at iteration 4 only, the unseen
+    ones at both points with the scores of the run that evaluates both splits each time (the
+    test tasks alone are their own program, with the same episode keys), and the same
+    metrics.json members; the curves draw the seen tasks from the points that have them."""
+    run = run_study(dataclasses.replace(tiny, train_eval_every=4), out=str(tmp_path / "run"))
+    rows = [json.loads(line) for line in run.curves.read_text().splitlines()]
+    ref = [json.loads(line) for line in finished.curves.read_text().splitlines()]
+    assert ["train_score" in r for r in rows] == [False, True]
+    for row, want in zip(rows, ref):
+        for label, score in want["test_score"].items():
+            np.testing.assert_allclose(row["test_score"][label], score, rtol=1e-5, atol=1e-4)
+    for label, score in ref[1]["train_score"].items():
+        np.testing.assert_allclose(rows[1]["train_score"][label], score, rtol=1e-5, atol=1e-4)
+    members = json.loads(run.metrics.read_text())["members"]
+    assert members.keys() == json.loads(finished.metrics.read_text())["members"].keys()
+    assert all(set(m) == {"test", "train"} for m in members.values())
+    assert (run.figures / "curves.png").stat().st_size > 0
+
+
 def test_the_tiny_run_learns(finished):
     """The action loss falls over 20 steps for every member (a broken step does not)."""
     rows = [json.loads(line) for line in finished.curves.read_text().splitlines()]
@@ -118,6 +138,12 @@ def test_a_finished_run_resumes_without_reading_its_dataset(tiny, finished, data
     (dict(prompt_length=-1), "prompt_length: -1 is out of range"),
     (dict(prompt_length=0, methods=("pure-learned",)), "prompt_length: 0 leaves pure-learned"),
     (dict(iterations=10, eval_every=3), "eval_every: 3 does not divide iterations = 10"),
+    (dict(iterations=12, eval_every=2, train_eval_every=3),
+     "train_eval_every: 3; expected a multiple of eval_every = 2 that divides iterations = 12"),
+    (dict(iterations=12, eval_every=2, train_eval_every=8),
+     "train_eval_every: 8; expected a multiple of eval_every = 2 that divides iterations = 12"),
+    (dict(train_eval_every=500, eval_train_tasks=False),
+     "train_eval_every: 500 with eval_train_tasks off"),
     (dict(seeds=(1, 1)), "seeds: 1 is listed twice"),
     (dict(methods=("dt", "task", "dt")), "methods: 'dt' is listed twice"),
 ])

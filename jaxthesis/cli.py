@@ -10,7 +10,7 @@
                  [--resume]
     jaxthesis table NAME [--out DIR] [--data-dir DIR] [--iterations N] [--eval-every N]
                     [--seeds 1 6 8] [--score-reference expert-mean|dataset-max]
-                    [--suites SUITE...]
+                    [--train-eval-every N] [--suites SUITE...]
     jaxthesis data make SUITE [--quality expert|medium|random] [--trajectories-per-task N]
                               [--data-dir DIR] [--seed S]
     jaxthesis data info PATH
@@ -159,8 +159,9 @@ def _add_table(table: argparse.ArgumentParser) -> None:
                        help="eq. (2.2)'s 100: each task's mean expert return (the text), or its "
                             "highest dataset return (the author's code)")
     table.add_argument("--suites", nargs="+", default=None, metavar="SUITE",
-                       help="train only these suites' runs (rows); the table is written from "
-                            "every finished run (default: all of the table's suites)")
+                       help="train only these suites' runs (rows); the other rows come from "
+                            "their finished runs as they are, as with --progress-only (default: "
+                            "all of the table's suites)")
     table.add_argument("--progress-only", action="store_true",
                        help="only write the table from the runs already finished, as they "
                             "are (without it a finished run that trained otherwise than the "

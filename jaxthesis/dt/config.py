@@ -134,7 +134,8 @@ class DTConfig:
         if self.train_eval_every is not None:
             if not self.eval_train_tasks:
                 raise ConfigError(f"train_eval_every: {self.train_eval_every} with "
-                                  "eval_train_tasks off; set one or the other")
+                                  "eval_train_tasks off; expected unset (no seen tasks are "
+                                  "evaluated)")
             if self.train_eval_every % self.eval_every or (
                     self.num_iterations % self.train_eval_every):
                 raise ConfigError(

@@ -30,7 +30,7 @@ def curves(path: Path, runs: list[tuple[list[dict], list]], *, title: str) -> No
                 labels = [m.label for m in members if m.method == method]
                 y = np.array([[r[f"{split}_score"][label] for label in labels] for r in rows])
                 mean, std = y.mean(1), y.std(1)
-                ax.plot(x, mean, label=method)
+                ax.plot(x, mean, label=method, marker="o" if len(x) == 1 else None)
                 ax.fill_between(x, mean - std, mean + std, alpha=0.2)
         ax.set_xlabel("iteration")
         ax.set_ylabel("normalised score")

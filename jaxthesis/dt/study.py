@@ -238,8 +238,9 @@ class Evaluator:
         return np.stack(out)
 
     def splits_at(self, iteration: int) -> tuple[str, ...]:
-        """The splits evaluated at ``iteration``: the training tasks only every
-        ``train_eval_every`` iterations when that is set."""
+        """The splits scored at ``iteration``: the training tasks only every
+        ``train_eval_every`` iterations when that is set (on MJX suites they are stepped
+        anyway, in the one program, and only their scores are left out)."""
         every = self.config.train_eval_every
         return tuple(split for split in self.splits
                      if split == "test" or every is None or iteration % every == 0)
@@ -250,14 +251,11 @@ class Evaluator:
         splits = tuple(self.splits) if splits is None else splits
         if self.config.suite in METAWORLD_SUITES:
             returns = {split: self.returns(params, switch, split) for split in splits}
-        elif splits == tuple(self.splits):
+        else:  # every split, cheap on the GPU: one program and the same episode keys always
             out = np.asarray(self._jitted(params, switch, self._all, self.key).returns)
-            bounds = np.cumsum([0] + [len(self.splits[split]) for split in splits])
+            bounds = np.cumsum([0] + [len(t) for t in self.splits.values()])
             returns = {split: out[:, lo:hi]
-                       for split, lo, hi in zip(splits, bounds[:-1], bounds[1:])}
-        else:  # the test tasks alone: a second compiled program, of their shape
-            returns = {split: np.asarray(self._jitted(params, switch, self.tasks[split],
-                                                      self.key).returns) for split in splits}
+                       for split, lo, hi in zip(self.splits, bounds[:-1], bounds[1:])}
         return {split: task_scores(returns[split], self.data, self.splits[split])
                 for split in splits}
 

@@ -161,8 +161,9 @@ def check_score_reference(reference: str, table: str, configs: dict[tuple, DTCon
 
 
 # Fields in which a finished run may differ from what a table asks and still be reused: where
-# its datasets lived, and how its steps were split over pieces or devices (the same gradient).
-REUSE_IGNORES = (*SAVE_FIELDS, "data_dir", "microbatches", "data_parallel")
+# its datasets lived, how its steps were split over pieces or devices (the same gradient), and
+# how often it evaluated the seen tasks (its last point, which a table reports, has both splits).
+REUSE_IGNORES = (*SAVE_FIELDS, "data_dir", "microbatches", "data_parallel", "train_eval_every")
 
 
 def check_existing_runs(out: Path, configs: dict[tuple, DTConfig]) -> None:
@@ -258,15 +259,16 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
         score_reference: eq. (2.2)'s 100, one of :data:`SCORE_REFERENCES`; ``dataset-max``
             writes ``table_<name>_dataset_max.md`` / ``.csv``.
         suites: train only these suites' runs (rows, say, one device session at a time); the
-            table is written from every finished run, whatever its suite.
+            other rows come from their finished runs as they are, as with ``progress_only``.
 
     Returns:
         The files written.
 
     Raises:
         ConfigError: before any work, if one of ``suites`` has no cell in ``table``.
-        RunDirError: before any work, if a run in ``out`` trained with other settings than the
-            table's (and ``overrides``), unless ``progress_only``.
+        RunDirError: before any work, if a run in ``out`` that this call would train or reuse
+            (``suites``' runs; none with ``progress_only``) trained with other settings than the
+            table's (and ``overrides``).
     """
     table_cells = cells(table)
     table_suites = list(dict.fromkeys(cell.suite for cell in table_cells))
@@ -277,14 +279,14 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
     configs = run_configs(table_cells, data_dir=data_dir, overrides=overrides)
     check_score_reference(score_reference, table, configs)
     out = Path(out)
-    if not progress_only:
-        check_existing_runs(out, configs)
+    trained = {key: config for key, config in configs.items()
+               if not progress_only and (suites is None or key[0] in suites)}
+    check_existing_runs(out, trained)
     out.mkdir(parents=True, exist_ok=True)
     runs: dict[tuple, RunDir] = {}
     for key, config in configs.items():
         run = RunDir(out / run_name(key))
-        trains = not progress_only and (suites is None or key[0] in suites)
-        if trains and not run.metrics.exists():
+        if key in trained and not run.metrics.exists():
             run = run_study(config, out=str(run.path), resume=run.config.exists())
         if run.metrics.exists():
             runs[key] = run

@@ -62,24 +62,22 @@ def test_run_directory_holds_everything(finished):
     assert any(line.strip().startswith("task-learned  test") for line in lines)
 
 
+def png_width(path: Path) -> int:
+    return int.from_bytes(path.read_bytes()[16:20], "big")  # the IHDR chunk's width
+
+
 def test_the_training_tasks_are_evaluated_every_train_eval_every(tiny, finished, tmp_path):
-    """train_eval_every = 4 of eval_every = 2: the seen tasks at iteration 4 only, the unseen
-    ones at both points with the scores of the run that evaluates both splits each time (the
-    test tasks alone are their own program, with the same episode keys), and the same
-    metrics.json members; the curves draw the seen tasks from the points that have them."""
+    """train_eval_every = 4 of eval_every = 2: the seen tasks' scores at iteration 4 only, the
+    unseen ones' at both points; metrics.json has both splits (its last point) for every
+    member, and the curves still draw the seen tasks' panel from the point that has them."""
     run = run_study(dataclasses.replace(tiny, train_eval_every=4), out=str(tmp_path / "run"))
     rows = [json.loads(line) for line in run.curves.read_text().splitlines()]
-    ref = [json.loads(line) for line in finished.curves.read_text().splitlines()]
-    assert ["train_score" in r for r in rows] == [False, True]
-    for row, want in zip(rows, ref):
-        for label, score in want["test_score"].items():
-            np.testing.assert_allclose(row["test_score"][label], score, rtol=1e-5, atol=1e-4)
-    for label, score in ref[1]["train_score"].items():
-        np.testing.assert_allclose(rows[1]["train_score"][label], score, rtol=1e-5, atol=1e-4)
+    assert [("test_score" in r, "train_score" in r) for r in rows] == [(True, False),
+                                                                       (True, True)]
     members = json.loads(run.metrics.read_text())["members"]
     assert members.keys() == json.loads(finished.metrics.read_text())["members"].keys()
     assert all(set(m) == {"test", "train"} for m in members.values())
-    assert (run.figures / "curves.png").stat().st_size > 0
+    assert png_width(run.figures / "curves.png") == png_width(finished.figures / "curves.png")
 
 
 def test_the_tiny_run_learns(finished):
@@ -293,8 +291,9 @@ def test_a_run_that_trained_otherwise_is_refused_before_any_work(finished, data_
                                                                  monkeypatch):
     """Running a table (not ``progress_only``) where a finished run of other settings sits
     would reuse it as it is: refused, naming the field, before anything trains; a finished run
-    of the table's own settings is reused, not retrained, wherever its data lived and however
-    its steps were split; an unfinished one is held to what ``--resume`` checks."""
+    of the table's own settings is reused, not retrained, wherever its data lived, however
+    its steps were split and however often it scored the seen tasks; an unfinished one is held
+    to what ``--resume`` checks."""
     from jaxthesis.core.run import RunDirError
     from jaxthesis.dt import tables
 
@@ -306,7 +305,8 @@ def test_a_run_that_trained_otherwise_is_refused_before_any_work(finished, data_
         tables.reproduce("B.1", out=tmp_path, data_dir=str(data_dir))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["maze2d-expert-dt"]  # nothing ran
     configs = tables.run_configs(tables.cells("B.1"), data_dir=str(data_dir))
-    write_table_runs(tables, finished, tmp_path, configs, data_dir="elsewhere", microbatches=3)
+    write_table_runs(tables, finished, tmp_path, configs, data_dir="elsewhere", microbatches=3,
+                     train_eval_every=6000)
     monkeypatch.setattr(tables, "run_study", lambda *args, **kwargs: pytest.fail("trained"))
     md, _ = tables.reproduce("B.1", out=tmp_path, data_dir=str(data_dir))
     assert "Trained: maze2d 6000 iterations, seeds 1, 6, 8." in md.read_text()
@@ -527,9 +527,13 @@ def test_microbatched_run_trains_as_the_whole_batch(data_dir, tmp_path):
     np.testing.assert_allclose(losses[1]["task,seed=1"], losses[0]["task,seed=1"], rtol=1e-5)
 
 
-def test_suites_trains_only_those_rows_and_an_unknown_suite_is_refused(tmp_path, monkeypatch):
-    """``suites`` trains only its rows' runs, in the table's order; a suite the table does not
-    hold fails before any work, naming the field and the table's suites."""
+def test_suites_trains_only_those_rows_and_an_unknown_suite_is_refused(finished, tmp_path,
+                                                                       monkeypatch):
+    """``suites`` trains only its rows' runs, in the table's order, and holds only those to the
+    table's settings (another row's run, of other settings, neither blocks it nor is retrained);
+    a suite the table does not hold fails before any work, naming the field and the table's
+    suites."""
+    from jaxthesis.core.run import RunDirError
     from jaxthesis.dt import tables
 
     trained = []
@@ -545,5 +549,8 @@ def test_suites_trains_only_those_rows_and_an_unknown_suite_is_refused(tmp_path,
         tables.reproduce("2.1", out=tmp_path, data_dir="unused",
                          suites=["cheetah-velocity", "maze2d"])
     assert trained == [] and list(tmp_path.iterdir()) == []
+    shutil.copytree(finished.path, tmp_path / "ml1-reach-expert-dt")  # the tiny maze2d run
     tables.reproduce("2.1", out=tmp_path, data_dir="unused", suites=["cheetah-velocity"])
     assert trained == [("cheetah-velocity", (m,)) for m in tables.METHOD_ORDER]
+    with pytest.raises(RunDirError, match="ml1-reach-expert-dt used"):
+        tables.reproduce("2.1", out=tmp_path, data_dir="unused", suites=["ml1-reach"])

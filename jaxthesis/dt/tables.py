@@ -279,14 +279,14 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
     configs = run_configs(table_cells, data_dir=data_dir, overrides=overrides)
     check_score_reference(score_reference, table, configs)
     out = Path(out)
-    trained = {key: config for key, config in configs.items()
-               if not progress_only and (suites is None or key[0] in suites)}
-    check_existing_runs(out, trained)
+    to_train = {key: config for key, config in configs.items()
+                if not progress_only and (suites is None or key[0] in suites)}
+    check_existing_runs(out, to_train)
     out.mkdir(parents=True, exist_ok=True)
     runs: dict[tuple, RunDir] = {}
     for key, config in configs.items():
         run = RunDir(out / run_name(key))
-        if key in trained and not run.metrics.exists():
+        if key in to_train and not run.metrics.exists():
             run = run_study(config, out=str(run.path), resume=run.config.exists())
         if run.metrics.exists():
             runs[key] = run

@@ -21,6 +21,7 @@ Keys: episode e of task row i uses ``k = fold_in(fold_in(key, i), e)``; its rese
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -133,6 +134,20 @@ def make_policy(config: ModelConfig) -> Callable:
     return act
 
 
+def make_member_policy(config: ModelConfig) -> Callable:
+    """``act(params [P], switch [P], context [P * B, K], prompt [P * B]) -> [P * B, act_dim]``:
+    :func:`make_policy` for P stacked members at once, the batch member-major (B rows each)."""
+    act = jax.vmap(make_policy(config))
+
+    def act_members(params, switch, context: Segment, prompt: PromptInputs) -> jax.Array:
+        members = jax.tree.leaves(switch)[0].shape[0]
+        split = lambda x: x.reshape(members, -1, *x.shape[1:])  # noqa: E731
+        actions = act(params, switch, jax.tree.map(split, context), jax.tree.map(split, prompt))
+        return actions.reshape(-1, actions.shape[-1])
+
+    return act_members
+
+
 def prompt_for(config: ModelConfig, settings: EvalSettings, prompts: Episodes, task: jax.Array,
                key: jax.Array) -> PromptInputs:
     """One episode's (unbatched-in-spirit, [1]) prompt inputs for task parameter ``task``."""
@@ -212,7 +227,8 @@ def evaluate_vector(env: Any, config: ModelConfig, settings: EvalSettings, param
     Args:
         env: the vector env (module docstring); its n-th env must be set to ``rows[n]``'s task.
         config, settings: the model and the evaluation.
-        params, switch: one member's parameters and method.
+        params, switch: one member's parameters and method (or what ``act`` takes: P stacked
+            members for :func:`make_member_policy`, the envs member-major).
         tasks: the task rows (targets, prompts, normalisation).
         rows: [N] int task row of each env.
         keys: [N] episode keys (:func:`episode_key`); only their prompt streams are used here,
@@ -258,7 +274,9 @@ def evaluate_vector(env: Any, config: ModelConfig, settings: EvalSettings, param
                       actions=taken if record_actions else None)
 
 
+@functools.cache
 def _jitted_push():
+    """One jitted batched :func:`push` for the process (a new wrapper would compile anew)."""
     return jax.jit(jax.vmap(push, (0, 0, 0, 0, None)))
 
 

@@ -46,7 +46,7 @@ from jaxthesis.dt.evaluate import (
     episode_key,
     evaluate_vector,
     make_evaluate,
-    make_policy,
+    make_member_policy,
 )
 from jaxthesis.dt.model import ModelConfig, config_for, switch_for
 from jaxthesis.dt.train import (
@@ -59,6 +59,9 @@ from jaxthesis.dt.train import (
 )
 
 EVAL_SEED = 1_000_003  # every evaluation point of every member sees the same starts
+# Meta-World envs alive at once: about 20 MB of memory each (2026-12-24, mujoco 3.3.7), and
+# ML10's seen tasks alone are 450 tasks x 20 episodes = 9,000 envs a member
+MAX_EVAL_ENVS = 1000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -197,11 +200,26 @@ def _evaluation_program(suite: str, mcfg: ModelConfig, settings: EvalSettings):
     return jax.jit(jax.vmap(evaluate, (0, 0, None, None)))
 
 
+def eval_waves(members: int, episodes: int, max_envs: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """How ``members`` x ``episodes`` Meta-World episodes run in VectorEnvs of at most
+    ``max_envs`` envs: (member indices, episode indices) per wave, each wave running those
+    episodes for those members at once (whole members per wave while they fit, else even
+    pieces of one member's episodes)."""
+    if episodes <= max_envs:
+        groups = np.array_split(np.arange(members), -(-members // (max_envs // episodes)))
+        return [(group, np.arange(episodes)) for group in groups]
+    pieces = np.array_split(np.arange(episodes), -(-episodes // max_envs))
+    return [(np.array([p]), piece) for p in range(members) for piece in pieces]
+
+
 class Evaluator:
     """Scores every member on the test (and training) tasks: jitted for MJX suites, a host loop
-    over ``jaxthesis.metaworld``'s VectorEnv for Meta-World."""
+    over ``jaxthesis.metaworld``'s VectorEnv for Meta-World (one set of worker processes for
+    every evaluation of the run, re-tasked per wave of :func:`eval_waves`; :meth:`close`
+    stops them)."""
 
-    def __init__(self, config: DTConfig, data: SuiteData, mcfg: ModelConfig):
+    def __init__(self, config: DTConfig, data: SuiteData, mcfg: ModelConfig, *,
+                 max_envs: int = MAX_EVAL_ENVS):
         self.config, self.data, self.mcfg = config, data, mcfg
         self.settings = eval_settings(config, data)
         self.splits = {"test": data.test_tasks}
@@ -209,33 +227,50 @@ class Evaluator:
             self.splits["train"] = data.train_tasks
         self.tasks = {name: eval_tasks(data, t) for name, t in self.splits.items()}
         self.key = jax.random.PRNGKey(EVAL_SEED)
+        self.max_envs = max_envs
+        self._env, self._env_specs = None, None
         if config.suite in METAWORLD_SUITES:
-            self._act = jax.jit(make_policy(mcfg))
+            self._act = jax.jit(make_member_policy(mcfg))
         else:
             # every split in one call: one compiled program whatever the splits
             self._all = eval_tasks(data, sum(self.splits.values(), ()))
             self._jitted = _evaluation_program(config.suite, mcfg, self.settings)
 
-    def returns(self, params, switch, split: str) -> np.ndarray:
-        """[members, M tasks, E] episode returns (Meta-World: one VectorEnv run a member)."""
-        tasks = self.tasks[split]
+    def _vector_env(self, specs: list[tuple[str, int]]):
         from jaxthesis.metaworld.vector_env import VectorEnv
 
-        m, e = len(self.splits[split]), self.settings.episodes
+        if self._env is None:
+            self._env = VectorEnv(specs)
+        elif specs != self._env_specs:
+            self._env.set_tasks(specs)
+        self._env_specs = specs
+        return self._env
+
+    def close(self) -> None:
+        """Stops the Meta-World worker processes (idempotent; a later call starts new ones)."""
+        if self._env is not None:
+            self._env.close()
+        self._env, self._env_specs = None, None
+
+    def returns(self, params, switch, split: str) -> np.ndarray:
+        """[members, M tasks, E] episode returns (Meta-World), every member of a wave stepped
+        in one VectorEnv and its policy called once a step for all of them."""
+        tasks, task_ids = self.tasks[split], self.splits[split]
+        m, e = len(task_ids), self.settings.episodes
         rows = np.repeat(np.arange(m), e)
         keys = jax.vmap(episode_key, (None, 0, 0))(self.key, jnp.asarray(rows),
                                                     jnp.tile(jnp.arange(e), m))
-        out = []
-        for i in range(jax.tree.leaves(switch)[0].shape[0]):
-            member = jax.tree.map(lambda x, i=i: x[i], (params, switch))
-            env = VectorEnv([(self.config.suite, self.splits[split][r]) for r in rows])
-            try:
-                result = evaluate_vector(env, self.mcfg, self.settings, *member, tasks, rows,
-                                         keys, seed=EVAL_SEED, act=self._act)
-            finally:
-                env.close()
-            out.append(np.asarray(result.returns).reshape(m, e))
-        return np.stack(out)
+        count = jax.tree.leaves(switch)[0].shape[0]
+        out = np.zeros((count, m * e))
+        for members, episodes in eval_waves(count, m * e, self.max_envs):
+            idx = np.tile(episodes, len(members))  # member-major
+            env = self._vector_env([(self.config.suite, task_ids[r]) for r in rows[idx]])
+            wave = jax.tree.map(lambda x, members=members: x[members], (params, switch))
+            result = evaluate_vector(env, self.mcfg, self.settings, *wave, tasks, rows[idx],
+                                     keys[idx], seed=EVAL_SEED, act=self._act)
+            out[np.ix_(members, episodes)] = np.asarray(result.returns).reshape(
+                len(members), len(episodes))
+        return out.reshape(count, m, e)
 
     def splits_at(self, iteration: int) -> tuple[str, ...]:
         """The splits scored at ``iteration``: the training tasks only every
@@ -356,10 +391,13 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
         return state, _row(members, losses, scores, seconds)
 
     desc = f"dt {config.suite} {'+'.join(config.methods)} x{count}"
-    run_chunks(state=state, chunk=chunk, num_chunks=settings.num_chunks, run=run,
-               resume=resume, summarize=lambda row: row, desc=desc,
-               after_chunk=after_chunk, to_saved=lambda s: unshard_members(s, count),
-               from_saved=place)
+    try:
+        run_chunks(state=state, chunk=chunk, num_chunks=settings.num_chunks, run=run,
+                   resume=resume, summarize=lambda row: row, desc=desc,
+                   after_chunk=after_chunk, to_saved=lambda s: unshard_members(s, count),
+                   from_saved=place)
+    finally:
+        evaluator.close()
     curves = read_curves(run)
     last = curves[-1]
     if make_figures:

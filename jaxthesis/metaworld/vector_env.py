@@ -24,6 +24,8 @@ The interface (the decision transformer's batched evaluation calls exactly this)
 - ``targets`` [N, 3] float32: the true target positions (the task parameters), which the agent's
   observation hides; ``expert_actions(noise=0.0) -> [N, 4]``: the scripted experts' actions on
   the current states, computed in the workers from the true targets.
+- ``set_tasks(task_specs)``: the same workers take another list of envs (any length); envs
+  of a matching environment class are re-tasked rather than rebuilt. Reset before stepping.
 - ``close()``, or use it as a context manager.
 
 Each worker holds a contiguous slice of the envs and steps them in a loop; the parent talks to
@@ -66,33 +68,66 @@ class _Envs:
     """A worker's envs: what the commands do (also usable in-process)."""
 
     def __init__(self, task_list: Sequence[Any], episode_length: int):
-        self.envs = [tasks.env_from_task(t, episode_length=episode_length) for t in task_list]
-        self.policies = [experts.expert_policy(t.env_name) for t in task_list]
+        self.episode_length = episode_length
+        self.envs: list[Any] = []
+        self.names: list[str] = []
+        self.set_tasks(task_list)
+
+    def set_tasks(self, task_list: Sequence[Any]) -> None:
+        """Holds one env per task of ``task_list``, re-tasking the envs it has where their
+        environment class matches (cheap) and building the others; unused envs are closed."""
+        spare: dict[str, list[Any]] = {}
+        for env, name in zip(self.envs, self.names):
+            spare.setdefault(name, []).append(env)
+        envs = []
+        for task in task_list:
+            if spare.get(task.env_name):
+                env = spare[task.env_name].pop()
+                env.set_task(task)
+            else:
+                env = tasks.env_from_task(task, episode_length=self.episode_length)
+            envs.append(env)
+        for env in (e for left in spare.values() for e in left):
+            env.close()
+        self.envs, self.names = envs, [task.env_name for task in task_list]
+        self.policies = [experts.expert_policy(name) for name in self.names]
         self.obs = [np.zeros(tasks.OBSERVATION_SIZE)] * len(self.envs)
         self.rngs = [np.random.default_rng(0)] * len(self.envs)
 
     def reset(self, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
         self.rngs = [np.random.default_rng(int(s)) for s in seeds]
         self.obs = [env.reset()[0] for env in self.envs]
-        targets = np.stack([tasks.true_target(env) for env in self.envs])
-        return np.stack(self.obs).astype(np.float32), targets.astype(np.float32)
+        targets = [tasks.true_target(env) for env in self.envs]
+        return _rows(self.obs, tasks.OBSERVATION_SIZE), _rows(targets, 3)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, ...]:
         out = [env.step(a) for env, a in zip(self.envs, actions)]
         self.obs = [o[0] for o in out]
-        return (np.stack(self.obs).astype(np.float32),
+        return (_rows(self.obs, tasks.OBSERVATION_SIZE),
                 np.array([o[1] for o in out], np.float32),
                 np.array([o[3] for o in out], bool),
                 np.array([bool(o[4]["success"]) for o in out], bool))
 
     def expert(self, noise: float) -> np.ndarray:
         act = experts.noisy_expert(noise)
-        return np.stack([act(env, policy, obs, rng) for env, policy, obs, rng
-                         in zip(self.envs, self.policies, self.obs, self.rngs)])
+        return _rows([act(env, policy, obs, rng) for env, policy, obs, rng
+                      in zip(self.envs, self.policies, self.obs, self.rngs)], tasks.ACTION_SIZE)
 
     def close(self) -> None:
         for env in self.envs:
             env.close()
+
+
+def _checked(task_specs: Sequence[tuple[str, int]]) -> list[tuple[str, int]]:
+    specs = [(suite, tasks.check_task(suite, index)) for suite, index in task_specs]
+    if not specs:
+        raise ConfigError("tasks: a VectorEnv needs at least one (suite, task index)")
+    return specs
+
+
+def _rows(values: Sequence[np.ndarray], size: int) -> np.ndarray:
+    """[len(values), size] float32, also for a worker left without envs."""
+    return np.asarray(values, np.float32).reshape(len(values), size)
 
 
 def _worker(conn: Any, task_list: Sequence[Any], episode_length: int) -> None:
@@ -137,26 +172,18 @@ class VectorEnv:
 
     def __init__(self, task_specs: Sequence[tuple[str, int]], *, num_workers: int | None = None,
                  episode_length: int = tasks.EPISODE_LENGTH):
-        specs = [(suite, tasks.check_task(suite, index)) for suite, index in task_specs]
-        if not specs:
-            raise ConfigError("tasks: a VectorEnv needs at least one (suite, task index)")
+        specs = _checked(task_specs)
         if not 1 <= episode_length <= tasks.EPISODE_LENGTH:
             raise ConfigError(f"episode_length: {episode_length} is out of range; expected "
                               f"1..{tasks.EPISODE_LENGTH}")
         workers = available_cores() if num_workers is None else num_workers
         if workers < 1:
             raise ConfigError(f"num_workers: {workers} is out of range; expected >= 1")
-        self.num_envs = len(specs)
         self.episode_length = episode_length
-        self.env_names = tuple(tasks.env_name(s, i) for s, i in specs)
-        self._slices = [s for s in np.array_split(np.arange(self.num_envs),
-                                                  min(workers, self.num_envs))]
-        self._targets: np.ndarray | None = None
-        self._t: int | None = None  # steps since reset; None before the first reset
         self._procs: list[Any] = []
         self._conns: list[Any] = []
+        task_objects = self._assign(specs, min(workers, len(specs)))
         ctx = multiprocessing.get_context("spawn")
-        task_objects = [tasks.metaworld_task(s, i) for s, i in specs]
         try:
             for idx in self._slices:
                 parent, child = ctx.Pipe()
@@ -170,6 +197,24 @@ class VectorEnv:
         except BaseException:
             self.close()
             raise
+
+    def _assign(self, specs: list[tuple[str, int]], workers: int) -> list[Any]:
+        """Sets the env list and its split over ``workers``; returns each env's Task."""
+        self.num_envs = len(specs)
+        self.env_names = tuple(tasks.env_name(s, i) for s, i in specs)
+        self._slices = list(np.array_split(np.arange(self.num_envs), workers))
+        self._targets: np.ndarray | None = None
+        self._t: int | None = None  # steps since reset; None before the first reset
+        return [tasks.metaworld_task(s, i) for s, i in specs]
+
+    def set_tasks(self, task_specs: Sequence[tuple[str, int]]) -> None:
+        """Makes this the VectorEnv of ``task_specs`` (any number of envs) without new
+        processes: each worker re-tasks the envs it holds where their environment class
+        matches (every ML1 task shares one), builds the others and closes the rest. Then
+        :meth:`reset` as after construction."""
+        self._check_open()
+        task_objects = self._assign(_checked(task_specs), self.num_workers)
+        self._send("set_tasks", [[task_objects[i] for i in idx] for idx in self._slices])
 
     @property
     def num_workers(self) -> int:
@@ -218,7 +263,8 @@ class VectorEnv:
     def _fail(self, worker: int, what: str) -> None:
         idx = self._slices[worker]
         self.close(wait=False)
-        raise WorkerError(f"VectorEnv worker {worker} (envs {idx[0]}..{idx[-1]}) {what}")
+        envs = f"envs {idx[0]}..{idx[-1]}" if len(idx) else "no envs"
+        raise WorkerError(f"VectorEnv worker {worker} ({envs}) {what}")
 
     def reset(self, seed: int | Sequence[int] = 0) -> np.ndarray:
         """Resets every env; returns obs [N, 39] float32 (goal zeroed)."""

@@ -119,6 +119,28 @@ def test_host_loop_over_a_vector_env_equals_the_scan(setup, vector_env):
                                atol=1e-5)
 
 
+def test_members_stepped_together_equal_each_alone(setup, vector_env):
+    env, keys = vector_env
+    other = jax.jit(functools.partial(M.init_params, setup.config))(jax.random.PRNGKey(1))
+    task_only = M.PromptSwitch(task=jnp.float32(1), learned=jnp.int32(0),
+                               trajectory=jnp.float32(0))
+    members = [(setup.params, setup.switch), (other, task_only)]
+    alone = [E.evaluate_vector(env, setup.config, setup.settings, p, s, setup.tasks, ROWS, keys,
+                               seed=E.RESET, record_actions=True) for p, s in members]
+    both = E.MJXVectorEnv(setup.env, jnp.asarray(np.tile(GOALS[ROWS], (2, 1))),
+                          jnp.concatenate([keys, keys]))
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *members)
+    out = E.evaluate_vector(both, setup.config, setup.settings, *stacked, setup.tasks,
+                            np.tile(ROWS, 2), jnp.concatenate([keys, keys]), seed=E.RESET,
+                            act=jax.jit(E.make_member_policy(setup.config)),
+                            record_actions=True)
+    want = np.concatenate([a.actions for a in alone])
+    np.testing.assert_allclose(out.actions, want, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(out.returns, np.concatenate([a.returns for a in alone]),
+                               atol=1e-5)
+    assert np.abs(alone[0].actions - alone[1].actions).max() > 1e-3  # two different members
+
+
 def test_normalised_score_by_hand():
     data = SimpleNamespace(random_returns=np.array([0.0, 10.0, 5.0]),
                            expert_returns=np.array([40.0, 20.0, 5.5]))

@@ -16,7 +16,7 @@ from jaxthesis.core.run import RunDir
 from jaxthesis.datasets.generate import generate
 from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.dt.config import DTConfig
-from jaxthesis.dt.study import run_study, summary_lines
+from jaxthesis.dt.study import eval_waves, run_study, summary_lines
 
 # The generation of tests/datasets/test_dataset_maze.py (shared compiled rollout).
 DATA = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, progress=False)
@@ -178,6 +178,28 @@ def test_missing_inputs_are_refused_before_any_work(tiny, data_dir, tmp_path):
             run_study(validate(dataclasses.replace(tiny, **fields)), out=str(out))
         assert message in str(err.value)
         assert not out.exists()
+
+
+def _waves(members, episodes, max_envs):
+    return [(m.tolist(), (int(e[0]), int(e[-1]) + 1)) for m, e in
+            eval_waves(members, episodes, max_envs)]
+
+
+def test_meta_world_evaluation_waves_by_hand():
+    # ML1's 5 unseen tasks x 20 episodes for 3 seeds: one wave of 300 envs
+    assert _waves(3, 100, 1000) == [([0, 1, 2], (0, 100))]
+    # its 45 seen ones: 900 envs a seed, one seed a wave
+    assert _waves(3, 900, 1000) == [([0], (0, 900)), ([1], (0, 900)), ([2], (0, 900))]
+    assert _waves(3, 400, 1000) == [([0, 1], (0, 400)), ([2], (0, 400))]
+    # ML10's 450 seen tasks: 9,000 envs a seed, in pieces
+    assert _waves(2, 2500, 1000) == [([p], r) for p in (0, 1)
+                                     for r in ((0, 834), (834, 1667), (1667, 2500))]
+    for members, episodes, cap in [(5, 7, 3), (4, 9, 20), (1, 1, 1), (3, 50, 7)]:
+        seen = np.zeros((members, episodes), int)
+        for m, e in eval_waves(members, episodes, cap):
+            assert len(m) * len(e) <= cap
+            seen[np.ix_(m, e)] += 1
+        np.testing.assert_array_equal(seen, 1)  # every episode of every member, once
 
 
 def test_config_round_trips_through_the_command_line():

@@ -99,6 +99,49 @@ def test_scripted_expert_succeeds_on_reach():
     assert not blind.success and not rand.success and blind.ret < ret and rand.ret < ret
 
 
+def _rollout(v, actions):
+    out = [(v.reset(seed=5),)]
+    for a in actions:
+        out.append(v.step(a))
+    return out
+
+
+def test_set_tasks_equals_a_fresh_vector_env():
+    new = [("ml1-push", 3), ("ml10", 260), ("ml1-reach", 9), ("ml1-reach", 0)]
+    actions = np.random.default_rng(2).uniform(-1, 1, (T, len(new), 4)).astype(np.float32)
+    with VectorEnv(new, num_workers=2, episode_length=T) as fresh:
+        want = _rollout(fresh, actions)
+    with VectorEnv(SPECS, num_workers=2, episode_length=T) as v:
+        _rollout(v, _random_actions(0))  # the envs have run a whole episode first
+        v.set_tasks(new)
+        assert (v.num_envs, v.num_workers) == (4, 2)
+        assert v.env_names == ("push-v3", "button-press-topdown-v3", "reach-v3", "reach-v3")
+        with pytest.raises(RuntimeError, match="call reset first"):
+            v.step(actions[0])
+        got = _rollout(v, actions)
+        for g, w in zip(got, want):
+            for a, b in zip(g, w):
+                np.testing.assert_array_equal(a, b)
+        v.set_tasks([("ml1-reach", 4)])  # fewer envs than workers: one holds none
+        obs = v.reset()
+        assert obs.shape == (1, 39) and v.step(np.zeros((1, 4)))[0].shape == (1, 39)
+        with pytest.raises(ConfigError, match=r"task: 50 is out of range"):
+            v.set_tasks([("ml1-reach", 50)])
+
+
+def test_set_tasks_re_tasks_envs_of_the_same_class():
+    from jaxthesis.metaworld.vector_env import _Envs
+
+    envs = _Envs([tasks.metaworld_task("ml1-reach", 0), tasks.metaworld_task("ml1-push", 1)], T)
+    reach, push = envs.envs
+    envs.set_tasks([tasks.metaworld_task("ml1-reach", 5), tasks.metaworld_task("ml1-reach", 6)])
+    assert envs.envs[0] is reach and envs.envs[1] is not push  # push closed, a reach built
+    envs.reset([0, 1])
+    np.testing.assert_allclose(tasks.true_target(envs.envs[0]), tasks.target("ml1-reach", 5),
+                               atol=1e-6)
+    envs.close()
+
+
 def test_dead_worker_raises():
     with VectorEnv([("ml1-reach", 1), ("ml1-reach", 2)], num_workers=2, episode_length=5) as v:
         v.reset()

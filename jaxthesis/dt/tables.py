@@ -255,7 +255,8 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
         out: directory for the runs and the table files.
         data_dir: where the datasets live.
         overrides: :class:`DTConfig` fields for every run (e.g. ``iterations``, ``seeds``).
-        progress_only: only write the table from the runs already finished.
+        progress_only: only write the table from the runs already finished (figure 2.2
+            draws the unfinished runs' evaluation points too, dashed, with or without it).
         score_reference: eq. (2.2)'s 100, one of :data:`SCORE_REFERENCES`; ``dataset-max``
             writes ``table_<name>_dataset_max.md`` / ``.csv``.
         suites: train only these suites' runs (rows, say, one device session at a time); the
@@ -292,15 +293,20 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
             runs[key] = run
     stem = out / (f"table_{table.replace('.', '_')}"
                   + ("_dataset_max" if score_reference == "dataset-max" else ""))
-    if table == "fig2.2":
+    if table == "fig2.2":  # the finished runs and, dashed, the unfinished ones so far
         from jaxthesis.dt import figures
 
+        drawn = {key: RunDir(out / run_name(key)) for key in configs}
+        drawn = {key: run for key, run in drawn.items()
+                 if run.curves.exists() and read_curves(run)}
         written = []
-        for suite in dict.fromkeys(key[0] for key in runs):
+        for suite in dict.fromkeys(key[0] for key in drawn):
             path = out / f"fig2_2_{suite}.png"
+            of_suite = [run for key, run in drawn.items() if key[0] == suite]
             figures.curves(path, [(read_curves(run), members_of(stored_config(run)))
-                                  for key, run in runs.items() if key[0] == suite],
-                           title=f"{suite}: zero-shot score through training")
+                                  for run in of_suite],
+                           title=f"{suite}: zero-shot score through training",
+                           unfinished=[not run.metrics.exists() for run in of_suite])
             written.append(path)
         return written
     scores = {cell: _score(runs[cell.run_key], cell, score_reference) for cell in table_cells

@@ -16,7 +16,7 @@ from jaxthesis.core.run import RunDir
 from jaxthesis.datasets.generate import generate
 from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.dt.config import DTConfig
-from jaxthesis.dt.study import eval_waves, run_study, summary_lines
+from jaxthesis.dt.study import eval_waves, read_curves, run_study, summary_lines
 
 # The generation of tests/datasets/test_dataset_maze.py (shared compiled rollout).
 DATA = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, progress=False)
@@ -426,16 +426,28 @@ def test_a_score_reference_the_runs_cannot_give_is_refused_before_any_work(
     assert list(tmp_path.iterdir()) == []
 
 
-def test_figure_2_2_draws_every_method_run_of_a_suite(finished, tmp_path):
+def test_figure_2_2_draws_every_method_run_of_a_suite(tiny, finished, tmp_path, monkeypatch):
     """fig2.2: one PNG per suite from all its method runs, each drawn with its own stored
-    config (the runs here have 2 seeds where the table's default is 3)."""
-    from jaxthesis.dt import tables
+    config (the runs here have 2 seeds where the table's default is 3), an unfinished one
+    dashed to its last point, one with no point yet left out."""
+    from jaxthesis.dt import figures, tables
 
-    for method in ("dt", "task-learned"):
+    for method in ("dt", "task-learned", "task", "trajectory"):
         shutil.copytree(finished.path, tmp_path / f"cheetah-velocity-expert-{method}")
+    (tmp_path / "cheetah-velocity-expert-task" / "metrics.json").unlink()  # still training
+    empty = tmp_path / "cheetah-velocity-expert-trajectory"
+    (empty / "metrics.json").unlink()
+    (empty / "metrics.jsonl").write_text("")  # started, not evaluated yet
+    legends = []
+    draw = figures.curves
+    monkeypatch.setattr(figures, "curves", lambda *a, **k: legends.append(draw(*a, **k)))
     written = tables.reproduce("fig2.2", out=tmp_path, data_dir="unused", progress_only=True)
     assert written == [tmp_path / "fig2_2_cheetah-velocity.png"]
     assert written[0].stat().st_size > 0
+    last = read_curves(finished)[-1]["iteration"]
+    methods = list(tiny.methods)  # every copy holds all of the tiny run's methods
+    # in the table's order: the task-learned run, the task run (unfinished), the dt run
+    assert legends == [[*methods, *(f"{m} (unfinished: {last:,})" for m in methods), *methods]]
 
 
 def test_dissertation_tables_agree_with_each_other_and_with_our_labels():

@@ -91,6 +91,14 @@ class GenerationReport:
     remaining: tuple[int, ...] = ()
 
 
+def _created(manifest_path: Path, generated: list[int]) -> str:
+    """When the dataset was completed: now, unless this call generated nothing and found it
+    complete (then its manifest's time stays)."""
+    if not generated and manifest_path.exists():
+        return storage.read_json(manifest_path, "manifest")["created"]
+    return datetime.datetime.now().isoformat(timespec="seconds")
+
+
 def _package_version() -> str:
     try:
         return metadata.version("jaxthesis")
@@ -310,7 +318,7 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
         "num_tasks": tasks.num_tasks,
         "train": list(tasks.train),
         "test": list(tasks.test),
-        "created": datetime.datetime.now().isoformat(timespec="seconds"),
+        "created": _created(manifest_path, generated),
         # wall time over every run that generated a task (resumed runs add up); the workers'
         # own times sum to more when several ran at once
         "generation_seconds": float(sum(r["wall_seconds"] for r in records)),

@@ -133,6 +133,20 @@ def test_resume_skips_complete_tasks_and_redoes_the_rest(dataset):
         generate("maze2d", "expert", 2, dataset.parent.parent, 0, **TINY)
 
 
+def test_a_call_that_generates_nothing_keeps_the_creation_time(dataset):
+    manifest = json.loads((dataset / storage.MANIFEST).read_text())
+    manifest["created"] = "2000-01-01T00:00:00"  # as if completed long ago
+    (dataset / storage.MANIFEST).write_text(json.dumps(manifest))
+    report = generate("maze2d", "expert", 1, dataset.parent.parent, 0, **TINY)
+    assert report.generated == () and len(report.skipped) == 26
+    again = json.loads((dataset / storage.MANIFEST).read_text())
+    assert again["created"] == "2000-01-01T00:00:00"
+    assert again["tasks"] == manifest["tasks"]
+    _task_file(dataset, 4).unlink()  # one task redone: the dataset is completed anew
+    generate("maze2d", "expert", 1, dataset.parent.parent, 0, **TINY)
+    assert json.loads((dataset / storage.MANIFEST).read_text())["created"] > "2026"
+
+
 def test_a_generation_split_over_calls_by_task(tmp_path, capsys):
     first = generate("maze2d", "expert", 1, tmp_path, 0, only_tasks=(7, 2, 7), **TINY)
     assert first.generated == (2, 7) and first.skipped == ()

@@ -18,7 +18,9 @@ Rows:
 - ``Evaluator, next round``: what every later evaluation point of the run pays (the same
   workers, re-tasked only where the wave changes).
 
-Both give the same returns (checked here, and in ``tests/metaworld/test_dt_metaworld.py``).
+Both give the same returns up to rounding (the table's last column; on CPU
+``tests/dt/test_dt_evaluate.py`` checks members stepped together against each alone, and
+``tests/metaworld/test_dt_metaworld.py`` waves of a few envs against one).
 Prints a Markdown table; writes ``$OUT/dt_metaworld_eval.json`` when ``OUT`` is set.
 """
 
@@ -122,22 +124,27 @@ def main() -> None:
                                                                       split))
             new, first_s = timed(lambda split=split: evaluator.returns(params, switch, split))
             again, next_s = timed(lambda split=split: evaluator.returns(params, switch, split))
-            np.testing.assert_allclose(new, old, rtol=1e-4, atol=1e-3)
-            np.testing.assert_array_equal(again, new)
+            # reported, not asserted: a vmapped policy may round otherwise than one member's,
+            # and 500 Meta-World steps can carry a difference far (the tests check on CPU)
+            differs = {"per member": 0.0, "Evaluator, first round": float(np.abs(new - old).max()),
+                       "Evaluator, next round": float(np.abs(again - old).max())}
             waves = len(study.eval_waves(members, episodes, args.max_envs))
             env_steps = members * episodes * args.horizon
             for path, seconds in (("per member", old_s), ("Evaluator, first round", first_s),
                                   ("Evaluator, next round", next_s)):
                 rows.append(dict(split=split, path=path, envs=members * episodes,
                                  waves=members if path == "per member" else waves,
-                                 seconds=seconds, env_steps_per_s=env_steps / seconds))
+                                 seconds=seconds, env_steps_per_s=env_steps / seconds,
+                                 max_return_difference=differs[path]))
     finally:
         evaluator.close()
-    print("| split | path | envs (members x episodes) | VectorEnv runs | s | env steps/s |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| split | path | envs (members x episodes) | VectorEnv runs | s | env steps/s | "
+          "max abs return difference from per member |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(f"| {r['split']} | {r['path']} | {r['envs']:,} | {r['waves']} | "
-              f"{r['seconds']:.2f} | {r['env_steps_per_s']:,.0f} |")
+              f"{r['seconds']:.2f} | {r['env_steps_per_s']:,.0f} | "
+              f"{r['max_return_difference']:.2g} |")
     if os.environ.get("OUT"):
         info = dict(vars(args), device=jax.devices()[0].device_kind, cores=available_cores())
         path = os.path.join(os.environ["OUT"], "dt_metaworld_eval.json")

@@ -34,6 +34,8 @@ def curves(path: Path, runs: list[tuple[list[dict], list]], *, title: str,
     for ax, split in zip(axes[0], splits):
         for (rows, members), partial in zip(runs, [*unfinished] + [False] * len(runs)):
             rows = [r for r in rows if f"{split}_score" in r]  # train: maybe at fewer points
+            if not rows:  # an unfinished run before its first point of this split
+                continue
             x = np.array([r["iteration"] for r in rows])
             for method in dict.fromkeys(m.method for m in members):
                 labels = [m.label for m in members if m.method == method]

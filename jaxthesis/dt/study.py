@@ -60,7 +60,8 @@ from jaxthesis.dt.train import (
 
 EVAL_SEED = 1_000_003  # every evaluation point of every member sees the same starts
 # Meta-World envs alive at once: about 20 MB of memory each (2026-12-24, mujoco 3.3.7), and
-# ML10's seen tasks alone are 450 tasks x 20 episodes = 9,000 envs a member
+# ML10's seen tasks alone are 450 tasks x 20 episodes = 9,000 envs a member. A run's evaluator
+# keeps its last wave's envs (up to ~20 GB) in its workers through training, for the next point.
 MAX_EVAL_ENVS = 1000
 
 
@@ -237,10 +238,10 @@ class Evaluator:
             self._jitted = _evaluation_program(config.suite, mcfg, self.settings)
 
     def _vector_env(self, specs: list[tuple[str, int]]):
-        from jaxthesis.metaworld.vector_env import VectorEnv
+        from jaxthesis.metaworld.vector_env import VectorEnv, available_cores
 
-        if self._env is None:
-            self._env = VectorEnv(specs)
+        if self._env is None:  # every core, whatever the size of this first wave
+            self._env = VectorEnv(specs, num_workers=available_cores())
         elif specs != self._env_specs:
             self._env.set_tasks(specs)
         self._env_specs = specs
@@ -262,14 +263,18 @@ class Evaluator:
                                                     jnp.tile(jnp.arange(e), m))
         count = jax.tree.leaves(switch)[0].shape[0]
         out = np.zeros((count, m * e))
-        for members, episodes in eval_waves(count, m * e, self.max_envs):
-            idx = np.tile(episodes, len(members))  # member-major
-            env = self._vector_env([(self.config.suite, task_ids[r]) for r in rows[idx]])
-            wave = jax.tree.map(lambda x, members=members: x[members], (params, switch))
-            result = evaluate_vector(env, self.mcfg, self.settings, *wave, tasks, rows[idx],
-                                     keys[idx], seed=EVAL_SEED, act=self._act)
-            out[np.ix_(members, episodes)] = np.asarray(result.returns).reshape(
-                len(members), len(episodes))
+        try:
+            for members, episodes in eval_waves(count, m * e, self.max_envs):
+                idx = np.tile(episodes, len(members))  # member-major
+                env = self._vector_env([(self.config.suite, task_ids[r]) for r in rows[idx]])
+                wave = jax.tree.map(lambda x, members=members: x[members], (params, switch))
+                result = evaluate_vector(env, self.mcfg, self.settings, *wave, tasks,
+                                         rows[idx], keys[idx], seed=EVAL_SEED, act=self._act)
+                out[np.ix_(members, episodes)] = np.asarray(result.returns).reshape(
+                    len(members), len(episodes))
+        except BaseException:  # a failed or interrupted round: the next one starts new workers
+            self.close()
+            raise
         return out.reshape(count, m, e)
 
     def splits_at(self, iteration: int) -> tuple[str, ...]:

@@ -10,7 +10,8 @@ The interface (the decision transformer's batched evaluation calls exactly this)
 
 - ``VectorEnv(task_specs, *, num_workers=None, episode_length=500)``: ``task_specs`` is a list
   of (suite, task index) pairs, one env each (repeat a pair for several episodes of one task);
-  ``num_workers`` defaults to every core this process may run on (never more than envs). Bad
+  ``num_workers`` defaults to every core this process may run on (never more than envs; a
+  count asked for is kept even where some workers get no env, for ``set_tasks``). Bad
   suites and indices raise :class:`~jaxthesis.core.config.ConfigError` before any process starts.
 - ``reset(seed=0) -> obs`` [N, 39] float32: resets every env. Meta-World v3 resets a task
   deterministically, so ``obs`` does not depend on the seed; the seed (an int, env i getting
@@ -38,6 +39,7 @@ its exit code. Either closes the VectorEnv.
 
 from __future__ import annotations
 
+import collections
 import multiprocessing
 import os
 import traceback
@@ -76,9 +78,13 @@ class _Envs:
     def set_tasks(self, task_list: Sequence[Any]) -> None:
         """Holds one env per task of ``task_list``, re-tasking the envs it has where their
         environment class matches (cheap) and building the others; unused envs are closed."""
+        needed = collections.Counter(task.env_name for task in task_list)
         spare: dict[str, list[Any]] = {}
         for env, name in zip(self.envs, self.names):
-            spare.setdefault(name, []).append(env)
+            if len(spare.setdefault(name, [])) < needed[name]:
+                spare[name].append(env)
+            else:
+                env.close()  # before any new env is built: memory holds one set at a time
         envs = []
         for task in task_list:
             if spare.get(task.env_name):
@@ -87,8 +93,6 @@ class _Envs:
             else:
                 env = tasks.env_from_task(task, episode_length=self.episode_length)
             envs.append(env)
-        for env in (e for left in spare.values() for e in left):
-            env.close()
         self.envs, self.names = envs, [task.env_name for task in task_list]
         self.policies = [experts.expert_policy(name) for name in self.names]
         self.obs = [np.zeros(tasks.OBSERVATION_SIZE)] * len(self.envs)
@@ -176,13 +180,14 @@ class VectorEnv:
         if not 1 <= episode_length <= tasks.EPISODE_LENGTH:
             raise ConfigError(f"episode_length: {episode_length} is out of range; expected "
                               f"1..{tasks.EPISODE_LENGTH}")
-        workers = available_cores() if num_workers is None else num_workers
-        if workers < 1:
-            raise ConfigError(f"num_workers: {workers} is out of range; expected >= 1")
+        if num_workers is not None and num_workers < 1:
+            raise ConfigError(f"num_workers: {num_workers} is out of range; expected >= 1")
+        # by default no more workers than envs; asked for, as many as asked (for set_tasks)
+        workers = min(available_cores(), len(specs)) if num_workers is None else num_workers
         self.episode_length = episode_length
         self._procs: list[Any] = []
         self._conns: list[Any] = []
-        task_objects = self._assign(specs, min(workers, len(specs)))
+        task_objects = self._assign(specs, workers)
         ctx = multiprocessing.get_context("spawn")
         try:
             for idx in self._slices:

@@ -144,7 +144,7 @@ def test_a_call_that_generates_nothing_keeps_the_creation_time(dataset):
     assert again["tasks"] == manifest["tasks"]
     _task_file(dataset, 4).unlink()  # one task redone: the dataset is completed anew
     generate("maze2d", "expert", 1, dataset.parent.parent, 0, **TINY)
-    assert json.loads((dataset / storage.MANIFEST).read_text())["created"] > "2026"
+    assert json.loads((dataset / storage.MANIFEST).read_text())["created"] > manifest["created"]
 
 
 def test_a_generation_split_over_calls_by_task(tmp_path, capsys):

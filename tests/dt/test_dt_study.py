@@ -429,12 +429,17 @@ def test_a_score_reference_the_runs_cannot_give_is_refused_before_any_work(
 def test_figure_2_2_draws_every_method_run_of_a_suite(tiny, finished, tmp_path, monkeypatch):
     """fig2.2: one PNG per suite from all its method runs, each drawn with its own stored
     config (the runs here have 2 seeds where the table's default is 3), an unfinished one
-    dashed to its last point, one with no point yet left out."""
+    dashed to its last point (in the panels of the splits it has points of), one with no point
+    yet left out."""
     from jaxthesis.dt import figures, tables
 
     for method in ("dt", "task-learned", "task", "trajectory"):
         shutil.copytree(finished.path, tmp_path / f"cheetah-velocity-expert-{method}")
-    (tmp_path / "cheetah-velocity-expert-task" / "metrics.json").unlink()  # still training
+    unfinished = tmp_path / "cheetah-velocity-expert-task"
+    (unfinished / "metrics.json").unlink()  # still training, its seen tasks not scored yet
+    rows = [{k: v for k, v in json.loads(line).items() if not k.startswith("train_")}
+            for line in (unfinished / "metrics.jsonl").read_text().splitlines()]
+    (unfinished / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     empty = tmp_path / "cheetah-velocity-expert-trajectory"
     (empty / "metrics.json").unlink()
     (empty / "metrics.jsonl").write_text("")  # started, not evaluated yet

@@ -3,6 +3,8 @@ Meta-World data and is evaluated batched over the worker-process VectorEnv (issu
 evaluation in waves of a few envs equals it in one."""
 
 import json
+import os
+import signal
 
 import jax
 import numpy as np
@@ -18,6 +20,7 @@ from jaxthesis.dt.config import DTConfig  # noqa: E402
 from jaxthesis.dt.data import suite_data  # noqa: E402
 from jaxthesis.dt.train import make_init  # noqa: E402
 from jaxthesis.metaworld import tasks  # noqa: E402
+from jaxthesis.metaworld.vector_env import WorkerError  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -66,6 +69,13 @@ def test_evaluation_in_waves_equals_one_vector_env(config):
         again = evaluator(params, state.hypers.switch)["test"]
         assert [p.pid for p in evaluator._env._procs] == pids  # the same workers, re-tasked
         np.testing.assert_array_equal(again, scores[max_envs])
+        if max_envs == 3:  # a worker dies: that round fails, the next starts new workers
+            os.kill(pids[0], signal.SIGKILL)
+            with pytest.raises(WorkerError, match="died"):
+                evaluator(params, state.hypers.switch)
+            assert evaluator._env is None
+            np.testing.assert_array_equal(evaluator(params, state.hypers.switch)["test"],
+                                          scores[3])
         evaluator.close()
         assert evaluator._env is None
     assert scores[3].shape == (2, len(data.test_tasks))

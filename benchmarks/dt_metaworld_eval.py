@@ -21,7 +21,9 @@ Rows:
 Both give the same returns up to rounding (the table's last column; on CPU
 ``tests/dt/test_dt_evaluate.py`` checks members stepped together against each alone, and
 ``tests/metaworld/test_dt_metaworld.py`` waves of a few envs against one).
-Prints a Markdown table; writes ``$OUT/dt_metaworld_eval.json`` when ``OUT`` is set.
+Also prints the workers' resident memory while they hold a split's last wave (what a run keeps
+between its evaluation points). Prints a Markdown table; writes ``$OUT/dt_metaworld_eval.json``
+when ``OUT`` is set.
 """
 
 from __future__ import annotations
@@ -80,6 +82,15 @@ def per_member_returns(evaluator: study.Evaluator, params, switch, split: str) -
     return np.stack(out)
 
 
+def workers_rss_mb(env: VectorEnv) -> float:
+    """Resident memory of a VectorEnv's worker processes together (Linux), MB."""
+    total = 0
+    for proc in env._procs:
+        with open(f"/proc/{proc.pid}/status") as f:
+            total += next(int(line.split()[1]) for line in f if line.startswith("VmRSS"))
+    return total / 1024
+
+
 def timed(fn):
     start = time.perf_counter()
     out = fn()
@@ -123,19 +134,23 @@ def main() -> None:
             old, old_s = timed(lambda split=split: per_member_returns(evaluator, params, switch,
                                                                       split))
             new, first_s = timed(lambda split=split: evaluator.returns(params, switch, split))
+            rss = workers_rss_mb(evaluator._env)  # holding the split's last wave
             again, next_s = timed(lambda split=split: evaluator.returns(params, switch, split))
             # reported, not asserted: a vmapped policy may round otherwise than one member's,
             # and 500 Meta-World steps can carry a difference far (the tests check on CPU)
             differs = {"per member": 0.0, "Evaluator, first round": float(np.abs(new - old).max()),
                        "Evaluator, next round": float(np.abs(again - old).max())}
-            waves = len(study.eval_waves(members, episodes, args.max_envs))
+            waves = study.eval_waves(members, episodes, args.max_envs)
+            last_wave = len(waves[-1][0]) * len(waves[-1][1])
+            print(f"{split}: workers hold {rss:,.0f} MB with the last wave's {last_wave} envs "
+                  f"({rss / last_wave:.1f} MB an env, the workers' own imports included)")
             env_steps = members * episodes * args.horizon
             for path, seconds in (("per member", old_s), ("Evaluator, first round", first_s),
                                   ("Evaluator, next round", next_s)):
                 rows.append(dict(split=split, path=path, envs=members * episodes,
-                                 waves=members if path == "per member" else waves,
+                                 waves=members if path == "per member" else len(waves),
                                  seconds=seconds, env_steps_per_s=env_steps / seconds,
-                                 max_return_difference=differs[path]))
+                                 max_return_difference=differs[path], workers_rss_mb=rss))
     finally:
         evaluator.close()
     print("| split | path | envs (members x episodes) | VectorEnv runs | s | env steps/s | "

@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 
 
 def curves(path: Path, runs: list[tuple[list[dict], list]], *, title: str,
-           unfinished: Sequence[bool] = ()) -> list[str]:
+           unfinished: Sequence[bool] | None = None) -> list[str]:
     """Test (figure 2.2) and, when evaluated, training-task (figure B.1) score curves.
 
     Args:
@@ -32,7 +32,7 @@ def curves(path: Path, runs: list[tuple[list[dict], list]], *, title: str,
     fig, axes = plt.subplots(1, len(splits), figsize=(5.5 * len(splits), 4), squeeze=False)
     legend = []
     for ax, split in zip(axes[0], splits):
-        for (rows, members), partial in zip(runs, [*unfinished] + [False] * len(runs)):
+        for (rows, members), partial in zip(runs, unfinished or [False] * len(runs)):
             rows = [r for r in rows if f"{split}_score" in r]  # train: maybe at fewer points
             if not rows:  # an unfinished run before its first point of this split
                 continue

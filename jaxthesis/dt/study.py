@@ -229,7 +229,7 @@ class Evaluator:
         self.tasks = {name: eval_tasks(data, t) for name, t in self.splits.items()}
         self.key = jax.random.PRNGKey(EVAL_SEED)
         self.max_envs = max_envs
-        self._env, self._env_specs = None, None
+        self._env = None
         if config.suite in METAWORLD_SUITES:
             self._act = jax.jit(make_member_policy(mcfg))
         else:
@@ -242,16 +242,15 @@ class Evaluator:
 
         if self._env is None:  # every core, whatever the size of this first wave
             self._env = VectorEnv(specs, num_workers=available_cores())
-        elif specs != self._env_specs:
+        else:
             self._env.set_tasks(specs)
-        self._env_specs = specs
         return self._env
 
     def close(self) -> None:
         """Stops the Meta-World worker processes (idempotent; a later call starts new ones)."""
         if self._env is not None:
             self._env.close()
-        self._env, self._env_specs = None, None
+        self._env = None
 
     def returns(self, params, switch, split: str) -> np.ndarray:
         """[members, M tasks, E] episode returns (Meta-World), every member of a wave stepped

@@ -296,17 +296,19 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
     if table == "fig2.2":  # the finished runs and, dashed, the unfinished ones so far
         from jaxthesis.dt import figures
 
-        drawn = {key: RunDir(out / run_name(key)) for key in configs}
-        drawn = {key: run for key, run in drawn.items()
-                 if run.curves.exists() and read_curves(run)}
+        drawn = {}  # key -> (run, its curves), every run with at least one point
+        for key in configs:
+            run = RunDir(out / run_name(key))
+            if run.curves.exists() and (curves := read_curves(run)):
+                drawn[key] = (run, curves)
         written = []
         for suite in dict.fromkeys(key[0] for key in drawn):
             path = out / f"fig2_2_{suite}.png"
-            of_suite = [run for key, run in drawn.items() if key[0] == suite]
-            figures.curves(path, [(read_curves(run), members_of(stored_config(run)))
-                                  for run in of_suite],
+            of_suite = [drawn[key] for key in drawn if key[0] == suite]
+            figures.curves(path, [(curves, members_of(stored_config(run)))
+                                  for run, curves in of_suite],
                            title=f"{suite}: zero-shot score through training",
-                           unfinished=[not run.metrics.exists() for run in of_suite])
+                           unfinished=[not run.metrics.exists() for run, _ in of_suite])
             written.append(path)
         return written
     scores = {cell: _score(runs[cell.run_key], cell, score_reference) for cell in table_cells

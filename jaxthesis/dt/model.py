@@ -29,7 +29,11 @@ Choices the dissertation leaves open, and what we do:
   (the author's code, ``mengsong16/prompt_dt``, does this for Task-Learned-DT; its Task-DT
   uses a 3-layer MLP ``d -> 512 -> 512 -> width`` instead, available here as
   ``task_embedding="mlp"``). Linear for both keeps Task-DT exactly Task-Learned-DT with n = 0,
-  as section 2.5.2 describes it.
+  as section 2.5.2 describes it. Its cost: every block reads the token through a LayerNorm,
+  which is blind to scale, so ``LN(w c + b)`` stops moving once ``|w c|`` outgrows ``|b|``. On
+  Cheetah-Velocity (c the goal speed, 0.075-3 m/s, unnormalised) a trained Task-DT's token
+  moved 300-600x less per m/s at 3 m/s than at 0.075, and its scores fell at the fast goals
+  (README, table 2.1's Cheetah row).
 - **Token order** ``[c, z_R, c, z_s, c, z_a]``: the author's code. With no position embedding,
   order matters only through the causal mask among prompt tokens.
 - **LayerNorm.** Prompt tokens do not pass the embedding LayerNorm (only the trajectory tokens

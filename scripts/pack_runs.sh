@@ -6,7 +6,8 @@
 # A finished run (it has metrics.json) keeps no checkpoints, since it is never trained again; an
 # unfinished one keeps only its newest finished checkpoint (one with its checksum: a save cut
 # short has none) and that checksum, which is what --resume restores. A data/ folder at the top
-# stays behind (datasets regenerate deterministically with `jaxthesis data make`).
+# stays behind (`jaxthesis data make` regenerates it; on another GPU the same up to rounding, not
+# the same bytes: benchmarks/RESULTS.md).
 set -eu
 [ $# -eq 2 ] || { sed -n "2,/^set -eu/p" "$0" | grep "^#"; exit 2; }
 src=${1%/} dest=$2

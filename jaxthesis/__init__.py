@@ -1,7 +1,7 @@
 """jaxthesis: the three studies of the dissertation in JAX (README.md)."""
 
 import os
-from importlib.metadata import PackageNotFoundError, version
+from importlib.metadata import version
 
 # jaxlib 0.10's XLA:CPU deadlocks running a jitted scan whose carried state passes about 10 MB
 # (an MJX rollout of 840 Cheetah or 512 Ant envs on 2 cores: every thread waits, none
@@ -11,14 +11,6 @@ from importlib.metadata import PackageNotFoundError, version
 # aborts on a flag it does not know, so only 0.10 gets it. tests/control/test_cpu_scheduler.py.
 CPU_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
 
-
-def _jaxlib_version() -> str:
-    try:
-        return version("jaxlib")
-    except PackageNotFoundError:
-        return ""
-
-
 _flags = os.environ.get("XLA_FLAGS", "")
-if _jaxlib_version().startswith("0.10.") and CPU_SCHEDULER_FLAG.split("=")[0] not in _flags:
+if version("jaxlib").startswith("0.10.") and CPU_SCHEDULER_FLAG.split("=")[0] not in _flags:
     os.environ["XLA_FLAGS"] = f"{_flags} {CPU_SCHEDULER_FLAG}".strip()

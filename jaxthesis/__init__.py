@@ -7,8 +7,9 @@ from importlib.metadata import version
 # (an MJX rollout of 840 Cheetah or 512 Ant envs on 2 cores: every thread waits, none
 # computes) under its concurrency-optimised scheduler; the default scheduler runs it. XLA
 # reads XLA_FLAGS when the first computation starts its backend, so this holds for any
-# program that imports jaxthesis before computing. jaxlib 0.11 is not checked yet, and XLA
-# aborts on a flag it does not know, so only 0.10 gets it. tests/control/test_cpu_scheduler.py.
+# program that imports jaxthesis before computing. jaxlib 0.11.2 runs the same rollout on 2
+# cores with the scheduler on or off (benchmarks/RESULTS.md), so only 0.10 gets the flag.
+# tests/control/test_cpu_scheduler.py.
 CPU_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
 
 _flags = os.environ.get("XLA_FLAGS", "")

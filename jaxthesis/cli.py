@@ -97,7 +97,8 @@ def _data_make(args: argparse.Namespace) -> None:
                       prompt_trajectories=config.prompt_trajectories,
                       reference_episodes=config.reference_episodes,
                       episode_length=config.episode_length, workers=config.workers,
-                      tasks_per_batch=config.tasks_per_batch, only_tasks=config.tasks)
+                      tasks_per_batch=config.tasks_per_batch, only_tasks=config.tasks,
+                      references=config.references)
     print(f"dataset: {report.path.resolve()} ({len(report.generated)} tasks generated, "
           f"{len(report.skipped)} already complete"
           + (f", {len(report.remaining)} still to generate: rerun without --tasks to finish it)"

@@ -44,6 +44,9 @@ class CollectRequest:
         episode_length: the time limit T.
         seed: the generation seed.
         tasks_per_batch: tasks per jitted batch (batched suites; None: the suite's default).
+        collect_references: run the reference episodes; False where the references come from
+            an earlier generation's manifest (the CPU suites' collectors only: ``generate``'s
+            ``references``).
     """
 
     quality: str
@@ -52,6 +55,7 @@ class CollectRequest:
     episode_length: int
     seed: int
     tasks_per_batch: int | None = None
+    collect_references: bool = True
 
 
 @dataclasses.dataclass
@@ -60,16 +64,18 @@ class TaskRollouts:
 
     Attributes:
         episodes: the ``request.episodes`` dataset episodes.
-        expert_returns: [R] returns of the expert reference episodes.
-        random_returns: [R] returns of the uniform-policy reference episodes.
-        stats: suite-specific figures (maze2d: success rates).
+        expert_returns: [R] returns of the expert reference episodes (None when the request
+            did not collect them).
+        random_returns: [R] returns of the uniform-policy reference episodes (or None).
+        stats: suite-specific figures (maze2d: success rates); without the reference
+            episodes, only those of the dataset episodes.
         seconds: the worker's time on this task (a batch's time split evenly); the dataset's
             wall time is counted by :func:`jaxthesis.datasets.generate.generate`.
     """
 
     episodes: Episodes
-    expert_returns: np.ndarray
-    random_returns: np.ndarray
+    expert_returns: np.ndarray | None
+    random_returns: np.ndarray | None
     stats: dict[str, float]
     seconds: float
 

@@ -17,6 +17,14 @@ The driver is suite-agnostic (suites come from :mod:`jaxthesis.datasets.registry
 3. When every task is complete it writes the manifest ``dataset.json`` (storage layout:
    :mod:`jaxthesis.datasets.storage`).
 
+``references`` (``--references``, CPU suites only) takes each task's reference returns and the
+stats of its reference episodes from an earlier generation's manifest instead of collecting
+them again: the same suite, seed, episode length, reference episodes and generator, so the
+same numbers up to the CPU's rounding. On Meta-World that is 200 of a task's 305 episodes at
+table B.7's sizes, about 60 % of its time: a dataset regenerated on a fresh machine (which has
+to happen each session on the device) takes about 40 % of the first one's time. Each task record
+names the manifest it took them from (``references_from``).
+
 A tqdm bar counts tasks. Every episode's randomness depends only on (seed, task), and the same
 command writes the same bytes again. A resumed run batches its pending tasks from another
 offset, though, and in chaotic dynamics (the locomotion suites) float rounding that depends on
@@ -71,6 +79,10 @@ class MakeConfig:
         None, "generate only these task indices in this call, in this order (unset: every "
         "task); the dataset is usable once a later call has generated the rest", low=0,
         unique=True)
+    references: str | None = param(
+        None, "CPU suites: an earlier generation's dataset.json (same suite, seed, episode "
+        "length, reference episodes) whose reference returns the tasks take instead of "
+        "collecting their reference episodes again (unset: collect them)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,6 +162,47 @@ def _task_complete(task_dir: Path, task: int, settings: dict[str, Any]) -> bool:
     return storage.check_file(file, size=record["bytes"], sha256=record["sha256"]) is None
 
 
+REFERENCE_SETTINGS = ("suite", "generator_version", "seed", "reference_episodes",
+                      "episode_length")
+
+
+def _load_references(path: str | Path, spec: registry.DatasetSuite, settings: dict[str, Any],
+                     tasks: TaskSuite) -> dict[str, Any]:
+    """The ``references`` manifest's per-task ``reference`` and ``stats``, checked against
+    this generation's settings and tasks.
+
+    Raises:
+        ConfigError: for a batched suite, or a manifest of other settings or tasks.
+        DatasetError: if the manifest is missing, truncated or lacks a task's references.
+    """
+    if spec.backend != "process":
+        raise ConfigError(f"references: {spec.name} collects on the GPU, where its reference "
+                          "episodes cost seconds; only the CPU suites (Meta-World) take them "
+                          "from an earlier generation")
+    path = Path(path)
+    donor = storage.read_json(path, "manifest")
+    for key in REFERENCE_SETTINGS:
+        if donor.get(key) != settings[key]:
+            raise ConfigError(f"references: {path} was generated with {key} = "
+                              f"{donor.get(key)!r}, this dataset with {settings[key]!r}; "
+                              "its references are not this dataset's")
+    records = donor.get("tasks")
+    if not isinstance(records, list) or len(records) != tasks.num_tasks:
+        raise DatasetError(f"{path}: expected {tasks.num_tasks} task entries, found "
+                           f"{len(records) if isinstance(records, list) else 'none'}")
+    for task, record in enumerate(records):
+        param = record.get("param")
+        if (record.get("task") != task or np.shape(param) != tasks.params[task].shape
+                or not np.allclose(param, tasks.params[task])):
+            raise ConfigError(f"references: {path}'s task {task} is not this suite's task "
+                              f"{task} (its parameter {param})")
+        if not {"expert", "expert_std", "random", "random_std"} <= set(record.get("reference")
+                                                                         or {}):
+            raise DatasetError(f"{path}: task {task} has no reference returns")
+    return {"source": {"manifest": str(path.resolve()), "created": donor.get("created")},
+            "tasks": records}
+
+
 def _prompt_mask(n_main: int, n_prompt: int) -> np.ndarray:
     """Which of the N episodes are prompts: the last ``n_prompt`` (independent draws from the
     same policy, so as good as the random subset of appendix B.2.3)."""
@@ -165,8 +218,8 @@ def _summary(x: np.ndarray) -> dict[str, float]:
 
 
 def _write_task(task_dir: Path, task: int, tasks: TaskSuite, settings: dict[str, Any],
-                sizes: dict[str, int], rollouts: TaskRollouts,
-                wall_seconds: float) -> dict[str, Any]:
+                sizes: dict[str, int], rollouts: TaskRollouts, wall_seconds: float,
+                references: dict[str, Any] | None) -> dict[str, Any]:
     n_main = settings["trajectories_per_task"]
     prompt = _prompt_mask(n_main, settings["prompt_trajectories_per_task"])
     path = task_dir / f"{storage.task_stem(task)}.npz"
@@ -174,6 +227,19 @@ def _write_task(task_dir: Path, task: int, tasks: TaskSuite, settings: dict[str,
                                         task_param=tasks.params[task])
     storage.read_task_file(path, sizes=sizes)  # never leave behind a file the loader refuses
     returns = rollouts.episodes.returns
+    if references is None:
+        reference = {
+            "expert": float(np.mean(rollouts.expert_returns)),
+            "expert_std": float(np.std(rollouts.expert_returns)),
+            "random": float(np.mean(rollouts.random_returns)),
+            "random_std": float(np.std(rollouts.random_returns)),
+        }
+        stats, source = rollouts.stats, {}
+    else:  # the reference episodes' stats too come from the earlier generation
+        donor = references["tasks"][task]
+        reference = dict(donor["reference"])
+        stats = {**donor.get("stats", {}), **rollouts.stats}
+        source = {"references_from": references["source"]}
     record = {
         "task": task,
         "split": tasks.split_of(task),
@@ -183,13 +249,9 @@ def _write_task(task_dir: Path, task: int, tasks: TaskSuite, settings: dict[str,
         "steps": int(rollouts.episodes.lengths.sum()),
         "returns": _summary(returns[~prompt]),
         "prompt_returns": _summary(returns[prompt]) if prompt.any() else None,
-        "reference": {
-            "expert": float(np.mean(rollouts.expert_returns)),
-            "expert_std": float(np.std(rollouts.expert_returns)),
-            "random": float(np.mean(rollouts.random_returns)),
-            "random_std": float(np.std(rollouts.random_returns)),
-        },
-        "stats": rollouts.stats,
+        "reference": reference,
+        "stats": stats,
+        **source,
         "seconds": rollouts.seconds,
         "wall_seconds": wall_seconds,
     }
@@ -235,7 +297,7 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
              prompt_trajectories: int | None = None, reference_episodes: int = 100,
              episode_length: int | None = None, workers: int | None = None,
              tasks_per_batch: int | None = None, only_tasks: Sequence[int] | None = None,
-             progress: bool = True) -> GenerationReport:
+             references: str | Path | None = None, progress: bool = True) -> GenerationReport:
     """Generates (or resumes) the ``quality`` dataset of ``suite`` under ``data_dir``.
 
     Args:
@@ -251,12 +313,15 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
         tasks_per_batch: batched suites: tasks per jitted batch.
         only_tasks: generate only these task indices in this call, in this order (default:
             every task).
+        references: CPU suites: an earlier generation's ``dataset.json`` to take the
+            reference returns from (default: collect the reference episodes).
         progress: show a tqdm bar.
 
     Raises:
-        ConfigError: for an unknown suite or quality, a bad size or a task index outside the
-            suite.
-        DatasetError: if the directory holds a dataset generated with other settings.
+        ConfigError: for an unknown suite or quality, a bad size, a task index outside the
+            suite, or ``references`` of another suite, seed or size.
+        DatasetError: if the directory holds a dataset generated with other settings, or the
+            ``references`` manifest is missing or truncated.
     """
     spec = registry.get_suite(suite)
     if quality not in spec.qualities:
@@ -278,6 +343,7 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
         raise ConfigError(f"tasks: {outside[0]} is out of range; {suite} has tasks "
                           f"0..{tasks.num_tasks - 1}")
     settings = _settings(spec, quality, n_main, n_prompt, reference_episodes, horizon, seed)
+    donor = None if references is None else _load_references(references, spec, settings, tasks)
     root = storage.dataset_dir(data_dir, suite, quality)
     task_dir = root / storage.TASK_DIR
     task_dir.mkdir(parents=True, exist_ok=True)
@@ -292,14 +358,15 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
              "act": spec.action_size, "d": len(tasks.param_names)}
     request = CollectRequest(quality=quality, episodes=n_main + n_prompt,
                              reference_episodes=reference_episodes, episode_length=horizon,
-                             seed=seed, tasks_per_batch=tasks_per_batch)
+                             seed=seed, tasks_per_batch=tasks_per_batch,
+                             collect_references=donor is None)
     bar = tqdm(total=tasks.num_tasks, initial=len(done), desc=f"{suite}/{quality}", unit="task",
                disable=not progress)
     generated = []
     with bar:
         for (task, rollouts), wall in _with_wall_time(
                 _collect(spec, request, tasks, pending, workers)):
-            _write_task(task_dir, task, tasks, settings, sizes, rollouts, wall)
+            _write_task(task_dir, task, tasks, settings, sizes, rollouts, wall, donor)
             generated.append(task)
             bar.update(1)
     if remaining:

@@ -69,9 +69,13 @@ def collect_task(task: int, param: np.ndarray, request: CollectRequest) -> TaskR
 
     horizon = request.episode_length
     data = _episodes(goal, request.episodes, horizon, request.quality == "expert", rng(DATASET))
-    expert = _episodes(goal, request.reference_episodes, horizon, True, rng(EXPERT))
-    rand = _episodes(goal, request.reference_episodes, horizon, False, rng(RANDOM))
     stats = {"terminated": float(np.mean(data.terminals.any(axis=1)))}
-    return TaskRollouts(episodes=data, expert_returns=expert.returns,
-                        random_returns=rand.returns, stats=stats,
+    expert_returns = random_returns = None
+    if request.collect_references:
+        expert = _episodes(goal, request.reference_episodes, horizon, True, rng(EXPERT))
+        rand = _episodes(goal, request.reference_episodes, horizon, False, rng(RANDOM))
+        expert_returns, random_returns = expert.returns, rand.returns
+        stats["expert_terminated"] = float(np.mean(expert.terminals.any(axis=1)))
+    return TaskRollouts(episodes=data, expert_returns=expert_returns,
+                        random_returns=random_returns, stats=stats,
                         seconds=time.perf_counter() - start)

@@ -9,7 +9,8 @@ runs, each for ``episode_length`` (500) steps:
 - the dataset episodes (table B.7: 100 + 5 prompt), by the noisy scripted expert fed the true
   target (:mod:`jaxthesis.metaworld.experts`); they store the agent's observation, goal zeroed;
 - ``reference_episodes`` of the same expert (the normalised score's 100, eq. 2.2) and of the
-  uniform policy on [-1, 1]^4 (its 0).
+  uniform policy on [-1, 1]^4 (its 0), unless the request takes them from an earlier
+  generation (``collect_references`` off: 200 of a task's 305 episodes at table B.7's sizes).
 
 Seeds: stream s (0 dataset, 1 expert reference, 2 random reference) of task t draws from
 ``numpy.random.default_rng(SeedSequence([seed, t, s]))``, so the data depend on (seed, t) alone.
@@ -17,7 +18,7 @@ Episodes never terminate: each has ``lengths`` = T and ``timeouts`` set on its l
 
 Stats in each task record: ``success`` (dataset episodes that succeeded), ``expert_success``
 and ``random_success`` (the reference episodes'), ``mean_return`` (dataset episodes) and
-``kept``.
+``kept`` (from ``expert_success``); without the reference episodes only the dataset's two.
 
 Dropping. A task is kept (``kept`` = 1) when its expert's success rate over the reference expert
 episodes is at least :data:`KEEP_MIN_SUCCESS` (0.5): the expert succeeds on most episodes of it.
@@ -89,18 +90,19 @@ def collect_task(suite: str, task: int, param: np.ndarray,
 
     expert = experts.noisy_expert()
     data = run(DATASET, request.episodes, expert)
-    ref_expert = run(EXPERT, request.reference_episodes, expert)
-    ref_random = run(RANDOM, request.reference_episodes, experts.uniform_random)
+    stats = {"success": float(np.mean([r.success for r in data])),
+             "mean_return": float(np.mean([r.ret for r in data]))}
+    expert_returns = random_returns = None
+    if request.collect_references:
+        ref_expert = run(EXPERT, request.reference_episodes, expert)
+        ref_random = run(RANDOM, request.reference_episodes, experts.uniform_random)
+        expert_returns = np.array([r.ret for r in ref_expert])
+        random_returns = np.array([r.ret for r in ref_random])
+        expert_success = float(np.mean([r.success for r in ref_expert]))
+        stats.update(expert_success=expert_success,
+                     random_success=float(np.mean([r.success for r in ref_random])),
+                     kept=float(expert_success >= KEEP_MIN_SUCCESS))
     env.close()
-    expert_success = float(np.mean([r.success for r in ref_expert]))
-    stats = {
-        "success": float(np.mean([r.success for r in data])),
-        "expert_success": expert_success,
-        "random_success": float(np.mean([r.success for r in ref_random])),
-        "mean_return": float(np.mean([r.ret for r in data])),
-        "kept": float(expert_success >= KEEP_MIN_SUCCESS),
-    }
     return TaskRollouts(episodes=_episodes(data, request.episode_length),
-                        expert_returns=np.array([r.ret for r in ref_expert]),
-                        random_returns=np.array([r.ret for r in ref_random]),
+                        expert_returns=expert_returns, random_returns=random_returns,
                         stats=stats, seconds=time.perf_counter() - start)

@@ -189,6 +189,51 @@ def test_cpu_suite_in_a_process_pool_with_terminations(tmp_path):
     assert ds.test_indices == (2, 5)
 
 
+def test_references_taken_from_an_earlier_generation(tmp_path, capsys):
+    sizes = dict(prompt_trajectories=1, reference_episodes=3, workers=2, progress=False)
+    first = generate("toy-reach", "expert", 3, tmp_path / "a", 1, **sizes)
+    donor_path = first.path / storage.MANIFEST
+    donor = storage.read_json(donor_path, "manifest")
+    # marked, so that a copied reference can't pass for one collected again
+    for i, task in enumerate(donor["tasks"]):
+        task["reference"]["expert"] = 100.0 + i
+        task["stats"]["expert_terminated"] = 0.25
+    donor_path.write_text(json.dumps(donor))
+    cli.main(["data", "make", "toy-reach", "--trajectories-per-task", "3",
+              "--prompt-trajectories", "1", "--reference-episodes", "3", "--seed", "1",
+              "--workers", "2", "--data-dir", str(tmp_path / "b"), "--references",
+              str(donor_path)])
+    assert "8 tasks generated" in capsys.readouterr().out
+    root = tmp_path / "b" / "toy-reach" / "expert"
+    manifest = storage.read_json(root / storage.MANIFEST, "manifest")
+    for i, (old, new) in enumerate(zip(donor["tasks"], manifest["tasks"])):
+        assert new["sha256"] == old["sha256"]  # the same dataset episodes, byte for byte
+        assert new["reference"] == old["reference"] and new["reference"]["expert"] == 100.0 + i
+        assert new["stats"] == old["stats"]  # the reference episodes' stats copied too
+        assert new["references_from"] == {"manifest": str(donor_path.resolve()),
+                                          "created": donor["created"]}
+    assert load_dataset(root).tasks[3].expert_return == 103.0
+
+    def make(**kw):
+        return generate("toy-reach", "expert", 3, tmp_path / "c", kw.pop("seed", 1),
+                        **{**sizes, **kw})
+    with pytest.raises(ConfigError, match=r"references: .* seed = 1, this dataset with 2"):
+        make(seed=2, references=donor_path)
+    with pytest.raises(ConfigError, match="reference_episodes = 3, this dataset with 4"):
+        make(reference_episodes=4, references=donor_path)
+    assert not (tmp_path / "c").exists()  # refused before any work
+    bad = tmp_path / "bad.json"
+    bad.write_text(donor_path.read_text()[:500])
+    with pytest.raises(DatasetError, match="unreadable manifest"):
+        make(references=bad)
+    del donor["tasks"][5]["reference"]
+    bad.write_text(json.dumps(donor))
+    with pytest.raises(DatasetError, match="task 5 has no reference returns"):
+        make(references=bad)
+    with pytest.raises(ConfigError, match="references: maze2d collects on the GPU"):
+        generate("maze2d", "expert", 1, tmp_path / "c", 0, references=donor_path, **TINY)
+
+
 def test_normalized_score_eq_2_2():
     # 100 (50 - 10) / (90 - 10) = 50; the random return scores 0, the expert's 100
     assert normalized_score(50.0, 10.0, 90.0) == 50.0

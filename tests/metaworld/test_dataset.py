@@ -1,6 +1,7 @@
 """A tiny ml1-reach dataset through the generic driver (2 workers): round trip, the dropping
-rule, resuming, and a corrupt file refused."""
+rule, resuming, a corrupt file refused, and a task collected without its reference episodes."""
 
+import dataclasses
 import shutil
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 pytest.importorskip("metaworld")
 
 from jaxthesis.datasets import storage  # noqa: E402
+from jaxthesis.datasets.collect import CollectRequest  # noqa: E402
 from jaxthesis.datasets.dataset import load_dataset  # noqa: E402
 from jaxthesis.datasets.generate import generate  # noqa: E402
 from jaxthesis.datasets.storage import DatasetError  # noqa: E402
@@ -68,3 +70,18 @@ def test_corrupt_file_refused(generated, tmp_path):
     path.write_bytes(bytes(raw))
     with pytest.raises(DatasetError, match=r"task_012\.npz: corrupt: SHA-256"):
         load_dataset(root)
+
+
+def test_a_task_without_its_reference_episodes():
+    param = tasks.task_suite("ml1-reach").params[3]
+    request = CollectRequest(quality="expert", episodes=2, reference_episodes=2,
+                             episode_length=12, seed=0)
+    full = collect.collect_task("ml1-reach", 3, param, request)
+    short = collect.collect_task("ml1-reach", 3, param,
+                                 dataclasses.replace(request, collect_references=False))
+    assert short.expert_returns is None and short.random_returns is None
+    assert set(full.stats) - set(short.stats) == {"expert_success", "random_success", "kept"}
+    assert {k: full.stats[k] for k in short.stats} == short.stats
+    for name in ("observations", "actions", "rewards"):  # the same dataset episodes
+        np.testing.assert_array_equal(getattr(short.episodes, name),
+                                      getattr(full.episodes, name))

@@ -255,6 +255,8 @@ def summary_lines(path: str | Path) -> tuple[list[str], bool]:
         f"returns    dataset {mean('returns'):.2f} (train {mean('returns', 'train'):.2f}, "
         f"test {mean('returns', 'test'):.2f}); reference expert {mean('expert'):.2f}, "
         f"random {mean('random'):.2f} over {m['reference_episodes']} episodes per task",
+        *(f"references of {n} tasks taken from {src} (created {created})"
+          for (src, created), n in _reference_sources(recs).items()),
         f"generated  in {m['generation_seconds']:.1f} s wall, {m['worker_seconds']:.1f} s of "
         f"worker time ({m['created']})",
         f"checksums  {len(checks) - len(bad)}/{len(checks)} files ok"
@@ -262,6 +264,17 @@ def summary_lines(path: str | Path) -> tuple[list[str], bool]:
     ]
     lines.extend(_task_table(recs))
     return lines, not bad
+
+
+def _reference_sources(recs: list[dict]) -> dict[tuple[str, str], int]:
+    """(manifest, created) -> how many tasks took their references from it
+    (``data make --references``)."""
+    sources: dict[tuple[str, str], int] = {}
+    for r in recs:
+        if "references_from" in r:
+            key = (r["references_from"]["manifest"], r["references_from"]["created"])
+            sources[key] = sources.get(key, 0) + 1
+    return sources
 
 
 def _task_table(recs: list[dict]) -> list[str]:

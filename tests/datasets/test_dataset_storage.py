@@ -213,6 +213,8 @@ def test_references_taken_from_an_earlier_generation(tmp_path, capsys):
         assert new["references_from"] == {"manifest": str(donor_path.resolve()),
                                           "created": donor["created"]}
     assert load_dataset(root).tasks[3].expert_return == 103.0
+    lines, ok = summary_lines(root)
+    assert ok and f"references of 8 tasks taken from {donor_path.resolve()}" in "\n".join(lines)
 
     def make(**kw):
         return generate("toy-reach", "expert", 3, tmp_path / "c", kw.pop("seed", 1),

@@ -33,8 +33,9 @@ Choices the dissertation leaves open, and what we do:
   which is blind to scale, so ``LN(w c + b)`` stops moving once ``|w c|`` outgrows ``|b|``. On
   Cheetah-Velocity (c the goal speed, 0.075-3 m/s, unnormalised) a trained Task-DT's token
   moved 300-600x less per m/s at 3 m/s than at 0.075, and its scores fell at the fast goals
-  (README, table 2.1's Cheetah row). With the MLP, Task-DT scored 8.5 higher there at 1,500
-  iterations, level with Trajectory-DT (a control still running: benchmarks/RESULTS.md).
+  (README, table 2.1's Cheetah row). With the MLP, Task-DT scored 8.5 higher on the unseen
+  goals at 1,500 iterations, most at the fast ones, level with Trajectory-DT (a control still
+  running: benchmarks/RESULTS.md).
 - **Token order** ``[c, z_R, c, z_s, c, z_a]``: the author's code. With no position embedding,
   order matters only through the causal mask among prompt tokens.
 - **LayerNorm.** Prompt tokens do not pass the embedding LayerNorm (only the trajectory tokens

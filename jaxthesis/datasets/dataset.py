@@ -14,6 +14,7 @@ of the wrong dtype or shape, with non-finite values, or with inconsistent episod
 from __future__ import annotations
 
 import dataclasses
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -266,15 +267,11 @@ def summary_lines(path: str | Path) -> tuple[list[str], bool]:
     return lines, not bad
 
 
-def _reference_sources(recs: list[dict]) -> dict[tuple[str, str], int]:
+def _reference_sources(recs: list[dict]) -> Counter:
     """(manifest, created) -> how many tasks took their references from it
     (``data make --references``)."""
-    sources: dict[tuple[str, str], int] = {}
-    for r in recs:
-        if "references_from" in r:
-            key = (r["references_from"]["manifest"], r["references_from"]["created"])
-            sources[key] = sources.get(key, 0) + 1
-    return sources
+    return Counter((r["references_from"]["manifest"], r["references_from"]["created"])
+                   for r in recs if "references_from" in r)
 
 
 def _task_table(recs: list[dict]) -> list[str]:

@@ -12,7 +12,7 @@ import dataclasses
 from jaxthesis.core.config import ConfigError, param
 from jaxthesis.datasets.registry import QUALITIES
 from jaxthesis.dt.data import TARGETS
-from jaxthesis.dt.model import COMPUTE_DTYPES, METHODS
+from jaxthesis.dt.model import COMPUTE_DTYPES, METHODS, TASK_EMBEDDINGS
 
 METAWORLD_SUITES = ("ml1-reach", "ml1-push", "ml1-pick-place", "ml10")
 MJX_SUITES = ("maze2d", "cheetah-velocity", "ant-direction")
@@ -67,8 +67,8 @@ class DTConfig:
         "last", "Trajectory-DT: the H steps before an episode's end, or a random window",
         choices=("last", "random"))
     task_embedding: str = param(
-        "linear", "how c becomes a token: one linear layer, or the author's Task-DT MLP",
-        choices=("linear", "mlp"))
+        "mlp", "how c becomes a token: the author's Task-DT MLP, or one linear layer (which "
+        "saturates on Cheetah-Velocity's fast goals: README, table 2.1)", choices=TASK_EMBEDDINGS)
     return_scale: float | None = param(
         None, "divide returns-to-go by this (unset: Prompt-DT's per suite)", low=0,
         low_inclusive=False)

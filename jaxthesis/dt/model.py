@@ -25,17 +25,18 @@ trajectory     Prompt-DT: J expert segments of H steps, ``(R, s, a)`` per step, 
 
 Choices the dissertation leaves open, and what we do:
 
-- **How c is embedded.** One linear layer ``d -> width``, the same token for all three copies
-  (the author's code, ``mengsong16/prompt_dt``, does this for Task-Learned-DT; its Task-DT
-  uses a 3-layer MLP ``d -> 512 -> 512 -> width`` instead, available here as
-  ``task_embedding="mlp"``). Linear for both keeps Task-DT exactly Task-Learned-DT with n = 0,
-  as section 2.5.2 describes it. Its cost: every block reads the token through a LayerNorm,
-  which is blind to scale, so ``LN(w c + b)`` stops moving once ``|w c|`` outgrows ``|b|``. On
-  Cheetah-Velocity (c the goal speed, 0.075-3 m/s, unnormalised) a trained Task-DT's token
-  moved 300-600x less per m/s at 3 m/s than at 0.075, and its scores fell at the fast goals
-  (README, table 2.1's Cheetah row). With the MLP, Task-DT scored 8.5 higher on the unseen
-  goals at 1,500 iterations, most at the fast ones, level with Trajectory-DT (a control still
-  running: benchmarks/RESULTS.md).
+- **How c is embedded.** The author's code (``mengsong16/prompt_dt``) embeds c with a 3-layer
+  ReLU MLP ``d -> 512 -> 512 -> width`` for Task-DT and with one linear layer for
+  Task-Learned-DT; here both use the MLP (``task_embedding="mlp"``, the default), so that
+  Task-DT stays exactly Task-Learned-DT with n = 0, as section 2.5.2 describes it. The linear
+  layer is kept (``task_embedding="linear"``) for what it showed: every block reads the token
+  through a LayerNorm, which is blind to scale, so ``LN(w c + b)`` stops moving once ``|w c|``
+  outgrows ``|b|``. On Cheetah-Velocity (c the goal speed, 0.075-3 m/s, unnormalised) a
+  trained linear Task-DT's token moved 300-600x less per m/s at 3 m/s than at 0.075, and both
+  linear minimalist prompts fell 7-8 points behind Trajectory-DT at the fast goals; with the
+  MLP, Task-DT scored 101.4 on the unseen goals after 6,000 iterations against the linear
+  one's 97.1, level with Trajectory-DT's 101.2 at every goal (README, table 2.1's Cheetah row;
+  benchmarks/RESULTS.md).
 - **Token order** ``[c, z_R, c, z_s, c, z_a]``: the author's code. With no position embedding,
   order matters only through the causal mask among prompt tokens.
 - **LayerNorm.** Prompt tokens do not pass the embedding LayerNorm (only the trajectory tokens
@@ -72,6 +73,7 @@ from flax import struct
 
 METHODS = ("dt", "task", "pure-learned", "task-learned", "trajectory")
 COMPUTE_DTYPES = ("float32", "bfloat16")
+TASK_EMBEDDINGS = ("mlp", "linear")
 _NEG = -1e30  # added to the logits of masked keys (finite: no NaN in fully masked rows)
 
 
@@ -92,13 +94,16 @@ class ModelConfig:
     task_tokens: bool = False  # build the task-parameter embedding (task, task-learned)
     learned_tokens: int = 0  # n, learned tokens per token type (pure-learned, task-learned)
     trajectory_steps: int = 0  # J x H prompt steps (trajectory); 0: no trajectory prompt
-    task_embedding: str = "linear"  # "linear" or "mlp" (the author's Task-DT encoder)
+    task_embedding: str = "mlp"  # c -> token: "mlp" (d -> 512 -> 512 -> width) or "linear"
     compute_dtype: str = "float32"  # activations: "float32" or "bfloat16" (mixed precision)
 
     def __post_init__(self):
         if self.compute_dtype not in COMPUTE_DTYPES:
             raise ValueError(f"compute_dtype: {self.compute_dtype!r}; expected one of "
                              f"{COMPUTE_DTYPES}")
+        if self.task_embedding not in TASK_EMBEDDINGS:
+            raise ValueError(f"task_embedding: {self.task_embedding!r}; expected one of "
+                             f"{TASK_EMBEDDINGS}")
 
     @property
     def dtype(self) -> jnp.dtype:

@@ -81,7 +81,7 @@ def test_each_method_alone_has_its_prompt_size(method, tokens):
     assert config.prompt_tokens == tokens
     shapes = jax.eval_shape(functools.partial(M.init_params, config), jax.random.PRNGKey(0))
     prompt = shapes.get("prompt", {})
-    assert ("embed_task" in prompt) == (method in ("task", "task-learned"))
+    assert ("task_mlp_0" in prompt) == (method in ("task", "task-learned"))
     assert ("learned_prompt" in prompt) == (method in ("pure-learned", "task-learned"))
     if "learned_prompt" in prompt:
         assert prompt["learned_prompt"].shape == (3, N_LEARNED, 16)  # [z_R, z_s, z_a]
@@ -110,13 +110,43 @@ def test_token_layout_of_every_method(union):
             "trajectory": traj}
     for i, method in enumerate(M.METHODS):
         np.testing.assert_array_equal(mask[i], np.broadcast_to(want[method], (2, p)), method)
-    pp = params["prompt"]
-    c = prompt.task @ pp["embed_task"]["kernel"] + pp["embed_task"]["bias"]
-    z = pp["learned_prompt"]
+    z = params["prompt"]["learned_prompt"]
     assert float(jnp.abs(z).max()) <= 0.5  # U(-0.5, 0.5)
+    c = toks[1, :, 0]  # Task-DT's token of c, the same in every copy and in Task-Learned-DT's
     for i in range(3):
-        np.testing.assert_allclose(toks[3, :, i * n], c, rtol=1e-5, atol=1e-6)
+        np.testing.assert_array_equal(toks[1, :, i * n], c)
+        np.testing.assert_array_equal(toks[3, :, i * n], c)
         np.testing.assert_array_equal(toks[3, 0, i * n + 1:(i + 1) * n], z[i])
+
+
+@pytest.mark.parametrize("embedding", M.TASK_EMBEDDINGS)
+def test_the_task_token_is_its_embedding_of_c(embedding):
+    """c's token, by hand in NumPy from the parameters: the author's Task-DT MLP
+    relu(relu(c W0 + b0) W1 + b1) W2 + b2 (512 hidden units), or one linear layer c W + b."""
+    config = M.config_for(("task",), learned=0, trajectory_steps=0, task_embedding=embedding,
+                          **SIZES)
+    params = init(config, seed=4)["prompt"]
+    _, prompt = inputs(config, jax.random.PRNGKey(6))
+    toks, _ = M.Prompt(config).apply({"params": params}, prompt, M.switch_for("task", 0), 2)
+
+    def dense(x, name):
+        return x @ np.asarray(params[name]["kernel"]) + np.asarray(params[name]["bias"])
+
+    c = np.asarray(prompt.task)
+    if embedding == "mlp":
+        assert params["task_mlp_0"]["kernel"].shape == (2, 512)
+        h = np.maximum(dense(np.maximum(dense(c, "task_mlp_0"), 0), "task_mlp_1"), 0)
+        want = dense(h, "task_mlp_2")
+    else:
+        assert set(params) == {"embed_task"}
+        want = dense(c, "embed_task")
+    for i in range(3):
+        np.testing.assert_allclose(toks[:, i], want, rtol=1e-5, atol=1e-6)
+
+
+def test_an_unknown_task_embedding_is_refused():
+    with pytest.raises(ValueError, match="task_embedding: 'cubic'"):
+        M.config_for(("task",), learned=0, trajectory_steps=0, task_embedding="cubic", **SIZES)
 
 
 @pytest.mark.parametrize("method", M.METHODS)

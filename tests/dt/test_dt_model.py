@@ -125,8 +125,8 @@ def test_the_task_token_is_its_embedding_of_c(embedding):
     relu(relu(c W0 + b0) W1 + b1) W2 + b2 (512 hidden units), or one linear layer c W + b."""
     config = M.config_for(("task",), learned=0, trajectory_steps=0, task_embedding=embedding,
                           **SIZES)
-    shapes = init(config, seed=4)["prompt"]  # redrawn, so that the zero-initialised biases count
-    leaves, tree = jax.tree.flatten(shapes)
+    initial = init(config, seed=4)["prompt"]  # redrawn, so that the zero-initialised biases count
+    leaves, tree = jax.tree.flatten(initial)
     keys = jax.random.split(jax.random.PRNGKey(7), len(leaves))
     params = jax.tree.unflatten(tree, [0.3 * jax.random.normal(k, x.shape)
                                        for k, x in zip(keys, leaves)])

@@ -31,4 +31,3 @@ def test_committed_table_is_rewritten_from_its_runs(folder, table, score_referen
     for suffix in (".md", ".csv"):
         written = (copy / f"{stem}{suffix}").read_text()
         assert written == (RESULTS / folder / f"{stem}{suffix}").read_text(), suffix
-

@@ -22,7 +22,9 @@ K = 20, synthetic data on the device, as ``dt_train_step.py``) under each ``--va
   is a multiple of 64 segments (Cheetah-Velocity: 36 tasks, 576), so that its 3K token rows are
   a multiple of 256 (560 x 60 = 33,600 is not, and XLA's Triton gemms pad such operands to
   their tiles): whether those pads cost more than the added rows (under Triton's gemms they did,
-  13.5 % a segment; with ``default``'s cuBLAS gemms padding buys nothing: RESULTS.md).
+  13.5 % a segment; with ``default``'s cuBLAS gemms padding buys nothing: RESULTS.md);
+- ``rbg PRNG``: jax's ``rbg`` random-bit generator instead of threefry for the batch sampling
+  and the dropout masks (other random numbers, the same distribution): what threefry costs.
 
 ``--trace`` then records a profile of the default step with ``jax.profiler`` and prints the
 kernels that take the most device time (from the Perfetto trace it writes), grouped by name,
@@ -59,7 +61,8 @@ from jaxthesis.dt import train
 from jaxthesis.dt.train import Hypers, TrainData, TrainSettings, make_batch, make_chunk, make_init
 
 VARIANTS = ("default", "Triton gemm", "dropout 0", "matmul highest", "matmul bfloat16",
-            "bfloat16 activations", "sampling only", "flat optimizer", "batch a multiple of 64")
+            "bfloat16 activations", "sampling only", "flat optimizer", "batch a multiple of 64",
+            "rbg PRNG")
 
 
 def variant_data(variant: str, data: TrainData, per_task: int) -> TrainData:
@@ -142,6 +145,13 @@ def variant_context(variant: str):
             yield
         finally:
             train.optimizer = leafwise
+    elif variant == "rbg PRNG":
+        threefry = jax.config.jax_default_prng_impl
+        jax.config.update("jax_default_prng_impl", "rbg")
+        try:
+            yield
+        finally:
+            jax.config.update("jax_default_prng_impl", threefry)
     else:
         yield
 
@@ -162,8 +172,8 @@ def time_variant(args, variant: str, data, dims) -> dict:
             "compile_and_first_s": first, **step_cost(args, variant, data, dims)}
 
 
-def top_kernels(trace_dir: str, count: int) -> list[dict]:
-    """The device events of the Perfetto trace under ``trace_dir``, summed by name."""
+def device_events(trace_dir: str) -> list[dict]:
+    """The device (kernel and copy) events of the Perfetto trace under ``trace_dir``."""
     paths = glob.glob(os.path.join(trace_dir, "**", "perfetto_trace.json.gz"), recursive=True)
     if not paths:
         raise FileNotFoundError(f"no Perfetto trace under {trace_dir}")
@@ -173,15 +183,33 @@ def top_kernels(trace_dir: str, count: int) -> list[dict]:
     names = {e["pid"]: e["args"]["name"] for e in events
              if e.get("ph") == "M" and e.get("name") == "process_name"}
     device = {pid for pid, name in names.items() if "GPU" in name or "TPU" in name}
+    return [e for e in events if e.get("ph") == "X" and e.get("pid") in device]
+
+
+def top_kernels(events: list[dict], count: int) -> list[dict]:
+    """The heaviest ``count`` device events, summed by name."""
     total = collections.Counter()
     calls = collections.Counter()
     for e in events:
-        if e.get("ph") == "X" and e.get("pid") in device:
-            total[e["name"]] += float(e.get("dur", 0.0))
-            calls[e["name"]] += 1
+        total[e["name"]] += float(e.get("dur", 0.0))
+        calls[e["name"]] += 1
     whole = sum(total.values()) or 1.0
     return [{"kernel": name, "us": us, "calls": calls[name], "share": us / whole}
             for name, us in total.most_common(count)]
+
+
+def busy_time(events: list[dict]) -> dict:
+    """How much of the traced span the device computed: the union of its events' intervals
+    (us), the span from the first start to the last end (us) and the number of events. The
+    span less the busy time is the device idle between kernels (launch gaps)."""
+    intervals = sorted((float(e["ts"]), float(e["ts"]) + float(e.get("dur", 0.0)))
+                       for e in events)
+    busy, end = 0.0, -math.inf
+    for start, stop in intervals:
+        busy += max(0.0, stop - max(start, end))
+        end = max(end, stop)
+    span = intervals[-1][1] - intervals[0][0] if intervals else 0.0
+    return {"busy_us": busy, "span_us": span, "events": len(events)}
 
 
 _INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=\s*(\(.*?\)|\S+)\s+[\w\-]+\(")
@@ -273,10 +301,13 @@ def main() -> None:
             with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
                 jax.block_until_ready(chunk(state, data))
             try:
-                results["kernels"] = [{**k, **origins.get(k["kernel"], {})}
-                                      for k in top_kernels(trace_dir, args.top)]
+                events = device_events(trace_dir)
             except FileNotFoundError as error:
                 print(f"no kernel table: {error}", flush=True)
+                events = []
+            results["kernels"] = [{**k, **origins.get(k["kernel"], {})}
+                                  for k in top_kernels(events, args.top)]
+            results["busy"] = busy_time(events)
     out = os.environ.get("OUT")
     if out:
         with open(os.path.join(out, "dt_profile.json"), "w") as fh:
@@ -290,6 +321,12 @@ def main() -> None:
         print(f"| {r['variant']} | {r['batch']} | {r['ms_per_step']:.3f} | "
               f"{r['compile_and_first_s']:.1f} | "
               f"{r.get('gflop', float('nan')):.1f} | {r.get('gb_accessed', float('nan')):.2f} |")
+    if results.get("busy", {}).get("events"):
+        b, steps = results["busy"], args.chunk
+        print(f"\ndefault step on the device: {b['span_us'] / steps:.1f} us a step from the "
+              f"first kernel to the last, {b['busy_us'] / steps:.1f} us of it busy "
+              f"({100 * b['busy_us'] / b['span_us']:.1f} %), {b['events'] / steps:.1f} "
+              "kernels a step")
     if results["kernels"]:
         steps = args.chunk
         print("\n| kernel (default step) | us/step | calls/step | share | shape | from |")

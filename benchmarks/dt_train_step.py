@@ -1,5 +1,6 @@
 """Decision-transformer training step and evaluation round: jaxthesis vs Hugging Face's
-``DecisionTransformerModel`` (PyTorch, eager) at the paper's configuration, in one run.
+``DecisionTransformerModel`` (PyTorch, eager and under ``torch.compile``) at the paper's
+configuration, in one run.
 
     python benchmarks/dt_train_step.py                  # GPU: the paper's sizes
     python benchmarks/dt_train_step.py --tiny           # CPU smoke run, tiny sizes
@@ -18,7 +19,9 @@ their union layout (every member pays for the longest prompt; what ``jaxthesis d
 method as ``--methods-seeds`` vmapped seeds (a table's run: 3); ``--microbatches M`` times every
 row with each step's gradient in M pieces (what ``jaxthesis table`` runs for ML10). The peer
 runs the same model size and batch, fixed tensors on the GPU, AdamW with warmup, clip 0.25 and
-the masked MSE; steps/s over ``--torch-steps`` steps after a warmup.
+the masked MSE; steps/s over ``--torch-steps`` steps after 10 warmup steps (whose time, the
+compilation's, is reported), eagerly and under each ``--torch-modes`` mode of
+``torch.compile`` (see :func:`time_torch`).
 
 Evaluation: one round of Algorithm 2 (5 test tasks x 20 episodes, the suite's horizon) of an
 untrained Task-Learned-DT through :func:`jaxthesis.dt.evaluate.make_evaluate`, first call
@@ -148,7 +151,16 @@ def time_jax(args, method, seeds, data, dims) -> dict:
             "loss_finite": bool(np.isfinite(np.asarray(metrics["loss"])).all())}
 
 
-def time_torch(args, batch, state_dim, act_dim, horizon) -> dict | None:
+TORCH_MODES = ("eager", "default", "reduce-overhead")  # eager, then torch.compile's modes
+
+
+def time_torch(args, batch, state_dim, act_dim, horizon, mode: str = "eager",
+               optimizer: str = "outside") -> dict | None:
+    """Hugging Face's model, one training step at a time: ``mode`` "eager" (the historical
+    peer: boolean-indexed loss, foreach AdamW, LambdaLR) or a ``torch.compile`` mode of the
+    model and its masked loss (multiplied by the mask: no data-dependent shapes; fused AdamW,
+    its learning rate a tensor), with clipping and the AdamW update compiled with them
+    (``optimizer="inside"``) or run eagerly (``"outside"``)."""
     try:
         import torch
         from transformers import DecisionTransformerConfig, DecisionTransformerModel
@@ -156,14 +168,13 @@ def time_torch(args, batch, state_dim, act_dim, horizon) -> dict | None:
         print(f"PyTorch peer skipped: {err}")
         return None
     device = "cuda" if torch.cuda.is_available() else "cpu"
+    torch.manual_seed(0)
     cfg = DecisionTransformerConfig(
         state_dim=state_dim, act_dim=act_dim, hidden_size=args.width, max_ep_len=horizon,
         action_tanh=True, n_layer=args.layers, n_head=1, n_inner=4 * args.width,
         activation_function="relu", resid_pdrop=0.1, embd_pdrop=0.1, attn_pdrop=0.1,
         n_positions=1024)
     model = DecisionTransformerModel(cfg).to(device).train()
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=1e-4)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min((s + 1) / 10_000, 1))
     k = args.context
     g = torch.Generator(device="cpu").manual_seed(0)
     states = torch.randn(batch, k, state_dim, generator=g).to(device)
@@ -171,38 +182,70 @@ def time_torch(args, batch, state_dim, act_dim, horizon) -> dict | None:
     rtg = torch.randn(batch, k, 1, generator=g).to(device)
     timesteps = torch.randint(0, horizon, (batch, k), generator=g).to(device)
     mask = torch.ones(batch, k, dtype=torch.long, device=device)
-
     mixed = args.compute_dtype == "bfloat16"  # the same mixed precision: autocast's bfloat16
 
-    def step():
+    def forward():
         with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=mixed):
-            out = model(states=states, actions=actions, rewards=None, returns_to_go=rtg,
-                        timesteps=timesteps, attention_mask=mask, return_dict=True)
-        pred = out.action_preds.float().reshape(-1, act_dim)[mask.reshape(-1) > 0]
-        target = actions.reshape(-1, act_dim)[mask.reshape(-1) > 0]
-        loss = torch.mean((pred - target) ** 2)
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 0.25)
-        opt.step()
-        sched.step()
-        return loss
+            return model(states=states, actions=actions, rewards=None, returns_to_go=rtg,
+                         timesteps=timesteps, attention_mask=mask,
+                         return_dict=True).action_preds.float()
 
-    for _ in range(10):
-        step()
-    if device == "cuda":
-        torch.cuda.synchronize()
+    if mode == "eager":
+        opt = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=1e-4)
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min((s + 1) / 10_000, 1))
+
+        def step(_):
+            pred = forward().reshape(-1, act_dim)[mask.reshape(-1) > 0]
+            target = actions.reshape(-1, act_dim)[mask.reshape(-1) > 0]
+            loss = torch.mean((pred - target) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 0.25)
+            opt.step()
+            sched.step()
+    else:
+        lr = torch.tensor(1e-4, device=device)  # a tensor: changing it recompiles nothing
+        opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4,
+                                fused=device == "cuda")
+        valid = mask[..., None].float()
+
+        def loss_fn():
+            return ((forward() - actions) ** 2 * valid).sum() / (valid.sum() * act_dim)
+
+        def update():
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 0.25)
+            opt.step()
+
+        loss_fn = torch.compile(loss_fn, mode=mode)
+        if optimizer == "inside":
+            update = torch.compile(update, mode=mode)
+
+        def step(i):
+            if mode == "reduce-overhead":
+                torch.compiler.cudagraph_mark_step_begin()
+            lr.fill_(1e-4 * min((i + 1) / 10_000, 1))
+            opt.zero_grad(set_to_none=False)
+            loss_fn().backward()
+            update()
+
+    def run(steps, offset=0):
+        for i in range(steps):
+            step(offset + i)
+        if device == "cuda":
+            torch.cuda.synchronize()
+
     start = time.perf_counter()
-    for _ in range(args.torch_steps):
-        step()
-    if device == "cuda":
-        torch.cuda.synchronize()
+    run(10)  # the first steps compile
+    warmup = time.perf_counter() - start
+    start = time.perf_counter()
+    run(args.torch_steps, offset=10)
     wall = time.perf_counter() - start
     autocast = ", autocast bfloat16" if mixed else ""
+    how = "eager" if mode == "eager" else f"torch.compile {mode}, optimizer {optimizer}"
     return {"impl": f"transformers {__import__('transformers').__version__} (torch "
-                    f"{torch.__version__}, eager, {device}{autocast})",
-            "method": "dt", "members": 1,
-            "tokens": 3 * k, "steps_per_s": args.torch_steps / wall,
+                    f"{torch.__version__}, {how}, {device}{autocast})",
+            "method": "dt", "members": 1, "tokens": 3 * k, "compile_and_first_s": warmup,
+            "steps_per_s": args.torch_steps / wall,
             "member_steps_per_s": args.torch_steps / wall,
             "ms_per_step": 1e3 * wall / args.torch_steps}
 
@@ -329,6 +372,11 @@ def main() -> None:
                         help="time the training steps (--no-train: only the evaluation rounds)")
     parser.add_argument("--peer", action=argparse.BooleanOptionalAction, default=True,
                         help="also time the PyTorch peer")
+    parser.add_argument("--torch-modes", nargs="*",
+                        default=["eager", "default:inside", "reduce-overhead:inside",
+                                 "reduce-overhead:outside"],
+                        help="peers, MODE[:inside|outside]: eager, or a torch.compile mode "
+                             "with the optimizer step compiled (inside) or eager (outside)")
     parser.add_argument("--microbatches", type=int, default=1,
                         help="gradient pieces per step of every row (DTConfig.microbatches)")
     parser.add_argument("--methods-row", action="store_true",
@@ -378,11 +426,16 @@ def main() -> None:
         print(row, flush=True)
         results["train"].append(row)
         save()
-    peer = (time_torch(args, batch, state_dim, act_dim, horizon)
-            if args.peer and args.train else None)
-    if peer is not None:
+    peers = []
+    for how in (args.torch_modes if args.peer and args.train else ()):
+        mode, _, optimizer = how.partition(":")
+        peer = time_torch(args, batch, state_dim, act_dim, horizon, mode,
+                          optimizer or "outside")
+        if peer is None:
+            break
         peer["batch"] = batch
         print(peer, flush=True)
+        peers.append(peer)
         results["train"].append(peer)
         save()
     for suite in args.eval_suites:
@@ -412,9 +465,11 @@ def main() -> None:
         print(f"\nfive methods x {seeds} seed(s): {union[0]['ms_per_step']:.2f} ms/step as one "
               f"union program, {sum(alone[m] for m in M.METHODS):.2f} ms/step as one program "
               "per method")
-    if peer is not None:
+    if peers:
         ours = results["train"][0]["steps_per_s"]
-        print(f"\nplain DT vs the peer: {ours / peer['steps_per_s']:.1f}x")
+        for peer in peers:
+            print(f"\nplain DT vs {peer['impl']}: {ours / peer['steps_per_s']:.1f}x "
+                  f"(its first 10 steps: {peer['compile_and_first_s']:.1f} s)")
     if results["eval"]:
         print("\n| eval round | episodes x horizon | first call (s) | second call (s) | "
               "env steps/s |")

@@ -10,8 +10,11 @@ appendix B.3.1, since the table gives none) reads it causally; the action of ste
 ``tanh(linear(.))`` of the output at the state token s_t, so it sees R_<=t, s_<=t and a_<t only.
 
 A prompt is a block of tokens prepended to that sequence (Prompt-DT's layout; every trajectory
-token attends to every valid prompt token). One :class:`Prompt` module holds the parts of all
-five methods:
+token attends to every valid prompt token). The task and learned tokens come first and read only
+each other, so they depend on the task alone: the model runs them once per task (``group``) and
+lets each sequence attend to its task's keys, the same outputs as copying them into every
+sequence. In training their dropout masks are therefore drawn once per task, not per segment.
+One :class:`Prompt` module holds the parts of all five methods:
 
 ============== ================================================================================
 method         prompt tokens
@@ -29,14 +32,9 @@ Choices the dissertation leaves open, and what we do:
   ReLU MLP ``d -> 512 -> 512 -> width`` for Task-DT and with one linear layer for
   Task-Learned-DT; here both use the MLP (``task_embedding="mlp"``, the default), so that
   Task-DT stays exactly Task-Learned-DT with n = 0, as section 2.5.2 describes it. The linear
-  layer is kept (``task_embedding="linear"``) for what it showed: every block reads the token
-  through a LayerNorm, which is blind to scale, so ``LN(w c + b)`` stops moving once ``|w c|``
-  outgrows ``|b|``. On Cheetah-Velocity (c the goal speed, 0.075-3 m/s, unnormalised) a
-  trained linear Task-DT's token moved 300-600x less per m/s at 3 m/s than at 0.075, and both
-  linear minimalist prompts fell 7-8 points behind Trajectory-DT at the fast goals; with the
-  MLP, Task-DT scored 101.4 on the unseen goals after 6,000 iterations against the linear
-  one's 97.1, level with Trajectory-DT's 101.2 at every goal (README, table 2.1's Cheetah row;
-  benchmarks/RESULTS.md).
+  layer is kept (``task_embedding="linear"``): every block reads the token through a
+  LayerNorm, which is blind to scale, so ``LN(w c + b)`` stops moving once ``|w c|`` outgrows
+  ``|b|`` (measured on Cheetah-Velocity: docs/chapter2.md).
 - **Token order** ``[c, z_R, c, z_s, c, z_a]``: the author's code. With no position embedding,
   order matters only through the causal mask among prompt tokens.
 - **LayerNorm.** Prompt tokens do not pass the embedding LayerNorm (only the trajectory tokens
@@ -172,15 +170,38 @@ class Segment:
 
 @struct.dataclass
 class PromptInputs:
-    """What a prompt is built from, per sequence.
+    """What a prompt is built from.
 
     Attributes:
-        task: [B, task_dim] task parameters c (zeros of width 0 when unused).
-        trajectory: a :class:`Segment` of [B, J H] prompt steps, or None.
+        task: [G, task_dim] task parameters c (zeros of width 0 when unused), one row per
+            prompt group.
+        trajectory: a :class:`Segment` of [B, J H] prompt steps, one per sequence, or None.
+        group: [B] int32, the row of ``task`` that each sequence's prompt is built from; None:
+            row b for sequence b (G = B). Sequences of one group share the task and learned
+            tokens, and those tokens read only each other (they come first, under the causal
+            mask), so the model runs them once per group, not once per sequence.
     """
 
     task: jax.Array
     trajectory: Segment | None = None
+    group: jax.Array | None = None
+
+
+@struct.dataclass
+class PromptTokens:
+    """A prompt as the blocks read it.
+
+    Attributes:
+        shared: [G, Ps, width] the task and learned tokens, one set per group.
+        shared_mask: [G, Ps] bool.
+        own: [B, Pt, width] the trajectory prompt's tokens, one set per sequence.
+        own_mask: [B, Pt] bool.
+    """
+
+    shared: jax.Array
+    shared_mask: jax.Array
+    own: jax.Array
+    own_mask: jax.Array
 
 
 def _uniform_half(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
@@ -205,41 +226,79 @@ def _layer_norm(config: ModelConfig, name: str) -> nn.LayerNorm:
 
 
 class CausalSelfAttention(nn.Module):
-    """GPT-2 attention with a key mask on top of the causal mask."""
+    """GPT-2 attention with a key mask on top of the causal mask, over a shared prefix.
+
+    The sequences [B, L] read, before their own causal keys, every valid key of their group's
+    shared prefix [G, Ps] (``group`` [B] picks it); the prefix reads itself causally. Without a
+    prefix (``shared`` None) this is plain masked causal attention.
+    """
 
     config: ModelConfig
 
     @nn.compact
-    def __call__(self, x: jax.Array, key_mask: jax.Array, *, deterministic: bool) -> jax.Array:
+    def __call__(self, shared: jax.Array | None, shared_mask: jax.Array | None, x: jax.Array,
+                 key_mask: jax.Array, group: jax.Array, *,
+                 deterministic: bool) -> tuple[jax.Array | None, jax.Array]:
         cfg = self.config
-        b, length, width = x.shape
+        width = x.shape[-1]
         nh, hs = cfg.heads, width // cfg.heads
-        qkv = _gpt2_dense(cfg, 3 * width, "c_attn")(x)  # (B, L, 3 width)
-        q, k, v = jnp.split(qkv.reshape(b, length, 3, nh, hs), 3, axis=2)  # (B, L, 1, nh, hs)
-        q, k, v = (t[:, :, 0].transpose(0, 2, 1, 3) for t in (q, k, v))  # (B, nh, L, hs)
-        logits = (q @ k.transpose(0, 1, 3, 2)).astype(jnp.float32) / jnp.sqrt(hs)  # (B,nh,L,L)
-        causal = jnp.tril(jnp.ones((length, length), bool))
-        allowed = causal[None, None] & key_mask[:, None, None, :]
-        weights = jax.nn.softmax(jnp.where(allowed, logits, _NEG), axis=-1).astype(cfg.dtype)
-        weights = nn.Dropout(cfg.dropout)(weights, deterministic=deterministic)
-        y = (weights @ v).transpose(0, 2, 1, 3).reshape(b, length, width)  # (B, L, width)
-        y = _gpt2_dense(cfg, width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))(y)
-        return nn.Dropout(cfg.dropout)(y, deterministic=deterministic)
+        c_attn = _gpt2_dense(cfg, 3 * width, "c_attn")
+        c_proj = _gpt2_dense(cfg, width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))
+        drop = nn.Dropout(cfg.dropout)
+
+        def heads(t):  # (N, L, width) -> q, k, v, each (N, nh, L, hs)
+            n, length, _ = t.shape
+            qkv = c_attn(t).reshape(n, length, 3, nh, hs)
+            return (qkv[:, :, i].transpose(0, 2, 1, 3) for i in range(3))
+
+        def attend(q, k, v, allowed):  # allowed: (N, 1, Lq, Lk) bool
+            logits = (q @ k.transpose(0, 1, 3, 2)).astype(jnp.float32) / jnp.sqrt(hs)
+            weights = jax.nn.softmax(jnp.where(allowed, logits, _NEG), axis=-1).astype(cfg.dtype)
+            weights = drop(weights, deterministic=deterministic)
+            n, _, length, _ = q.shape
+            y = (weights @ v).transpose(0, 2, 1, 3).reshape(n, length, width)  # (N, Lq, width)
+            return drop(c_proj(y), deterministic=deterministic)
+
+        def causal(length):
+            return jnp.tril(jnp.ones((length, length), bool))[None, None]
+
+        q, k, v = heads(x)  # (B, nh, L, hs)
+        allowed = causal(x.shape[1]) & key_mask[:, None, None, :]  # (B, 1, L, L)
+        if shared is None:
+            return None, attend(q, k, v, allowed)
+        q_p, k_p, v_p = heads(shared)  # (G, nh, Ps, hs)
+        out_shared = attend(q_p, k_p, v_p, causal(shared.shape[1]) & shared_mask[:, None, None])
+        prefix = jnp.broadcast_to(shared_mask[group][:, None, None, :],
+                                  (*allowed.shape[:3], shared.shape[1]))
+        keys = jnp.concatenate([k_p[group], k], axis=2)  # (B, nh, Ps + L, hs)
+        values = jnp.concatenate([v_p[group], v], axis=2)
+        return out_shared, attend(q, keys, values, jnp.concatenate([prefix, allowed], axis=-1))
 
 
 class Block(nn.Module):
-    """A pre-LayerNorm GPT-2 block: attention, then a ReLU MLP, each residual."""
+    """A pre-LayerNorm GPT-2 block: attention, then a ReLU MLP, each residual; on the shared
+    prefix (None: none) and the sequences alike."""
 
     config: ModelConfig
 
     @nn.compact
-    def __call__(self, x: jax.Array, key_mask: jax.Array, *, deterministic: bool) -> jax.Array:
+    def __call__(self, shared: jax.Array | None, shared_mask: jax.Array | None, x: jax.Array,
+                 key_mask: jax.Array, group: jax.Array, *,
+                 deterministic: bool) -> tuple[jax.Array | None, jax.Array]:
         cfg = self.config
-        x = x + CausalSelfAttention(cfg, name="attn")(_layer_norm(cfg, "ln_1")(x),
-                                                       key_mask, deterministic=deterministic)
-        h = _gpt2_dense(cfg, cfg.inner, "c_fc")(_layer_norm(cfg, "ln_2")(x))
-        h = _gpt2_dense(cfg, cfg.width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))(nn.relu(h))
-        return x + nn.Dropout(cfg.dropout)(h, deterministic=deterministic)
+        ln_1, ln_2 = _layer_norm(cfg, "ln_1"), _layer_norm(cfg, "ln_2")
+        c_fc = _gpt2_dense(cfg, cfg.inner, "c_fc")
+        c_proj = _gpt2_dense(cfg, cfg.width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))
+        drop = nn.Dropout(cfg.dropout)
+        a_shared, a = CausalSelfAttention(cfg, name="attn")(
+            None if shared is None else ln_1(shared), shared_mask, ln_1(x), key_mask, group,
+            deterministic=deterministic)
+
+        def residual_mlp(t):
+            return t + drop(c_proj(nn.relu(c_fc(ln_2(t)))), deterministic=deterministic)
+
+        x = residual_mlp(x + a)
+        return (None if shared is None else residual_mlp(shared + a_shared)), x
 
 
 def interleave(r: jax.Array, s: jax.Array, a: jax.Array) -> jax.Array:
@@ -249,15 +308,16 @@ def interleave(r: jax.Array, s: jax.Array, a: jax.Array) -> jax.Array:
 
 
 class Prompt(nn.Module):
-    """The prompt tokens of every method the model was built for, and their key mask."""
+    """The prompt tokens of every method the model was built for, and their key masks."""
 
     config: ModelConfig
 
     @nn.compact
-    def __call__(self, inputs: PromptInputs, switch: PromptSwitch,
-                 batch: int) -> tuple[jax.Array, jax.Array]:
-        """Returns (tokens [B, P, width], mask [B, P] bool) with P = ``prompt_tokens``."""
+    def __call__(self, inputs: PromptInputs, switch: PromptSwitch, batch: int) -> PromptTokens:
+        """The task and learned tokens ([G, Ps], G = ``inputs.task``'s rows) and the trajectory
+        prompt's ([B, Pt], B = ``batch``); Ps + Pt = ``prompt_tokens``."""
         cfg = self.config
+        groups = inputs.task.shape[0]
         per_type: list[list[tuple[jax.Array, jax.Array]]] = [[], [], []]  # R, s, a
         if cfg.task_tokens:
             if cfg.task_embedding == "mlp":
@@ -265,18 +325,21 @@ class Prompt(nn.Module):
                 h = nn.relu(_dense(cfg, 512, "task_mlp_1")(h))
                 c = _dense(cfg, cfg.width, "task_mlp_2")(h)
             else:
-                c = _dense(cfg, cfg.width, "embed_task")(inputs.task)  # (B, width)
-            on = jnp.broadcast_to(switch.task > 0, (batch, 1))
+                c = _dense(cfg, cfg.width, "embed_task")(inputs.task)  # (G, width)
+            on = jnp.broadcast_to(switch.task > 0, (groups, 1))
             for part in per_type:
                 part.append((c[:, None], on))
         if cfg.learned_tokens:
             n = cfg.learned_tokens
             z = self.param("learned_prompt", _uniform_half, (3, n, cfg.width))  # [z_R, z_s, z_a]
-            on = jnp.broadcast_to(jnp.arange(n) < switch.learned, (batch, n))
+            on = jnp.broadcast_to(jnp.arange(n) < switch.learned, (groups, n))
             for i, part in enumerate(per_type):
-                part.append((jnp.broadcast_to(z[i].astype(cfg.dtype), (batch, n, cfg.width)), on))
-        tokens = [t for part in per_type for t, _ in part]
-        masks = [m for part in per_type for _, m in part]
+                part.append((jnp.broadcast_to(z[i].astype(cfg.dtype), (groups, n, cfg.width)),
+                             on))
+        shared = [t for part in per_type for t, _ in part]
+        shared_mask = [m for part in per_type for _, m in part]
+        own = jnp.zeros((batch, 0, cfg.width), cfg.dtype)
+        own_mask = jnp.zeros((batch, 0), bool)
         if cfg.trajectory_steps:
             seg = inputs.trajectory
             t_emb = nn.Embed(cfg.max_timestep, cfg.width, dtype=cfg.dtype,
@@ -285,12 +348,15 @@ class Prompt(nn.Module):
             r = _dense(cfg, cfg.width, "prompt_embed_return")(seg.returns[..., None])
             s = _dense(cfg, cfg.width, "prompt_embed_state")(seg.states)
             a = _dense(cfg, cfg.width, "prompt_embed_action")(seg.actions)
-            tokens.append(interleave(r + t_emb, s + t_emb, a + t_emb))
-            on = seg.mask & (switch.trajectory > 0)
-            masks.append(jnp.repeat(on, 3, axis=1))
-        if not tokens:
-            return jnp.zeros((batch, 0, cfg.width), cfg.dtype), jnp.zeros((batch, 0), bool)
-        return jnp.concatenate(tokens, axis=1), jnp.concatenate(masks, axis=1)
+            own = interleave(r + t_emb, s + t_emb, a + t_emb)
+            own_mask = jnp.repeat(seg.mask & (switch.trajectory > 0), 3, axis=1)
+        if not shared:
+            return PromptTokens(shared=jnp.zeros((groups, 0, cfg.width), cfg.dtype),
+                                shared_mask=jnp.zeros((groups, 0), bool), own=own,
+                                own_mask=own_mask)
+        return PromptTokens(shared=jnp.concatenate(shared, axis=1),
+                            shared_mask=jnp.concatenate(shared_mask, axis=1), own=own,
+                            own_mask=own_mask)
 
 
 class DecisionTransformer(nn.Module):
@@ -302,7 +368,13 @@ class DecisionTransformer(nn.Module):
     def __call__(self, segment: Segment, prompt: PromptInputs, switch: PromptSwitch, *,
                  deterministic: bool = True) -> jax.Array:
         """Returns actions [B, K, act_dim] in [-1, 1]; the prediction at step t reads only the
-        prompt and the segment's R_<=t, s_<=t, a_<t."""
+        prompt and the segment's R_<=t, s_<=t, a_<t.
+
+        The blocks run two streams: the shared prompt tokens, once per group, and each
+        sequence's own tokens (its trajectory prompt, then its segment), which read their
+        group's shared tokens as a prefix. That is the sequence ``[prompt, segment]`` of the
+        Prompt-DT layout, computed without copying the shared tokens into every sequence.
+        """
         cfg = self.config
         b, k = segment.mask.shape
         t_emb = nn.Embed(cfg.max_timestep, cfg.width, dtype=cfg.dtype, name="embed_timestep")(
@@ -311,15 +383,21 @@ class DecisionTransformer(nn.Module):
         s = _dense(cfg, cfg.width, "embed_state")(segment.states)
         a = _dense(cfg, cfg.width, "embed_action")(segment.actions)
         x = _layer_norm(cfg, "embed_ln")(interleave(r + t_emb, s + t_emb, a + t_emb))
-        mask = jnp.repeat(segment.mask, 3, axis=1)  # (B, 3K)
-        p_tokens, p_mask = Prompt(cfg, name="prompt")(prompt, switch, b)
-        x = jnp.concatenate([p_tokens, x], axis=1)  # (B, P + 3K, width)
-        mask = jnp.concatenate([p_mask, mask], axis=1)
-        x = nn.Dropout(cfg.dropout)(x, deterministic=deterministic)  # GPT-2's embedding drop
+        tokens = Prompt(cfg, name="prompt")(prompt, switch, b)
+        x = jnp.concatenate([tokens.own, x], axis=1)  # (B, Pt + 3K, width)
+        mask = jnp.concatenate([tokens.own_mask, jnp.repeat(segment.mask, 3, axis=1)], axis=1)
+        group = jnp.arange(b) if prompt.group is None else prompt.group
+        drop = nn.Dropout(cfg.dropout)  # GPT-2's embedding dropout
+        x = drop(x, deterministic=deterministic)
+        shared, shared_mask = None, None
+        if tokens.shared.shape[1]:
+            shared = drop(tokens.shared, deterministic=deterministic)
+            shared_mask = tokens.shared_mask
         for i in range(cfg.layers):
-            x = Block(cfg, name=f"h_{i}")(x, mask, deterministic=deterministic)
+            shared, x = Block(cfg, name=f"h_{i}")(shared, shared_mask, x, mask, group,
+                                                  deterministic=deterministic)
         x = nn.LayerNorm(1e-5, name="ln_f")(x)  # float32 from here: the head and the loss
-        states_out = x[:, p_tokens.shape[1]:].reshape(b, k, 3, cfg.width)[:, :, 1]  # at s_t
+        states_out = x[:, tokens.own.shape[1]:].reshape(b, k, 3, cfg.width)[:, :, 1]  # at s_t
         return jnp.tanh(nn.Dense(cfg.act_dim, name="predict_action")(states_out))
 
 

@@ -139,7 +139,8 @@ def learning_rate(hypers: Hypers, step: jax.Array, warmup: int) -> jax.Array:
 
 def make_batch(config: ModelConfig, settings: TrainSettings, data: TrainData,
                key: jax.Array):
-    """(segments, prompt inputs) of one step: ``per_task`` segments from every task."""
+    """(segments, prompt inputs) of one step: ``per_task`` segments from every task; the
+    prompt is grouped by task (its task and learned tokens are run once per task)."""
     key_segments, key_prompts = jax.random.split(key)
     segments, task = sample_segments(data.episodes, key_segments, settings.per_task,
                                      config.context)
@@ -148,7 +149,7 @@ def make_batch(config: ModelConfig, settings: TrainSettings, data: TrainData,
         trajectory = sample_prompts(data.prompts, key_prompts, task,
                                     episodes=settings.prompt_episodes,
                                     steps=settings.prompt_steps, crop=settings.prompt_crop)
-    return segments, PromptInputs(task=data.task[task], trajectory=trajectory)
+    return segments, PromptInputs(task=data.task, trajectory=trajectory, group=task)
 
 
 def make_loss(config: ModelConfig, reduce: Callable = action_loss) -> Callable:
@@ -173,7 +174,10 @@ def make_loss_and_grad(config: ModelConfig, settings: TrainSettings) -> Callable
     def constrain(segments, prompt):  # data parallelism: the sums become all-reduces
         if settings.batch_sharding is None:
             return segments, prompt
-        return jax.lax.with_sharding_constraint((segments, prompt), settings.batch_sharding)
+        per_sequence = (segments, prompt.trajectory, prompt.group)  # the task rows stay whole
+        segments, trajectory, group = jax.lax.with_sharding_constraint(
+            per_sequence, settings.batch_sharding)
+        return segments, prompt.replace(trajectory=trajectory, group=group)
 
     if pieces == 1:
         mean = jax.value_and_grad(make_loss(config))
@@ -187,15 +191,18 @@ def make_loss_and_grad(config: ModelConfig, settings: TrainSettings) -> Callable
 
     def loss_and_grad(params, segments, prompt, switch, dropout_key):
         count = jnp.maximum(error_count(segments.mask, config.act_dim), 1.0)
+        group = jnp.arange(segments.mask.shape[0]) if prompt.group is None else prompt.group
 
-        def piece(total, xs):
-            seg, pr, key = xs
+        def piece(total, xs):  # every piece reads all the task rows through its groups
+            seg, trajectory, piece_group, key = xs
+            pr = prompt.replace(trajectory=trajectory, group=piece_group)
             value, grads = error_sum(params, *constrain(seg, pr), switch, key)
             return jax.tree.map(jnp.add, total, (value, grads)), None
 
         zero = (jnp.float32(0), jax.tree.map(jnp.zeros_like, params))
         keys = jax.random.split(dropout_key, pieces)
-        (value, grads), _ = jax.lax.scan(piece, zero, (split(segments), split(prompt), keys))
+        xs = (split(segments), split(prompt.trajectory), split(group), keys)
+        (value, grads), _ = jax.lax.scan(piece, zero, xs)
         return value / count, jax.tree.map(lambda g: g / count, grads)
 
     return loss_and_grad

@@ -15,6 +15,12 @@ SIZES = dict(state_dim=3, act_dim=2, task_dim=2, max_timestep=30, context=5, lay
 N_LEARNED, TRAJ_STEPS = 2, 3
 
 
+def per_sequence(tokens):
+    """[B, P, width] tokens and [B, P] mask, the prompt each sequence reads (ungrouped: G = B)."""
+    return (jnp.concatenate([tokens.shared, tokens.own], axis=-2),
+            jnp.concatenate([tokens.shared_mask, tokens.own_mask], axis=-1))
+
+
 def init(config, seed=0):
     return jax.jit(functools.partial(M.init_params, config))(jax.random.PRNGKey(seed))
 
@@ -95,8 +101,8 @@ def test_token_layout_of_every_method(union):
     _, prompt = inputs(config, jax.random.PRNGKey(2))
     switches = jax.tree.map(lambda *x: jnp.stack(x),
                             *[M.switch_for(m, N_LEARNED) for m in M.METHODS])
-    run = jax.jit(jax.vmap(lambda sw: M.Prompt(config).apply(
-        {"params": params["prompt"]}, prompt, sw, 2)))
+    run = jax.jit(jax.vmap(lambda sw: per_sequence(M.Prompt(config).apply(
+        {"params": params["prompt"]}, prompt, sw, 2))))
     toks, mask = run(switches)  # [methods, B, P, width], [methods, B, P]
     n, p = 1 + N_LEARNED, 3 * (1 + N_LEARNED) + 3 * TRAJ_STEPS
     assert toks.shape == (5, 2, p, 16) and mask.shape == (5, 2, p)
@@ -131,7 +137,8 @@ def test_the_task_token_is_its_embedding_of_c(embedding):
     params = jax.tree.unflatten(tree, [0.3 * jax.random.normal(k, x.shape)
                                        for k, x in zip(keys, leaves)])
     _, prompt = inputs(config, jax.random.PRNGKey(6))
-    toks, _ = M.Prompt(config).apply({"params": params}, prompt, M.switch_for("task", 0), 2)
+    toks, _ = per_sequence(M.Prompt(config).apply({"params": params}, prompt,
+                                                  M.switch_for("task", 0), 2))
 
     def dense(x, name):
         return x @ np.asarray(params[name]["kernel"]) + np.asarray(params[name]["bias"])
@@ -144,8 +151,9 @@ def test_the_task_token_is_its_embedding_of_c(embedding):
     else:
         assert set(params) == {"embed_task"}
         want = dense(c, "embed_task")
+    atol = 1e-6 * np.abs(want).max()  # float32 rounding of sums of 512 products
     for i in range(3):
-        np.testing.assert_allclose(toks[:, i], want, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(toks[:, i], want, rtol=1e-5, atol=atol)
 
 
 def test_an_unknown_task_embedding_is_refused():

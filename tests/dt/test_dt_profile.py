@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from dt_profile import kernel_origins, short_origin, variant_data  # noqa: E402
+from dt_profile import busy_time, kernel_origins, short_origin, variant_data  # noqa: E402
 from dt_train_step import synthetic_data  # noqa: E402
 
 # The shape of XLA's text for a fusion: the instruction carries no metadata of its own, the
@@ -101,3 +101,12 @@ def test_the_padded_batch_variant_repeats_tasks_up_to_a_multiple_of_64_segments(
     assert jnp.array_equal(padded.episodes.actions[:35], data.episodes.actions)
     assert variant_data("batch a multiple of 64", data, per_task=6).task.shape[0] == 64  # 384
     assert variant_data("default", data, per_task=16) is data
+
+
+def test_busy_time_is_the_union_of_the_kernels_intervals():
+    """Kernels at [0, 10), [5, 12) (overlapping: another stream), [20, 25) and [30, 30): busy
+    10 + 2 + 5 + 0 = 17 us of the span 0-30, four events."""
+    events = [{"ts": 20, "dur": 5}, {"ts": 0, "dur": 10}, {"ts": 5, "dur": 7},
+              {"ts": 30, "dur": 0}]
+    assert busy_time(events) == {"busy_us": 17.0, "span_us": 30.0, "events": 4}
+    assert busy_time([]) == {"busy_us": 0.0, "span_us": 0.0, "events": 0}

@@ -10,6 +10,7 @@ import pytest
 from jaxthesis.dt import data as D
 from jaxthesis.dt import model as M
 from jaxthesis.dt import train as T
+from jaxthesis.dt.losses import squared_error_sum
 
 
 def test_returns_to_go_by_hand():
@@ -173,6 +174,40 @@ def test_microbatches_give_the_whole_batch_gradient_in_less_memory():
         np.testing.assert_allclose(g4, g, rtol=1e-4, atol=1e-7)
     temp = [p.lower(*args).compile().memory_analysis().temp_size_in_bytes for p in programs]
     assert temp[1] < 0.5 * temp[0], temp
+
+
+@pytest.mark.parametrize("method", M.METHODS)
+def test_a_grouped_prompt_gives_the_loss_and_gradient_of_each_sequence_alone(method):
+    """make_batch's prompt runs its task and learned tokens once per task (``group``). The
+    reference is a loop: each sequence run alone with its own task row, the squared errors and
+    their gradients summed and divided by the batch's valid count; same to float32 rounding."""
+    eps = jax.tree.map(jnp.asarray, toy_episodes(n_tasks=3, n_episodes=3, horizon=12))
+    data = T.TrainData(episodes=eps, task=jnp.array([[1.0], [-1.0], [0.5]]), prompts=eps)
+    config = M.config_for(M.METHODS, learned=2, trajectory_steps=2, state_dim=3, act_dim=2,
+                          task_dim=1, max_timestep=12, context=5, layers=2, width=32, inner=64,
+                          dropout=0.0)
+    settings = T.TrainSettings(steps_per_chunk=1, num_chunks=1, per_task=3, prompt_steps=2)
+    segments, prompt = T.make_batch(config, settings, data, jax.random.PRNGKey(0))
+    assert prompt.task.shape == (3, 1) and prompt.group.shape == (9,)
+    params = M.init_params(config, jax.random.PRNGKey(1))
+    switch, key = M.switch_for(method, 2), jax.random.PRNGKey(2)
+    loss, grads = jax.jit(T.make_loss_and_grad(config, settings))(params, segments, prompt,
+                                                                  switch, key)
+    alone = jax.jit(jax.value_and_grad(T.make_loss(config, squared_error_sum)))
+    def row(tree, b):
+        return jax.tree.map(lambda x: x[b:b + 1], tree)
+
+    parts = [alone(params, row(segments, b),
+                   M.PromptInputs(task=data.task[prompt.group[b]][None],
+                                  trajectory=row(prompt.trajectory, b)),
+                   switch, key) for b in range(9)]
+    count = float(segments.mask.sum()) * config.act_dim
+    want, want_grads = jax.tree.map(lambda *x: sum(x) / count, *parts)
+    np.testing.assert_allclose(loss, want, rtol=1e-5)
+    for (path, g), w in zip(jax.tree_util.tree_flatten_with_path(grads)[0],
+                            jax.tree.leaves(want_grads)):
+        scale = float(jnp.abs(w).max()) or 1.0
+        np.testing.assert_allclose(g / scale, w / scale, atol=1e-5, err_msg=str(path))
 
 
 def test_the_study_compiles_its_chunks_with_the_chunk_compiler_options(tmp_path):

@@ -1,4 +1,4 @@
-"""scripts/pack_runs.sh: what a packed runs directory carries to the next machine."""
+"""benchmarks/pack_runs.sh: what a packed runs directory carries to the next machine."""
 
 import subprocess
 import tarfile
@@ -26,7 +26,7 @@ def test_a_pack_keeps_results_and_only_the_newest_finished_checkpoint_of_an_unfi
            "tables/b1-dt/config.json", "tables/b1-dt/checkpoints/500/state",
            "tables/b1-dt/checkpoints/500.sha256", "data/maze2d/expert/manifest.json")
     dest = tmp_path / "state.tgz"
-    done = subprocess.run(["bash", str(ROOT / "scripts" / "pack_runs.sh"), f"{runs}/", str(dest)],
+    done = subprocess.run(["bash", str(ROOT / "benchmarks" / "pack_runs.sh"), f"{runs}/", str(dest)],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     with tarfile.open(dest) as tar:
@@ -39,6 +39,6 @@ def test_a_pack_keeps_results_and_only_the_newest_finished_checkpoint_of_an_unfi
 
 
 def test_a_missing_directory_is_named(tmp_path):
-    done = subprocess.run(["bash", str(ROOT / "scripts" / "pack_runs.sh"), str(tmp_path / "no"),
+    done = subprocess.run(["bash", str(ROOT / "benchmarks" / "pack_runs.sh"), str(tmp_path / "no"),
                            str(tmp_path / "s.tgz")], capture_output=True, text=True)
     assert done.returncode == 2 and "no directory" in done.stderr

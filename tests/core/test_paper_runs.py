@@ -1,4 +1,4 @@
-"""scripts/paper_runs.sh: every command it would run is one the CLI accepts, config included."""
+"""benchmarks/paper_runs.sh: every command it would run is one the CLI accepts, config included."""
 
 import importlib
 import re
@@ -12,7 +12,7 @@ from jaxthesis import cli
 from jaxthesis.core import config as config_lib
 
 ROOT = Path(__file__).resolve().parents[2]
-SCRIPT = ROOT / "scripts" / "paper_runs.sh"
+SCRIPT = ROOT / "benchmarks" / "paper_runs.sh"
 
 
 def _dry_run(*jobs: str) -> subprocess.CompletedProcess:

@@ -105,7 +105,7 @@ def test_tiny_run_writes_its_run_directory(tiny_run):
 
 
 def test_table_script_prints_a_row_per_agent_from_its_run(tiny_run, tmp_path):
-    script = Path(__file__).parents[2] / "scripts" / "pushing_table.py"
+    script = Path(__file__).parents[2] / "benchmarks" / "pushing_table.py"
 
     def table(*args):
         return subprocess.run([sys.executable, str(script), *map(str, args)],
@@ -309,7 +309,7 @@ def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
             == first_saves)
     for row, own in zip(_rows(tmp_path / "m2"), _rows(Path(parts[0]))):
         assert row["box_at_wall"] == [own["box_at_wall"][0], None]
-    # a merged run is itself a part (scripts/paper_runs.sh merges mass and mass-ablations)
+    # a merged run is itself a part (benchmarks/paper_runs.sh merges mass and mass-ablations)
     energy = tmp_path / "robot-energy"
     argv = [*TINY, "--out", str(energy)]
     argv[argv.index("--reward") + 1:argv.index("--seeds")] = ["robot-energy"]

@@ -50,7 +50,7 @@ def test_table_script_prints_each_setting_with_its_seed_statistics(finished):
     import sys
     from pathlib import Path
 
-    script = Path(__file__).parents[2] / "scripts" / "reachability_table.py"
+    script = Path(__file__).parents[2] / "benchmarks" / "reachability_table.py"
     out = subprocess.run([sys.executable, str(script), str(finished.path)], check=True,
                          capture_output=True, text=True).stdout.splitlines()
     aggregate = json.loads(finished.metrics.read_text())["aggregate"]
@@ -67,7 +67,7 @@ def test_stacked_figures_put_each_run_below_the_last(tmp_path):
 
     import matplotlib.image
 
-    script = Path(__file__).parents[2] / "scripts" / "reachability_table.py"
+    script = Path(__file__).parents[2] / "benchmarks" / "reachability_table.py"
     spec = importlib.util.spec_from_file_location("reachability_table", script)
     table = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(table)

@@ -1,6 +1,6 @@
 """Prints finished ``jaxthesis pushing`` runs as one Markdown table, a row per agent.
 
-    python scripts/pushing_table.py docs/results/friction_repeat/run_a runs/friction
+    python benchmarks/pushing_table.py docs/results/friction_repeat/run_a runs/friction
 
 The runs must be of one task. Evaluation (``metrics.json``): success rate, E(tau) of the
 successful episodes (mean +- std) and alpha over them (friction) or the heavy boxes of the four

@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # The paper-scale runs, one job after another on one GPU.
 #
-#   scripts/paper_runs.sh JOB...                      # e.g. friction ant-expert table-B.1
-#   RUNS=runs/paper DATA=data BUDGET=560 scripts/paper_runs.sh friction mass
-#   DRY_RUN=1 scripts/paper_runs.sh all               # print the commands, run nothing
-#   TABLE_OPTIONS="--iterations 2000" RUNS=runs/short scripts/paper_runs.sh table-B.1
+#   benchmarks/paper_runs.sh JOB...                      # e.g. friction ant-expert table-B.1
+#   RUNS=runs/paper DATA=data BUDGET=560 benchmarks/paper_runs.sh friction mass
+#   DRY_RUN=1 benchmarks/paper_runs.sh all               # print the commands, run nothing
+#   TABLE_OPTIONS="--iterations 2000" RUNS=runs/short benchmarks/paper_runs.sh table-B.1
 #
 # Jobs: friction friction-box-wall mass mass-ablations
 #       ant-expert cheetah-data ant-data maze-data metaworld-data reachability-T

@@ -1,6 +1,6 @@
 """Prints finished ``jaxthesis reachability`` runs as one Markdown table, mean +- std over seeds.
 
-    python scripts/reachability_table.py runs/paper/reachability-T* [--stack-figures DIR]
+    python benchmarks/reachability_table.py runs/paper/reachability-T* [--stack-figures DIR]
 
 One row per run and swept setting (C, P_n, K, tau), with the run's walk length T and walk count
 N: the Spearman correlation with the setting's own optimum (eq. 3.14) and the subgoal F1 within

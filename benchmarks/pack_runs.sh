@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Packs a directory of runs into one .tgz that continues them on another machine:
 #
-#   scripts/pack_runs.sh runs/paper state.tgz     # there: tar xzf state.tgz -C runs/paper
+#   benchmarks/pack_runs.sh runs/paper state.tgz     # there: tar xzf state.tgz -C runs/paper
 #
 # A finished run (it has metrics.json) keeps no checkpoints, since it is never trained again; an
 # unfinished one keeps only its newest finished checkpoint (one with its checksum: a save cut

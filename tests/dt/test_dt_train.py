@@ -236,3 +236,31 @@ def test_the_study_compiles_its_chunks_with_the_chunk_compiler_options(tmp_path)
     assert options, "XLA dumped no module options"
     for name, value in T.CHUNK_COMPILER_OPTIONS.items():
         assert all(f"{name}: {str(value).lower()}" in text for text in options), options
+
+
+def test_new_hyperparameters_seeds_and_chunks_reuse_the_compiled_chunk():
+    """A sweep is one program: the study's chunk, run for several chunks, then for members of
+    other seeds, learning rates and methods (the union model's switches), traces once."""
+    from jaxthesis.dt.study import training_programs
+
+    eps = jax.tree.map(jnp.asarray, toy_episodes(n_tasks=2, n_episodes=2, horizon=8))
+    data = T.TrainData(episodes=eps, task=jnp.array([[1.0], [-1.0]]), prompts=eps)
+    config = M.config_for(("task", "dt"), learned=0, trajectory_steps=0, state_dim=3,
+                          act_dim=2, task_dim=1, max_timestep=8, context=2, layers=1, width=8,
+                          inner=24)  # a size no other test compiles: a fresh program
+    settings = T.TrainSettings(steps_per_chunk=2, num_chunks=3, per_task=2)
+    init, chunk = training_programs(config, settings)
+
+    def members(rates, methods):
+        return T.Hypers(learning_rate=jnp.float32(rates), switch=jax.tree.map(
+            lambda *x: jnp.stack(x), *[M.switch_for(m, 0) for m in methods]))
+
+    state = init(jax.random.split(jax.random.PRNGKey(0), 2), members([1e-4, 1e-3], ["dt"] * 2))
+    for _ in range(2):
+        state, _ = chunk(state, data)
+    other = init(jax.random.split(jax.random.PRNGKey(5), 2), members([3e-4, 1e-4],
+                                                                     ["task", "dt"]))
+    chunk(other, data)
+    assert chunk._cache_size() == 1
+    chunk(jax.tree.map(lambda x: x[:1], other), data)  # one member: another shape, a retrace
+    assert chunk._cache_size() == 2  # so the counter counts

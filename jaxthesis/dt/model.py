@@ -1,20 +1,9 @@
 """The decision transformer of section 2.4.1 and its five prompts (section 2.5.2), in one file.
 
-The trajectory part is the original decision transformer (Chen et al. 2021, ``gym/decision_
-transformer/models/decision_transformer.py``): returns-to-go, states and actions each get
-their own linear embedding, a learned timestep embedding is added to all three tokens of a
-step, the interleaved sequence ``(R_0, s_0, a_0, R_1, s_1, a_1, ...)`` passes one LayerNorm,
-and a GPT-2 stack *without* position embeddings (table B.9: 3 layers, 1 head, width 128, ReLU,
-dropout 0.1; the inner size 512 = 4 x 128 is GPT-2's and the reference Prompt-DT code's, [43] of
-appendix B.3.1, since the table gives none) reads it causally; the action of step t is
-``tanh(linear(.))`` of the output at the state token s_t, so it sees R_<=t, s_<=t and a_<t only.
-
-A prompt is a block of tokens prepended to that sequence (Prompt-DT's layout; every trajectory
-token attends to every valid prompt token). The task and learned tokens come first and read only
-each other, so they depend on the task alone: the model runs them once per task (``group``) and
-lets each sequence attend to its task's keys, the same outputs as copying them into every
-sequence. In training their dropout masks are therefore drawn once per task, not per segment.
-One :class:`Prompt` module holds the parts of all five methods:
+The original DT (Chen et al. 2021): R, s and a each get a linear embedding plus a learned
+timestep embedding, the interleaved ``(R_0, s_0, a_0, R_1, ...)`` passes one LayerNorm and a
+GPT-2 stack without position embeddings (table B.9), and a_t is ``tanh(linear(.))`` of the
+output at s_t. A prompt is a block of tokens before the sequence (Prompt-DT's layout):
 
 ============== ================================================================================
 method         prompt tokens
@@ -26,39 +15,13 @@ task-learned   ``[c, z_R, c, z_s, c, z_a]``: both, 3 (1 + n) tokens
 trajectory     Prompt-DT: J expert segments of H steps, ``(R, s, a)`` per step, 3 J H tokens
 ============== ================================================================================
 
-Choices the dissertation leaves open, and what we do:
-
-- **How c is embedded.** The author's code (``mengsong16/prompt_dt``) embeds c with a 3-layer
-  ReLU MLP ``d -> 512 -> 512 -> width`` for Task-DT and with one linear layer for
-  Task-Learned-DT; here both use the MLP (``task_embedding="mlp"``, the default), so that
-  Task-DT stays exactly Task-Learned-DT with n = 0, as section 2.5.2 describes it. The linear
-  layer is kept (``task_embedding="linear"``): every block reads the token through a
-  LayerNorm, which is blind to scale, so ``LN(w c + b)`` stops moving once ``|w c|`` outgrows
-  ``|b|`` (measured on Cheetah-Velocity: docs/chapter2.md).
-- **Token order** ``[c, z_R, c, z_s, c, z_a]``: the author's code. With no position embedding,
-  order matters only through the causal mask among prompt tokens.
-- **LayerNorm.** Prompt tokens do not pass the embedding LayerNorm (only the trajectory tokens
-  do), and get no timestep embedding, except Prompt-DT's trajectory prompt, which has its own
-  R/s/a/timestep embeddings: both as in the Prompt-DT code the dissertation builds on.
-- **The learned prompt** z is initialised U(-0.5, 0.5) (the author's code), trained jointly with
-  the weights (Algorithm 1) and, being a parameter, frozen at test time.
-- **Initialisation**: GPT-2's (normal(0.02) weights, zero biases, output projections scaled by
-  1/sqrt(2 layers)); the DT's own embeddings and head keep Flax's defaults.
-
-Precision: ``compute_dtype="bfloat16"`` runs the activations (embeddings, blocks, the residual
-stream) in bfloat16 while the parameters, the AdamW moments, the attention softmax, the
-LayerNorm statistics and the action head stay float32 (mixed precision). The paper's model
-is float32, the default; bfloat16 halves the bytes of every activation, and memory traffic,
-not arithmetic, bounds the training step by XLA's cost analysis (``benchmarks/dt_profile.py``).
-
-Padding: segments are left-padded (original DT); ``mask`` marks valid steps and padded keys
-are never attended to. A query row with no valid key (a padded step before any prompt) gets a
-uniform, finite attention and its output is never used.
-
-Several methods can share one compiled program: a model built with the *union* of their prompt
-parts, run with a per-member :class:`PromptSwitch` that masks the parts a method lacks, is
-exactly that method (masked keys contribute nothing and there is no position embedding).
+The task and learned tokens come first and read only each other, so they are run once per
+task (``PromptInputs.group``) and read by its sequences as a shared prefix. A model built with
+the union of several methods' parts, run with a :class:`PromptSwitch` masking the parts a
+method lacks, is exactly that method. The choices the text leaves open (c's MLP embedding,
+token order, initialisation, mixed precision) are in docs/chapter2.md, "Departures".
 """
+
 
 from __future__ import annotations
 

@@ -5,19 +5,12 @@
     chunk = jax.jit(jax.vmap(trainer.chunk), compiler_options=CHUNK_COMPILER_OPTIONS)
     state, metrics = chunk(state)
 
-Each gradient step draws ``per_task`` (16) K-step segments from every training task (so a batch
-spans all tasks, each segment paired with its task's parameter c and, for Trajectory-DT, a
-prompt from that task's prompt episodes), and takes one AdamW step on the masked action loss
-(eq. 2.4) with table B.9's settings: weight decay 1e-4 (on every parameter, as torch's AdamW
-in the reference code), 10^4 linear warmup steps (Prompt-DT's ``min((step + 1) / warmup, 1)``);
-and a global gradient-norm clip of 0.25, which the dissertation never mentions: it is the
-reference Prompt-DT code's, whose settings appendix B.3.1 says it keeps ([43]). The learning
-rate is a per-member array (1e-3 for a 30-token learned prompt, else 1e-4), so members of
-different methods share one program.
-
-The batch is sampled inside the step from :class:`TrainData` passed as an argument (not a
-closed-over constant), so a dataset of hundreds of MB stays a device buffer.
+Each step samples ``per_task`` K-step segments from every training task inside the jitted step
+and takes one AdamW step on eq. 2.4's masked action loss (table B.9; the gradient clip of 0.25
+is the Prompt-DT code's, docs/chapter2.md). The learning rate is a per-member array, so members
+of different methods share one program.
 """
+
 
 from __future__ import annotations
 
@@ -36,11 +29,8 @@ from jaxthesis.dt.losses import action_loss, error_count, squared_error_sum
 from jaxthesis.dt.model import DecisionTransformer, ModelConfig, PromptInputs, PromptSwitch
 from jaxthesis.dt.model import init_params as init_model_params
 
-# How every training chunk is compiled. On a GPU, XLA's Triton gemm fusions (its default) pad
-# the operands of the step's weight-gradient products to their tiles: Cheetah-Velocity's 560 x
-# 60 = 33,600 token rows become 33,664 or 33,792 in five pad kernels a step, 14 % of it on an
-# H100; cuBLAS's gemms, which this turns to, need no pads, and the step ran 7-13 % faster
-# (benchmarks/RESULTS.md, "cuBLAS instead of Triton's gemms"). The CPU ignores the option.
+# cuBLAS's gemms instead of XLA's Triton fusions, which pad the token rows to their tiles on a
+# GPU (benchmarks/HISTORY.md, "cuBLAS instead of Triton's gemms"); the CPU ignores it.
 CHUNK_COMPILER_OPTIONS = {"xla_gpu_enable_triton_gemm": False}
 
 

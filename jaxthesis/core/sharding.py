@@ -13,6 +13,10 @@ the segments of one decision-transformer step) is split over a 1-D ``batch`` mes
 other array is replicated; ``jax.jit`` then partitions the step (GSPMD), and the reductions
 over the batch (the loss means, hence the gradients) become all-reduces. The batch must divide
 the device count: padding would change the loss.
+
+Across processes (:mod:`jaxthesis.core.distributed`) the meshes hold every process's devices;
+each process holds the same host values and hands each of its devices its own piece
+(:func:`put`), and :func:`unshard_members` gathers the pieces back to every process.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 MEMBER_AXIS = "members"
@@ -38,6 +43,22 @@ def batch_mesh(devices: list | None = None) -> Mesh:
     return Mesh(np.array(devices if devices is not None else jax.devices()), (BATCH_AXIS,))
 
 
+def put(x: Any, sharding: NamedSharding) -> jax.Array:
+    """``x`` laid out by ``sharding``; over several processes, from each one's copy of ``x``
+    (every process must hold the same value), each device getting only its own piece."""
+    if jax.process_count() == 1:
+        return jax.device_put(x, sharding)
+    host = np.asarray(x)
+    return jax.make_array_from_callback(host.shape, sharding, lambda index: host[index])
+
+
+def gather(x: jax.Array) -> np.ndarray:
+    """The whole of ``x`` on the host, also when its pieces live in other processes."""
+    if getattr(x, "is_fully_addressable", True):
+        return jax.device_get(x)
+    return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+
+
 def shard_batch(tree: Any, mesh: Mesh, *, field: str = "batch") -> Any:
     """Splits the leading axis of every leaf of ``tree`` over ``mesh``'s devices.
 
@@ -52,14 +73,15 @@ def shard_batch(tree: Any, mesh: Mesh, *, field: str = "batch") -> Any:
         if x.ndim == 0 or x.shape[0] % size:
             raise ValueError(f"{field}: a batch of {x.shape[:1] or 'scalar'} does not split "
                              f"over {size} devices; use a multiple of {size}")
-        return jax.device_put(x, sharding)
+        return put(x, sharding)
 
     return jax.tree.map(place, tree)
 
 
 def replicate(tree: Any, mesh: Mesh) -> Any:
     """Every leaf of ``tree`` copied whole to each of ``mesh``'s devices."""
-    return jax.device_put(tree, NamedSharding(mesh, PartitionSpec()))
+    sharding = NamedSharding(mesh, PartitionSpec())
+    return jax.tree.map(lambda x: put(x, sharding), tree)
 
 
 def padded_size(count: int, mesh: Mesh) -> int:
@@ -81,11 +103,11 @@ def shard_members(tree: Any, mesh: Mesh) -> Any:
         pad = padded_size(x.shape[0], mesh) - x.shape[0]
         if pad:
             x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)])
-        return jax.device_put(x, sharding)
+        return put(x, sharding)
 
     return jax.tree.map(place, tree)
 
 
 def unshard_members(tree: Any, count: int) -> Any:
     """The first ``count`` members (the real ones), gathered off the mesh."""
-    return jax.tree.map(lambda x: jax.device_get(x)[:count], tree)
+    return jax.tree.map(lambda x: gather(x)[:count], tree)

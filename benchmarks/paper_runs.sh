@@ -10,7 +10,7 @@
 #       ant-expert cheetah-data ant-data maze-data metaworld-data reachability-T
 #       table-<NAME> (NAME as `jaxthesis table`: 2.1 2.2 2.3 2.4 B.1 B.2 B.3 B.4 fig2.2)
 #       check-precision check-determinism check-gpu-physics failure-replay bench-pushing
-#       bench-dt-methods bench-dt-profile, or `all` for every one in that order.
+#       bench-dt-methods bench-dt-profile bench-dt-peers, or `all` for every one in that order.
 # Jobs run in sequence, never side by side: sharing one H100 slowed each training 5-12x.
 # Every run resumes where it stopped and a finished one is skipped, so the same command
 # continues an interrupted sequence.
@@ -179,6 +179,9 @@ run_job() {
       done ;;
     # what bounds the plain-DT step: variants of it and its heaviest kernels
     bench-dt-profile) job "$1" python benchmarks/dt_profile.py ;;
+    # our training rows beside Hugging Face's model, eager and under torch.compile
+    bench-dt-peers) job "$1" python benchmarks/dt_train_step.py --eval-suites --chunk 500 \
+        --repeats 2 ;;
     *) echo "paper_runs.sh: unknown job '$1' (see the header of $0)" >&2; return 2 ;;
   esac
 }
@@ -187,7 +190,7 @@ ALL="friction friction-box-wall mass mass-ablations \
 ant-expert cheetah-data ant-data maze-data metaworld-data reachability-T table-B.1 table-B.2 \
 table-2.1 table-2.2 table-fig2.2 table-2.3 table-2.4 table-B.3 table-B.4 check-precision \
 check-determinism check-gpu-physics failure-replay bench-pushing bench-dt-methods \
-bench-dt-profile"
+bench-dt-profile bench-dt-peers"
 [ $# -gt 0 ] || { sed -n "2,/^set -u/p" "$0" | grep "^#"; exit 2; }
 for name in "$@"; do
   [ "$name" = all ] && set -- $ALL && break

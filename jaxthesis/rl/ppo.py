@@ -33,6 +33,7 @@ and A.7) are arrays in :class:`Hyper`, and beta itself lives in the :class:`Trai
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -270,6 +271,157 @@ def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.where(count > 0, jnp.sum(x * mask) / jnp.maximum(count, 1), jnp.nan)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Parts:
+    """What every piece of a PPO iteration reads: static, closed over by the trainer."""
+
+    config: PPOConfig
+    train_env: Any  # the batched, auto-resetting env (jaxthesis.rl.wrappers)
+    networks: PPONetworks
+    optimizer: optax.GradientTransformation  # Adam's moment scaling (and the clip)
+
+
+def rollout(parts: _Parts, params: dict, env_state: Any, key: jax.Array,
+            obs_stats: RunningStats | None = None) -> tuple[Any, Transition]:
+    """``unroll_length`` steps of every env under the current policy: [T, B] transitions."""
+    dist = parts.networks.dist
+
+    def step(carry: _RolloutCarry, _) -> tuple[_RolloutCarry, Transition]:
+        key, key_action = jax.random.split(carry.key)
+        obs = carry.env_state.obs
+        dist_params = parts.networks.dist_params(params, normalize(obs_stats, obs))
+        action = dist.sample(key_action, dist_params)
+        nxt = parts.train_env.step(carry.env_state, action)
+        truncated = nxt.info["truncation"]
+        transition = Transition(
+            obs=obs, action=action, dist_params=dist_params,
+            log_prob=dist.log_prob(dist_params, action), reward=nxt.reward,
+            terminated=nxt.done * (1.0 - truncated), truncated=truncated,
+            final_obs=nxt.info["final_obs"], done=nxt.done, metrics=nxt.metrics)
+        return _RolloutCarry(env_state=nxt, key=key), transition
+
+    carry, traj = jax.lax.scan(step, _RolloutCarry(env_state=env_state, key=key), None,
+                               length=parts.config.unroll_length)
+    return carry.env_state, traj
+
+
+def loss_fn(parts: _Parts, params: dict, mb: Batch, kl_coeff: jax.Array,
+            clip_param: jax.Array) -> tuple[jax.Array, dict]:
+    """The loss of :mod:`jaxthesis.rl.losses` on one minibatch, and its terms."""
+    config, networks = parts.config, parts.networks
+    dist_params = networks.dist_params(params, mb.obs)
+    return losses.ppo_loss(
+        log_prob=networks.dist.log_prob(dist_params, mb.action), old_log_prob=mb.log_prob,
+        advantages=mb.advantage, kl=networks.dist.kl(mb.dist_params, dist_params),
+        entropy=networks.dist.entropy(dist_params), values=networks.values(params, mb.obs),
+        value_targets=mb.value_target, kl_coeff=kl_coeff, clip_param=clip_param,
+        vf_clip_param=config.vf_clip_param, vf_loss_coeff=config.vf_loss_coeff,
+        entropy_coeff=config.entropy_coeff,
+        old_values=mb.old_value if config.value_clip == "around-old" else None)
+
+
+def sgd(parts: _Parts, state: TrainState, batch: Batch,
+        key: jax.Array) -> tuple[_SGDCarry, dict]:
+    """``num_epochs`` shuffled passes of minibatch Adam; metrics are [E, M]."""
+    config, hyper = parts.config, state.hyper
+    num_minibatches, minibatch = config.num_minibatches, config.minibatch_size
+
+    def minibatch_step(carry: _SGDCarry, mb: Batch) -> tuple[_SGDCarry, dict]:
+        grads, metrics = jax.grad(loss_fn, argnums=1, has_aux=True)(
+            parts, carry.params, mb, state.kl_coeff, hyper.clip_param)
+        updates, opt_state = parts.optimizer.update(grads, carry.opt_state, carry.params)
+        updates = jax.tree.map(lambda u: -hyper.learning_rate * u, updates)
+        params = optax.apply_updates(carry.params, updates)
+        return carry.replace(params=params, opt_state=opt_state), metrics
+
+    def epoch(carry: _SGDCarry, _) -> tuple[_SGDCarry, dict]:
+        key, key_perm = jax.random.split(carry.key)
+        order = jax.random.permutation(key_perm, config.train_batch_size)
+        order = order[: num_minibatches * minibatch].reshape(num_minibatches, minibatch)
+        minibatches = jax.tree.map(lambda x: x[order], batch)  # [M, mb, ...]
+        carry, metrics = jax.lax.scan(minibatch_step, carry.replace(key=key), minibatches)
+        return carry, metrics
+
+    start = _SGDCarry(params=state.params, opt_state=state.opt_state, key=key)
+    return jax.lax.scan(epoch, start, None, length=config.num_epochs)
+
+
+def train_batch(parts: _Parts, state: TrainState, raw: Transition,
+                last_obs: jax.Array) -> tuple[Batch, Transition, jax.Array, jax.Array]:
+    """The flat train batch of a rollout, with what the networks and GAE saw: (batch, traj,
+    values, value targets). ``raw`` keeps the env's own numbers; ``traj`` has the normalised
+    observations and scaled rewards (both no-ops by default)."""
+    config = parts.config
+    traj = raw
+    if config.normalize_observations:
+        traj = traj.replace(obs=normalize(state.obs_stats, raw.obs),
+                            final_obs=normalize(state.obs_stats, raw.final_obs))
+        last_obs = normalize(state.obs_stats, last_obs)
+    if config.reward_scaling != 1.0:
+        traj = traj.replace(reward=raw.reward * config.reward_scaling)
+    values, advantages, value_targets = compute_advantages(
+        parts.networks, state.params, traj, last_obs, gamma=config.gamma,
+        lam=config.gae_lambda)
+
+    def flat(x: jax.Array) -> jax.Array:  # [T, B, ...] -> [T * B, ...]
+        return x.reshape((config.train_batch_size,) + x.shape[2:])
+
+    advantage = flat(advantages)
+    if config.standardize_advantages:
+        advantage = losses.standardize(advantage)
+    batch = Batch(obs=flat(traj.obs), action=flat(traj.action),
+                  dist_params=flat(traj.dist_params), log_prob=flat(traj.log_prob),
+                  advantage=advantage, value_target=flat(value_targets),
+                  old_value=flat(values))
+    return batch, traj, values, value_targets
+
+
+def rollout_metrics(traj: Transition, values: jax.Array, value_targets: jax.Array) -> dict:
+    """A rollout's curves: the value fit, the episodes that ended, the env's own terms."""
+    residual_var = jnp.var(value_targets - values)
+    metrics = {
+        "vf_explained_var": 1.0 - residual_var / jnp.maximum(jnp.var(value_targets), 1e-8),
+        "episode_return": _masked_mean(traj.metrics["episode_return"], traj.done),
+        "episode_length": _masked_mean(traj.metrics["episode_length"], traj.done),
+        "episodes": jnp.sum(traj.done),
+    }
+    env_metrics = {k: v for k, v in traj.metrics.items() if k not in METRIC_KEYS}
+    metrics.update({f"env/{name}": jnp.mean(v) for name, v in env_metrics.items()})
+    # the extremes over every env step of the iteration (running statistics, outliers)
+    metrics.update({f"env_min/{name}": jnp.min(v) for name, v in env_metrics.items()})
+    metrics.update({f"env_max/{name}": jnp.max(v) for name, v in env_metrics.items()})
+    return metrics
+
+
+def iteration(parts: _Parts, state: TrainState) -> tuple[TrainState, dict]:
+    """One PPO iteration (steps 1-4 of the module docstring)."""
+    config = parts.config
+    key, key_rollout, key_sgd = jax.random.split(state.key, 3)
+    env_state, raw = rollout(parts, state.params, state.env_state, key_rollout,
+                             state.obs_stats)
+    batch, traj, values, value_targets = train_batch(parts, state, raw, env_state.obs)
+    sgd_state, sgd_metrics = sgd(parts, state, batch, key_sgd)
+    kl = sgd_metrics["kl"]  # [epochs, minibatches]
+    mean_kl = jnp.mean(kl[-1] if config.kl_from == "last-epoch" else kl)
+    kl_coeff = losses.update_kl_coeff(state.kl_coeff, mean_kl, config.kl_target)
+    env_steps = state.env_steps + config.train_batch_size
+    metrics = {
+        **{name: jnp.mean(value) for name, value in sgd_metrics.items()},
+        "kl_coeff": state.kl_coeff,  # beta in this iteration's loss (RLlib's cur_kl_coeff)
+        "next_kl_coeff": kl_coeff,  # after the adaptive rule
+        "rule_kl": mean_kl,  # the KL that rule saw (config.kl_from: which epochs)
+        "env_steps": env_steps,
+        **rollout_metrics(traj, values, value_targets),
+    }
+    obs_stats = (state.obs_stats.update(raw.obs) if config.normalize_observations
+                 else state.obs_stats)
+    state = state.replace(params=sgd_state.params, opt_state=sgd_state.opt_state,
+                          kl_coeff=kl_coeff, env_state=env_state, key=key,
+                          iteration=state.iteration + 1, env_steps=env_steps,
+                          obs_stats=obs_stats)
+    return state, metrics
+
+
 def make_train(config: PPOConfig, env: Any) -> Trainer:
     """Builds the PPO trainer for an unbatched ``env`` (wrapped here for training).
 
@@ -286,143 +438,30 @@ def make_train(config: PPOConfig, env: Any) -> Trainer:
         [iterations_per_chunk] axis.
     """
     validate(config)
-    train_env = wrap_for_training(env, episode_length=config.episode_length,
-                                  num_envs=config.num_envs)
-    networks = make_ppo_networks(config, env)
-    dist = networks.dist
-    observation_size = env.observation_size  # once, outside the traced functions
     # Adam's moment scaling; each member's learning rate multiplies it in the update, so the
     # rate can be a swept array (optax.adam = scale_by_adam followed by scaling by -lr).
     transforms = [optax.scale_by_adam(eps=1e-8)]
     if config.grad_clip is not None:
         transforms.insert(0, optax.clip_by_global_norm(config.grad_clip))
-    optimizer = optax.chain(*transforms)
-    num_minibatches, minibatch = config.num_minibatches, config.minibatch_size
+    parts = _Parts(config=config, networks=make_ppo_networks(config, env),
+                   train_env=wrap_for_training(env, episode_length=config.episode_length,
+                                               num_envs=config.num_envs),
+                   optimizer=optax.chain(*transforms))
+    observation_size = env.observation_size  # once, outside the traced functions
 
     def init(key: jax.Array, hyper: Hyper | None = None, env_params: Any = None) -> TrainState:
         hyper = Hyper.from_config(config) if hyper is None else hyper
         key_params, key_env, key_train = jax.random.split(key, 3)
-        params = networks.init(key_params, observation_size)
+        params = parts.networks.init(key_params, observation_size)
         obs_stats = (RunningStats.zeros(observation_size) if config.normalize_observations
                      else None)
-        return TrainState(params=params, opt_state=optimizer.init(params),
+        return TrainState(params=params, opt_state=parts.optimizer.init(params),
                           kl_coeff=jnp.asarray(hyper.kl_coeff, jnp.float32), hyper=hyper,
-                          env_state=train_env.reset(key_env, env_params), key=key_train,
-                          iteration=jnp.int32(0), env_steps=jnp.int32(0), obs_stats=obs_stats)
+                          env_state=parts.train_env.reset(key_env, env_params),
+                          key=key_train, iteration=jnp.int32(0), env_steps=jnp.int32(0),
+                          obs_stats=obs_stats)
 
-    def rollout(params: dict, env_state: Any, key: jax.Array,
-                obs_stats: RunningStats | None = None) -> tuple[Any, Transition]:
-        def step(carry: _RolloutCarry, _) -> tuple[_RolloutCarry, Transition]:
-            key, key_action = jax.random.split(carry.key)
-            obs = carry.env_state.obs
-            dist_params = networks.dist_params(params, normalize(obs_stats, obs))
-            action = dist.sample(key_action, dist_params)
-            nxt = train_env.step(carry.env_state, action)
-            truncated = nxt.info["truncation"]
-            transition = Transition(
-                obs=obs, action=action, dist_params=dist_params,
-                log_prob=dist.log_prob(dist_params, action), reward=nxt.reward,
-                terminated=nxt.done * (1.0 - truncated), truncated=truncated,
-                final_obs=nxt.info["final_obs"], done=nxt.done, metrics=nxt.metrics)
-            return _RolloutCarry(env_state=nxt, key=key), transition
-
-        carry, traj = jax.lax.scan(step, _RolloutCarry(env_state=env_state, key=key), None,
-                                   length=config.unroll_length)
-        return carry.env_state, traj
-
-    def loss_fn(params: dict, mb: Batch, kl_coeff: jax.Array, clip_param: jax.Array):
-        dist_params = networks.dist_params(params, mb.obs)
-        return losses.ppo_loss(
-            log_prob=dist.log_prob(dist_params, mb.action), old_log_prob=mb.log_prob,
-            advantages=mb.advantage, kl=dist.kl(mb.dist_params, dist_params),
-            entropy=dist.entropy(dist_params), values=networks.values(params, mb.obs),
-            value_targets=mb.value_target, kl_coeff=kl_coeff, clip_param=clip_param,
-            vf_clip_param=config.vf_clip_param, vf_loss_coeff=config.vf_loss_coeff,
-            entropy_coeff=config.entropy_coeff,
-            old_values=mb.old_value if config.value_clip == "around-old" else None)
-
-    def sgd(state: TrainState, batch: Batch, key: jax.Array) -> tuple[_SGDCarry, dict]:
-        """``num_epochs`` shuffled passes of minibatch Adam; metrics are [E, M]."""
-        hyper = state.hyper
-
-        def minibatch_step(carry: _SGDCarry, mb: Batch) -> tuple[_SGDCarry, dict]:
-            grads, metrics = jax.grad(loss_fn, has_aux=True)(carry.params, mb, state.kl_coeff,
-                                                             hyper.clip_param)
-            updates, opt_state = optimizer.update(grads, carry.opt_state, carry.params)
-            updates = jax.tree.map(lambda u: -hyper.learning_rate * u, updates)
-            params = optax.apply_updates(carry.params, updates)
-            return carry.replace(params=params, opt_state=opt_state), metrics
-
-        def epoch(carry: _SGDCarry, _) -> tuple[_SGDCarry, dict]:
-            key, key_perm = jax.random.split(carry.key)
-            order = jax.random.permutation(key_perm, config.train_batch_size)
-            order = order[: num_minibatches * minibatch].reshape(num_minibatches, minibatch)
-            minibatches = jax.tree.map(lambda x: x[order], batch)  # [M, mb, ...]
-            carry, metrics = jax.lax.scan(minibatch_step, carry.replace(key=key), minibatches)
-            return carry, metrics
-
-        start = _SGDCarry(params=state.params, opt_state=state.opt_state, key=key)
-        return jax.lax.scan(epoch, start, None, length=config.num_epochs)
-
-    def iteration(state: TrainState) -> tuple[TrainState, dict]:
-        key, key_rollout, key_sgd = jax.random.split(state.key, 3)
-        env_state, raw = rollout(state.params, state.env_state, key_rollout, state.obs_stats)
-        # what the networks and GAE see: normalised observations, scaled rewards (both no-ops
-        # by default); `raw` keeps the env's numbers for the statistics and the curves
-        traj, last_obs = raw, env_state.obs
-        if config.normalize_observations:
-            traj = traj.replace(obs=normalize(state.obs_stats, raw.obs),
-                                final_obs=normalize(state.obs_stats, raw.final_obs))
-            last_obs = normalize(state.obs_stats, last_obs)
-        if config.reward_scaling != 1.0:
-            traj = traj.replace(reward=raw.reward * config.reward_scaling)
-
-        values, advantages, value_targets = compute_advantages(
-            networks, state.params, traj, last_obs, gamma=config.gamma,
-            lam=config.gae_lambda)
-
-        def flat(x: jax.Array) -> jax.Array:  # [T, B, ...] -> [T * B, ...]
-            return x.reshape((config.train_batch_size,) + x.shape[2:])
-
-        advantage = flat(advantages)
-        if config.standardize_advantages:
-            advantage = losses.standardize(advantage)
-        batch = Batch(obs=flat(traj.obs), action=flat(traj.action),
-                      dist_params=flat(traj.dist_params), log_prob=flat(traj.log_prob),
-                      advantage=advantage, value_target=flat(value_targets),
-                      old_value=flat(values))
-
-        sgd_state, sgd_metrics = sgd(state, batch, key_sgd)
-        kl = sgd_metrics["kl"]  # [epochs, minibatches]
-        mean_kl = jnp.mean(kl[-1] if config.kl_from == "last-epoch" else kl)
-        kl_coeff = losses.update_kl_coeff(state.kl_coeff, mean_kl, config.kl_target)
-        env_steps = state.env_steps + config.train_batch_size
-        used_kl_coeff = state.kl_coeff
-        obs_stats = (state.obs_stats.update(raw.obs) if config.normalize_observations
-                     else state.obs_stats)
-        state = state.replace(params=sgd_state.params, opt_state=sgd_state.opt_state,
-                              kl_coeff=kl_coeff, env_state=env_state, key=key,
-                              iteration=state.iteration + 1, env_steps=env_steps,
-                              obs_stats=obs_stats)
-
-        metrics = {name: jnp.mean(value) for name, value in sgd_metrics.items()}
-        residual_var = jnp.var(value_targets - values)
-        metrics.update({
-            "kl_coeff": used_kl_coeff,  # beta in this iteration's loss (RLlib's cur_kl_coeff)
-            "next_kl_coeff": kl_coeff,  # after the adaptive rule
-            "rule_kl": mean_kl,  # the KL that rule saw (config.kl_from: which epochs)
-            "env_steps": env_steps,
-            "vf_explained_var": 1.0 - residual_var / jnp.maximum(jnp.var(value_targets), 1e-8),
-            "episode_return": _masked_mean(traj.metrics["episode_return"], traj.done),
-            "episode_length": _masked_mean(traj.metrics["episode_length"], traj.done),
-            "episodes": jnp.sum(traj.done),
-        })
-        env_metrics = {k: v for k, v in traj.metrics.items() if k not in METRIC_KEYS}
-        metrics.update({f"env/{name}": jnp.mean(v) for name, v in env_metrics.items()})
-        # the extremes over every env step of the iteration (running statistics, outliers)
-        metrics.update({f"env_min/{name}": jnp.min(v) for name, v in env_metrics.items()})
-        metrics.update({f"env_max/{name}": jnp.max(v) for name, v in env_metrics.items()})
-        return state, metrics
-
-    return Trainer(init=init, chunk=scan_steps(iteration, config.iterations_per_chunk),
+    return Trainer(init=init,
+                   chunk=scan_steps(functools.partial(iteration, parts),
+                                    config.iterations_per_chunk),
                    num_chunks=config.num_iterations // config.iterations_per_chunk)

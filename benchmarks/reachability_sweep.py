@@ -28,7 +28,7 @@ from jaxthesis.core.config import validate
 from jaxthesis.reachability import gridworld
 from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.evaluate import evaluate_member, ground_truth
-from jaxthesis.reachability.train import Member, embed, make_task, make_train, stack_hypers
+from jaxthesis.reachability.train import Member, config_task, embed, make_train, stack_hypers
 
 SWEEP_LAYOUTS = ("four_rooms", "dumbbell", "wide_door", "flask", "nail")
 
@@ -47,7 +47,7 @@ def throughput(config, batch_sizes):
     print("| batch (positives) | negatives | steps/s | pairs/s |")
     print("| --- | --- | --- | --- |")
     rows = []
-    task = make_task(gridworld.get_layout("four_rooms"))
+    task = config_task(config, gridworld.get_layout("four_rooms"))
     for batch in batch_sizes:
         cfg = validate(dataclasses.replace(config, batch_size=batch, steps=2000,
                                            steps_per_chunk=1000, C=(16,), negatives=("px",)))
@@ -77,7 +77,7 @@ def sweep(config, *, evaluate: bool):
     for layout, C, neg, seed in itertools.product(layouts, (1, 16, 64), ("px", "py", "uniform"),
                                                   (0, 1, 2)):
         members.append(Member(seed, C, neg, 1.0, config.temperature[0]))
-        tasks.append(make_task(layout, num_cells=num_cells))
+        tasks.append(config_task(config, layout, num_cells=num_cells))
         owners.append(layout)
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *tasks)
     state, seconds = run_members(config, stacked, members)

@@ -8,6 +8,8 @@ from jaxthesis.core.config import ConfigError, param
 from jaxthesis.reachability.exact import NEGATIVE_DISTRIBUTIONS
 from jaxthesis.reachability.gridworld import LAYOUT_NAMES, get_layout
 
+INPUT_FEATURES = ("coords", "fourier", "onehot")
+
 
 @dataclasses.dataclass(frozen=True)
 class ReachabilityConfig:
@@ -35,6 +37,11 @@ class ReachabilityConfig:
     symmetric: bool = param(False, "one encoder for X and Y, the undirected variant (eq. 3.13)")
     seeds: tuple[int, ...] = param((0,), "random seeds; each gets its own walks", low=0,
                                    unique=True)
+    inputs: str = param(
+        "coords", "the encoders' input: (row, col) scaled to [-1, 1] (the seed's 2-D locations), "
+        "those plus Fourier features of them, or a one-hot cell", choices=INPUT_FEATURES)
+    fourier_bands: int = param(4, "Fourier bands L of --inputs fourier: sin and cos of "
+                               "2^l pi x for l < L", low=1)
     hidden: int = param(256, "width of each encoder's hidden layers", low=1)
     layers: int = param(2, "hidden layers per encoder", low=1)
     features: int = param(64, "embedding size (R^64 in section 3.8)", low=1)

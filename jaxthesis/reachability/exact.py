@@ -116,3 +116,30 @@ def symmetrized(chain: FiniteChain) -> FiniteChain:
     with np.errstate(invalid="ignore", divide="ignore"):
         conditional = np.where(marginal[:, None] > 0, joint / marginal[:, None], 0.0)
     return FiniteChain(joint=joint, conditional=conditional, p_x=marginal, p_y=marginal)
+
+
+def blocked(transition: np.ndarray, cell: int) -> np.ndarray:
+    """[F-1, F-1] the chain with ``cell`` turned into a wall: a move into it leaves the agent
+    where it is, so its probability joins the diagonal; ``cell``'s row and column go."""
+    keep = np.arange(len(transition)) != cell
+    out = transition[np.ix_(keep, keep)].copy()
+    out[np.diag_indices(len(out))] += transition[keep, cell]
+    return out
+
+
+def crossing_drop(transition: np.ndarray, C: int) -> np.ndarray:
+    """[F] the C-step reachability that crosses each cell (the annotations' check, issue 52).
+
+    For cell c: the reachability (eq. 3.5) between the other cells that is lost when c becomes
+    a wall, sum over u, v != c of max(R[u, v] - R_c[u, v], 0), divided by F - 1 (the mean over
+    starts u). A doorway or passage cell carries the reachability between the regions it joins;
+    a room cell, around which walks detour, or a dead end, which nothing crosses, carries little.
+    """
+    base = c_step_reachability(transition, C)
+    num = len(transition)
+    out = np.zeros(num)
+    for cell in range(num):
+        keep = np.arange(num) != cell
+        lost = base[np.ix_(keep, keep)] - c_step_reachability(blocked(transition, cell), C)
+        out[cell] = np.clip(lost, 0.0, None).sum() / (num - 1)
+    return out

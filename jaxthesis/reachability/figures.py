@@ -122,3 +122,31 @@ def layouts(path: Path, maps: list[Layout]) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def cell_maps(path: Path, panels: list[dict], *, title: str, columns: int = 5) -> None:
+    """Maps of one value per free cell (a colour scale from white to dark red), the annotated
+    bottlenecks outlined dotted and each panel's ``marked`` cells outlined solid blue.
+
+    Each panel dict has layout, values [F] (shown relative to their maximum), marked [M, 2]
+    (row, col) and title.
+    """
+    rows = int(np.ceil(len(panels) / columns))
+    fig, axes = plt.subplots(rows, columns, figsize=(2.7 * columns, 2.6 * rows + 0.5),
+                             squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    cmap = plt.get_cmap("Reds")
+    for ax, panel in zip(axes.ravel(), panels):
+        ax.axis("on")
+        values = np.asarray(panel["values"], np.float64)
+        scaled = values / max(values.max(), 1e-12)
+        draw_grid(ax, panel["layout"], cmap(0.05 + 0.9 * scaled))
+        for (r, c) in np.asarray(panel.get("marked", [])).reshape(-1, 2):
+            ax.add_patch(plt.Rectangle((c - 0.42, r - 0.42), 0.84, 0.84, fill=False, ec="tab:blue",
+                                       lw=1.4))
+        ax.set_title(panel["title"], fontsize=8, loc="left")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

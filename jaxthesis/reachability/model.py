@@ -20,7 +20,8 @@ import jax.numpy as jnp
 
 
 class Encoder(nn.Module):
-    """A ReLU MLP from a state's normalised (row, col) to R^features.
+    """A ReLU MLP from a state's input features (its normalised (row, col) by default) to
+    R^features.
 
     Attributes:
         hidden: width of each hidden layer.
@@ -33,8 +34,8 @@ class Encoder(nn.Module):
     features: int = 64
 
     @nn.compact
-    def __call__(self, coords: jax.Array) -> jax.Array:  # [S, 2] -> [S, features]
-        h = coords
+    def __call__(self, inputs: jax.Array) -> jax.Array:  # [S, D] -> [S, features]
+        h = inputs
         for _ in range(self.layers):
             h = nn.relu(nn.Dense(self.hidden)(h))
         return nn.Dense(self.features)(h)
@@ -54,11 +55,11 @@ class ReachabilityEncoders(nn.Module):
     symmetric: bool = False
 
     @nn.compact
-    def __call__(self, coords: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """[S, 2] -> (phi, psi), each [S, features] with unit rows."""
-        phi = Encoder(self.hidden, self.layers, self.features, name="phi")(coords)
+    def __call__(self, inputs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """[S, D] -> (phi, psi), each [S, features] with unit rows."""
+        phi = Encoder(self.hidden, self.layers, self.features, name="phi")(inputs)
         psi = phi if self.symmetric else Encoder(self.hidden, self.layers, self.features,
-                                                 name="psi")(coords)
+                                                 name="psi")(inputs)
         return normalize(phi), normalize(psi)
 
 

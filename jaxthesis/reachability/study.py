@@ -22,7 +22,7 @@ from jaxthesis.reachability.evaluate import Evaluation, evaluate_member, ground_
 from jaxthesis.reachability.train import (
     Member,
     embed,
-    make_task,
+    config_task,
     make_train,
     stack_hypers,
     sweep_members,
@@ -48,7 +48,7 @@ def train_sweep(config: ReachabilityConfig, run: RunDir, *, resume: bool, after_
     layout = layout_of(config)
     members = sweep_members(config)
     keys, hyper = stack_hypers(members)
-    task = make_task(layout)
+    task = config_task(config, layout)
     tasks = jax.tree.map(lambda x: jnp.broadcast_to(x, (len(members), *x.shape)), task)
     trainer = make_train(config)
     # Members are sharded over every visible device (padded to a multiple of their count).
@@ -158,7 +158,7 @@ def run_study(config: ReachabilityConfig, *, out: str | None = None, resume: boo
         return run
     state = train_sweep(config, run, resume=resume, after_chunk=after_chunk)
     members = sweep_members(config)
-    task = make_task(layout)
+    task = config_task(config, layout)
     temperatures = np.exp(-np.asarray(state.params["log_scale"]))
     chain_cache = {C: ground_truth(config, layout, C) for C in config.C}
     shortest = gridworld.shortest_path_lengths(layout)

@@ -41,13 +41,13 @@ class Task:
 
     Attributes:
         table: [F, A] int32 next-cell index per action (padding cells loop on themselves).
-        coords: [F, 2] float32 (row, col) scaled to [-1, 1]: the encoders' input.
+        inputs: [F, D] float32, the encoders' input per cell (:func:`cell_inputs`).
         start: int32 scalar, the start cell s_0.
         num_free: int32 scalar, the real (unpadded) number of free cells.
     """
 
     table: jax.Array
-    coords: jax.Array
+    inputs: jax.Array
     start: jax.Array
     num_free: jax.Array
 
@@ -73,21 +73,54 @@ class TrainState:
     hyper: Hyper
 
 
-def make_task(layout: gridworld.Layout, *, num_cells: int | None = None) -> Task:
-    """The arrays of ``layout``, padded to ``num_cells`` cells if given."""
-    table = gridworld.next_cell_table(layout)
+def cell_inputs(layout: gridworld.Layout, *, inputs: str = "coords", bands: int = 4,
+                num_cells: int | None = None) -> np.ndarray:
+    """[num_cells, D] float32: the encoders' input for each free cell, padding rows zero.
+
+    ``coords``: (row, col) scaled to [-1, 1], x = 2 (row, col) / (H - 1, W - 1) - 1 (D = 2);
+    ``fourier``: x and, for each coordinate and l < ``bands``, sin(2^l pi x) and cos(2^l pi x)
+    (D = 2 + 4 bands; the highest band's period, 2^(2 - bands), is 1.5 cells on a 13-cell side at
+    4 bands); ``onehot``: the identity over the (padded) cell index (D = num_cells).
+    """
     cells = layout.cells.astype(np.float32)
     height, width = layout.shape
-    coords = 2 * cells / np.array([height - 1, width - 1], np.float32) - 1
     free = len(cells)
     num_cells = num_cells or free
-    pad = num_cells - free
+    coords = 2 * cells / np.array([height - 1, width - 1], np.float32) - 1
+    if inputs == "coords":
+        features = coords
+    elif inputs == "fourier":
+        angles = np.pi * coords[:, None, :] * (2.0 ** np.arange(bands))[None, :, None]
+        features = np.concatenate([coords, np.sin(angles).reshape(free, -1),
+                                   np.cos(angles).reshape(free, -1)], axis=1)
+    elif inputs == "onehot":
+        features = np.eye(free, num_cells)
+    else:
+        raise ValueError(f"inputs: {inputs!r} is unknown; expected coords, fourier or onehot")
+    pad = np.zeros((num_cells - free, features.shape[1]))
+    return np.concatenate([features, pad]).astype(np.float32)
+
+
+def make_task(layout: gridworld.Layout, *, num_cells: int | None = None, inputs: str = "coords",
+              bands: int = 4) -> Task:
+    """The arrays of ``layout``, padded to ``num_cells`` cells if given; ``inputs`` and
+    ``bands`` choose the encoders' input (:func:`cell_inputs`)."""
+    table = gridworld.next_cell_table(layout)
+    free = len(table)
+    num_cells = num_cells or free
     table = np.concatenate([table, np.repeat(np.arange(free, num_cells)[:, None],
                                              gridworld.NUM_ACTIONS, 1)]).astype(np.int32)
-    coords = np.concatenate([coords, np.zeros((pad, 2), np.float32)])
-    return Task(table=jnp.asarray(table), coords=jnp.asarray(coords),
+    features = cell_inputs(layout, inputs=inputs, bands=bands, num_cells=num_cells)
+    return Task(table=jnp.asarray(table), inputs=jnp.asarray(features),
                 start=jnp.int32(gridworld.cell_index(layout, layout.start)),
                 num_free=jnp.int32(free))
+
+
+def config_task(config: ReachabilityConfig, layout: gridworld.Layout, *,
+                num_cells: int | None = None) -> Task:
+    """:func:`make_task` with the config's input features."""
+    return make_task(layout, num_cells=num_cells, inputs=config.inputs,
+                     bands=config.fourier_bands)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,14 +169,14 @@ def make_train(config: ReachabilityConfig) -> Trainer:
         walks = sample_walks(key_walks, task.table, task.start, num_walks=config.N,
                              length=config.T)
         params = {
-            "encoders": model.init(key_params, task.coords),
+            "encoders": model.init(key_params, task.inputs),
             "log_scale": -jnp.log(hyper.temperature),
         }
         return TrainState(params=params, opt_state=optimizer.init(params), step=jnp.int32(0),
                           key=key_train, walks=walks, task=task, hyper=hyper)
 
     def loss_fn(params, task, hyper, y, x_pos, x_neg):
-        phi, psi = model.apply(params["encoders"], task.coords)
+        phi, psi = model.apply(params["encoders"], task.inputs)
         scale = jnp.exp(params["log_scale"])
         if not config.learn_temperature:
             scale = jax.lax.stop_gradient(scale)
@@ -181,6 +214,6 @@ def embed(config: ReachabilityConfig, params: dict, task: Task) -> tuple[np.ndar
     """Unit-norm (phi, psi) of the task's real cells, [F, features] each, as numpy."""
     model = ReachabilityEncoders(hidden=config.hidden, layers=config.layers,
                                  features=config.features, symmetric=config.symmetric)
-    phi, psi = model.apply(params["encoders"], task.coords)
+    phi, psi = model.apply(params["encoders"], task.inputs)
     free = int(task.num_free)
     return np.asarray(phi[:free], np.float64), np.asarray(psi[:free], np.float64)

@@ -70,3 +70,42 @@ def test_targets_and_symmetrized_chain():
     np.testing.assert_allclose(uniform, 1 / len(uniform))
     with pytest.raises(ValueError, match="C: 30"):
         exact.finite_chain(transition, rho, 30, 30)
+
+
+CORRIDOR = gridworld.parse_layout("corridor", """
+    #####
+    #S..#
+    #####
+""")
+
+
+def test_blocking_a_cell_turns_moves_into_it_into_stays():
+    transition = gridworld.transition_matrix(CORRIDOR)
+    # Blocking the middle cell: each end keeps only its stays, 5/5.
+    np.testing.assert_allclose(exact.blocked(transition, 1), np.eye(2))
+    # Blocking the left end: the middle cell now stays with 4/5, moves right with 1/5.
+    np.testing.assert_allclose(exact.blocked(transition, 0), [[0.8, 0.2], [0.2, 0.8]])
+
+
+def test_crossing_drop_is_the_reachability_through_the_cell_by_hand():
+    transition = gridworld.transition_matrix(CORRIDOR)
+    drop = exact.crossing_drop(transition, 2)
+    # C = 2: R = (P + P^2) / 2. Only the middle cell joins the ends: R[a, c] = P[a, b] P[b, c] / 2
+    # = (1/5)(1/5)/2 = 1/50 each way, lost when b is a wall; over F - 1 = 2 starts: 1/50.
+    # Blocking an end only adds stays, so no pair of the others loses reachability.
+    np.testing.assert_allclose(drop, [0.0, 1 / 50, 0.0], atol=1e-12)
+
+
+def test_crossing_drop_matches_a_removal_by_hand_on_four_rooms_door():
+    layout = gridworld.get_layout("four_rooms")
+    transition = gridworld.transition_matrix(layout)
+    door = gridworld.cell_index(layout, (3, 6))
+    keep = np.arange(len(transition)) != door
+    # The reference: rebuild the blocked map's own transition matrix from its ASCII map.
+    rows = [list(r) for r in layout.rows]
+    rows[3][6] = "#"
+    walled = gridworld.parse_layout("walled", "\n".join("".join(r) for r in rows))
+    lost = (exact.c_step_reachability(transition, 8)[np.ix_(keep, keep)]
+            - exact.c_step_reachability(gridworld.transition_matrix(walled), 8))
+    expected = np.clip(lost, 0, None).sum() / (len(transition) - 1)
+    assert exact.crossing_drop(transition, 8)[door] == pytest.approx(expected)

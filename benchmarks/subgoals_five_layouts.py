@@ -25,7 +25,9 @@ and how those agree with the marks (F1 within one cell, as the subgoal score cou
 
 ``rules`` scores one saved variant's subgoals under every DBSCAN rule of a grid (min_samples x
 eps_mads, the config's reference states) and writes ``DIR/rules.json`` and ``DIR/rules.png``
-(subgoal F1, precision and recall against min_samples, per layout, at C = 64 with P_X).
+(subgoal F1, precision and recall against min_samples, per layout, at C = 64 with P_X) and
+``DIR/noise.png`` (how often each cell is a subgoal, over seeds and references, under the old
+rule, min_samples 4 and eps_mads 2, and under the config's defaults).
 """
 
 from __future__ import annotations
@@ -227,9 +229,12 @@ EPS_MADS = (1.0, 1.5, 2.0, 2.5)
 def rules(args) -> None:
     from jaxthesis.reachability import analysis, metrics
 
+    from jaxthesis.reachability import figures
+
     config = ReachabilityConfig()
     data = np.load(args.npz)
     grid: dict = {}
+    noise: dict = {}
     for key in sorted({k.rsplit("|", 1)[0] for k in data.files}):
         name, C, negative, seed = key.split("|")
         layout = gridworld.get_layout(name)
@@ -238,12 +243,17 @@ def rules(args) -> None:
         references = analysis.spread_cells(cells, gridworld.cell_index(layout, layout.start),
                                            config.references)
         scores = np.zeros((len(MIN_SAMPLES), len(EPS_MADS), 3))
+        counts = noise.setdefault(f"{name},C={C},{negative}", np.zeros((2, len(cells))))
         for reference in references:
             distance = analysis.reference_distance(sim, int(reference))
             for i, ms in enumerate(MIN_SAMPLES):
                 for j, mads in enumerate(EPS_MADS):
                     _, found = analysis.find_subgoals(distance, min_samples=ms, mads=mads)
                     score = metrics.subgoal_scores(cells[found], marks)
+                    for row, rule in enumerate(((4, 2.0), (config.min_samples,
+                                                           config.eps_mads))):
+                        if (ms, mads) == rule:
+                            counts[row, found] += 1
                     scores[i, j] += np.array([score["f1"], score["precision"],
                                               score["recall"]]) / len(references)
         grid.setdefault(f"{name},C={C},{negative}", []).append(scores)
@@ -265,6 +275,20 @@ def rules(args) -> None:
                     " ".join(f"{means[n][i, j]:.2f}" for n in means) + f" min {worst[j]:.2f}"
                     for j in range(len(EPS_MADS))))
     _rules_figure(out / "rules.png", grid, args.eps_mads)
+    panels = []
+    for row, rule in enumerate(("min_samples 4, eps_mads 2 (before)",
+                                f"min_samples {config.min_samples}, eps_mads {config.eps_mads}")):
+        for n in LAYOUTS:
+            counts = noise.get(f"{n},C=64,px")
+            if counts is None:
+                continue
+            runs = len(grid[f"{n},C=64,px"]) * config.references
+            panels.append({"layout": gridworld.get_layout(n), "values": counts[row] / runs,
+                           "marked": gridworld.get_layout(n).cells[counts[row] / runs >= 0.5],
+                           "title": f"{n}: {rule}"})
+    figures.cell_maps(out / "noise.png", panels, columns=len(LAYOUTS),
+                      title="share of (seed, reference) runs in which a cell is a subgoal, C = 64, "
+                      "P_X (blue: at least half); dotted: the marks")
 
 
 def _rules_figure(path: Path, grid: dict, mads: float) -> None:

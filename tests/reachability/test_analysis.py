@@ -24,6 +24,29 @@ def test_reference_distance_is_symmetric_and_follows_eq_3_15():
     assert d[u, v] == pytest.approx(1 - sim[start, end])
 
 
+def test_reference_distance_equals_eq_3_15_3_16_written_as_a_loop():
+    rng = np.random.default_rng(1)
+    phi, psi = rng.normal(size=(7, 3)), rng.normal(size=(7, 3))
+    phi /= np.linalg.norm(phi, axis=1, keepdims=True)
+    psi /= np.linalg.norm(psi, axis=1, keepdims=True)
+
+    def s(a, b):  # eq. (3.11) on unit vectors
+        return float(a @ b)
+
+    sim = phi @ psi.T  # sim[y, x] = s(phi(y), psi(x))
+    for r in range(7):
+        d = analysis.reference_distance(sim, r)
+        for u in range(7):
+            for v in range(7):
+                if u == v:
+                    continue
+                if s(phi[r], psi[u]) >= s(phi[r], psi[v]):  # u is closer to r: eq. (3.15)
+                    expected = 1 - s(phi[u], psi[v])
+                else:  # eq. (3.16)
+                    expected = 1 - s(phi[v], psi[u])
+                assert d[u, v] == pytest.approx(expected)
+
+
 def test_ties_keep_it_symmetric():
     sim = np.array([[1.0, 0.2, 0.2], [0.3, 1.0, 0.9], [0.1, 0.4, 1.0]])  # r = 0 ties 1 and 2
     d = analysis.reference_distance(sim, 0)

@@ -57,8 +57,11 @@ def overrides(text: str) -> dict:
     for item in filter(None, text.split(",")):
         key, value = item.split("=")
         default = getattr(base, key)
-        out[key] = (type(default)(value) if not isinstance(default, bool)
-                    else value.lower() in ("1", "true", "yes"))
+        if default is None:  # an optional number: min_samples, eps_mads
+            out[key] = int(value) if value.isdigit() else float(value)
+        else:
+            out[key] = (type(default)(value) if not isinstance(default, bool)
+                        else value.lower() in ("1", "true", "yes"))
     return out
 
 
@@ -243,6 +246,7 @@ def rules(args) -> None:
         references = analysis.spread_cells(cells, gridworld.cell_index(layout, layout.start),
                                            config.references)
         scores = np.zeros((len(MIN_SAMPLES), len(EPS_MADS), 3))
+        default_rule = analysis.dbscan_rule(int(C))
         counts = noise.setdefault(f"{name},C={C},{negative}", np.zeros((2, len(cells))))
         for reference in references:
             distance = analysis.reference_distance(sim, int(reference))
@@ -250,13 +254,13 @@ def rules(args) -> None:
                 for j, mads in enumerate(EPS_MADS):
                     _, found = analysis.find_subgoals(distance, min_samples=ms, mads=mads)
                     score = metrics.subgoal_scores(cells[found], marks)
-                    for row, rule in enumerate(((4, 2.0), (config.min_samples,
-                                                           config.eps_mads))):
+                    for row, rule in enumerate(((4, 2.0), default_rule)):
                         if (ms, mads) == rule:
                             counts[row, found] += 1
                     scores[i, j] += np.array([score["f1"], score["precision"],
                                               score["recall"]]) / len(references)
         grid.setdefault(f"{name},C={C},{negative}", []).append(scores)
+    default_64 = analysis.dbscan_rule(64)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = {"npz": str(args.npz), "min_samples": MIN_SAMPLES, "eps_mads": EPS_MADS,
@@ -277,7 +281,7 @@ def rules(args) -> None:
     _rules_figure(out / "rules.png", grid, args.eps_mads)
     panels = []
     for row, rule in enumerate(("min_samples 4, eps_mads 2 (before)",
-                                f"min_samples {config.min_samples}, eps_mads {config.eps_mads}")):
+                                f"min_samples {default_64[0]}, eps_mads {default_64[1]}")):
         for n in LAYOUTS:
             counts = noise.get(f"{n},C=64,px")
             if counts is None:

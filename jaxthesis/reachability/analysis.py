@@ -31,6 +31,29 @@ def reference_distance(sim: np.ndarray, reference: int) -> np.ndarray:
     return np.maximum(distance, 0.0)
 
 
+def dbscan_rule(C: int, *, min_samples: int | None = None, mads: float | None = None,
+                num_cells: int | None = None) -> tuple[int, float]:
+    """The DBSCAN rule (min_samples, eps mads) at look-ahead C; given values win.
+
+    min_samples defaults to min(2C(C+1), 12): 2C(C+1) is the number of cells within C moves of
+    a cell in an open grid, itself aside (4 at C = 1, its move neighbourhood; 12 at C = 2). At
+    C = 1 the embedding knows only that neighbourhood, so asking for more near neighbours makes
+    every cell noise. The cap, 12, is above the cells of any passage with what hangs off it
+    (Nail's shaft, 5; Dumbbell's corridor, 5; Flask's neck and mouth, 8), so a passage cannot be
+    a cluster of its own, and below half the smallest room here (25 cells): measured over
+    min_samples 4-16 in docs/results/subgoals_five_layouts. ``mads`` defaults to 1.5 with 12
+    samples or more and to 2 below, the best of each on the same measurements. ``num_cells``
+    caps min_samples at the map's size.
+    """
+    if min_samples is None:
+        min_samples = min(2 * C * (C + 1), 12)
+    if num_cells is not None:
+        min_samples = min(min_samples, num_cells)
+    if mads is None:
+        mads = 1.5 if min_samples >= 12 else 2.0
+    return min_samples, mads
+
+
 def dbscan_eps(distance: np.ndarray, *, min_samples: int, mads: float) -> float:
     """The eps rule: a robust outlier cut on every cell's distance to its ``min_samples``-th
     nearest neighbour (itself counted, as DBSCAN counts it),

@@ -52,13 +52,13 @@ class ReachabilityConfig:
     steps_per_chunk: int = param(500, "gradient steps per jitted chunk (progress, checkpoints)",
                                  low=1)
     references: int = param(4, "reference states r for d_r, subgoals and their averages", low=1)
-    min_samples: int = param(
-        12, "DBSCAN min_samples: more than a passage's cells with what hangs off it (Nail's "
-        "shaft, 5; Flask's neck and mouth, 8), fewer than half the smallest room's (25)",
-        low=2)
-    eps_mads: float = param(
-        1.5, "DBSCAN eps = median + this many robust std devs of the cells' k-NN distance",
-        low=0)
+    min_samples: int | None = param(
+        None, "DBSCAN min_samples; unset: min(2C(C+1), 12), the cells within C moves of a room "
+        "cell (itself aside) up to 12, more than a passage with what hangs off it (Nail's shaft, "
+        "5 cells; Flask's neck and mouth, 8), fewer than half the smallest room (25)", low=2)
+    eps_mads: float | None = param(
+        None, "DBSCAN eps = median + this many robust std devs of the cells' k-NN distance; "
+        "unset: 1.5 with min_samples 12 or more, else 2", low=0)
     plan_goals: int = param(8, "goal cells for the planning evaluation", low=1)
 
     def check(self) -> None:
@@ -74,7 +74,7 @@ class ReachabilityConfig:
             raise ConfigError(f"steps: {self.steps} must be a multiple of steps_per_chunk = "
                               f"{self.steps_per_chunk}")
         free = len(layout.cells)
-        if self.min_samples > free:
+        if self.min_samples is not None and self.min_samples > free:
             raise ConfigError(f"min_samples: {self.min_samples} is more than the {free} free "
                               f"cells of {self.layout}")
         if self.references > free or self.plan_goals > free:

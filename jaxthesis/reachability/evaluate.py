@@ -73,10 +73,11 @@ def evaluate_member(
     references = analysis.spread_cells(cells, start, config.references)
     distances, labels, subgoals = [], [], []
     annotated = np.array(layout.bottlenecks)
+    min_samples, mads = analysis.dbscan_rule(member.C, min_samples=config.min_samples,
+                                             mads=config.eps_mads, num_cells=len(cells))
     for reference in references:
         distance = analysis.reference_distance(sim, int(reference))
-        label, found = analysis.find_subgoals(distance, min_samples=config.min_samples,
-                                              mads=config.eps_mads)
+        label, found = analysis.find_subgoals(distance, min_samples=min_samples, mads=mads)
         distances.append(distance)
         labels.append(label)
         subgoals.append(found)

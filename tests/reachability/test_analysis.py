@@ -112,3 +112,23 @@ def test_betweenness_baseline_finds_four_rooms_doorway_region():
     layout = gridworld.get_layout("four_rooms")
     found = metrics.betweenness_subgoals(layout, 4)
     assert metrics.subgoal_scores(found, np.array(layout.bottlenecks))["precision"] == 1.0
+
+
+def _open_grid_neighbourhood(C):
+    """Cells within C moves of the centre of an open grid, the centre aside, by BFS."""
+    side = 2 * C + 3
+    layout = gridworld.parse_layout("open", "\n".join(
+        ["#" * side] + ["#" + "." * (side - 2) + "#" for _ in range(side - 2)] + ["#" * side]
+    ).replace(".", "S", 1))
+    centre = gridworld.cell_index(layout, (side // 2, side // 2))
+    return int((gridworld.shortest_path_lengths(layout)[centre] <= C).sum()) - 1
+
+
+def test_default_dbscan_rule_is_the_open_c_step_neighbourhood_capped_at_12():
+    assert [_open_grid_neighbourhood(C) for C in (1, 2, 3)] == [4, 12, 24]  # 2C(C+1)
+    assert analysis.dbscan_rule(1) == (4, 2.0)  # the move neighbourhood: the earlier rule
+    assert analysis.dbscan_rule(2) == (12, 1.5)
+    assert analysis.dbscan_rule(16) == analysis.dbscan_rule(64) == (12, 1.5)
+    assert analysis.dbscan_rule(64, min_samples=6) == (6, 2.0)
+    assert analysis.dbscan_rule(64, mads=3.0) == (12, 3.0)
+    assert analysis.dbscan_rule(64, num_cells=9) == (9, 2.0)

@@ -230,9 +230,7 @@ EPS_MADS = (1.0, 1.5, 2.0, 2.5)
 
 
 def rules(args) -> None:
-    from jaxthesis.reachability import analysis, metrics
-
-    from jaxthesis.reachability import figures
+    from jaxthesis.reachability import analysis, figures, metrics
 
     config = ReachabilityConfig()
     data = np.load(args.npz)

@@ -21,8 +21,8 @@ from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.evaluate import Evaluation, evaluate_member, ground_truth
 from jaxthesis.reachability.train import (
     Member,
-    embed,
     config_task,
+    embed,
     make_train,
     stack_hypers,
     sweep_members,

@@ -8,6 +8,8 @@ from jaxthesis.core.config import ConfigError, param
 from jaxthesis.reachability.exact import NEGATIVE_DISTRIBUTIONS
 from jaxthesis.reachability.gridworld import LAYOUT_NAMES, get_layout
 
+INPUT_FEATURES = ("coords", "fourier", "onehot")
+
 
 @dataclasses.dataclass(frozen=True)
 class ReachabilityConfig:
@@ -35,6 +37,11 @@ class ReachabilityConfig:
     symmetric: bool = param(False, "one encoder for X and Y, the undirected variant (eq. 3.13)")
     seeds: tuple[int, ...] = param((0,), "random seeds; each gets its own walks", low=0,
                                    unique=True)
+    inputs: str = param(
+        "coords", "the encoders' input: (row, col) scaled to [-1, 1] (the seed's 2-D locations), "
+        "those plus Fourier features of them, or a one-hot cell", choices=INPUT_FEATURES)
+    fourier_bands: int = param(4, "Fourier bands L of --inputs fourier: sin and cos of "
+                               "2^l pi x for l < L", low=1)
     hidden: int = param(256, "width of each encoder's hidden layers", low=1)
     layers: int = param(2, "hidden layers per encoder", low=1)
     features: int = param(64, "embedding size (R^64 in section 3.8)", low=1)
@@ -45,10 +52,13 @@ class ReachabilityConfig:
     steps_per_chunk: int = param(500, "gradient steps per jitted chunk (progress, checkpoints)",
                                  low=1)
     references: int = param(4, "reference states r for d_r, subgoals and their averages", low=1)
-    min_samples: int = param(4, "DBSCAN min_samples (a cell's own move neighbourhood)", low=2)
-    eps_mads: float = param(
-        2.0, "DBSCAN eps = median + this many robust std devs of the cells' k-NN distance",
-        low=0)
+    min_samples: int | None = param(
+        None, "DBSCAN min_samples; unset: min(2C(C+1), 12), the cells within C moves of a room "
+        "cell (itself aside) up to 12, more than a passage with what hangs off it (Nail's shaft, "
+        "5 cells; Flask's neck and mouth, 8), fewer than half the smallest room (25)", low=2)
+    eps_mads: float | None = param(
+        None, "DBSCAN eps = median + this many robust std devs of the cells' k-NN distance; "
+        "unset: 1.5 with min_samples 12 or more, else 2", low=0)
     plan_goals: int = param(8, "goal cells for the planning evaluation", low=1)
 
     def check(self) -> None:
@@ -64,6 +74,9 @@ class ReachabilityConfig:
             raise ConfigError(f"steps: {self.steps} must be a multiple of steps_per_chunk = "
                               f"{self.steps_per_chunk}")
         free = len(layout.cells)
+        if self.min_samples is not None and self.min_samples > free:
+            raise ConfigError(f"min_samples: {self.min_samples} is more than the {free} free "
+                              f"cells of {self.layout}")
         if self.references > free or self.plan_goals > free:
             raise ConfigError(f"references/plan_goals: at most {free}, the free cells of "
                               f"{self.layout}")

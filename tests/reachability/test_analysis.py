@@ -24,6 +24,29 @@ def test_reference_distance_is_symmetric_and_follows_eq_3_15():
     assert d[u, v] == pytest.approx(1 - sim[start, end])
 
 
+def test_reference_distance_equals_eq_3_15_3_16_written_as_a_loop():
+    rng = np.random.default_rng(1)
+    phi, psi = rng.normal(size=(7, 3)), rng.normal(size=(7, 3))
+    phi /= np.linalg.norm(phi, axis=1, keepdims=True)
+    psi /= np.linalg.norm(psi, axis=1, keepdims=True)
+
+    def s(a, b):  # eq. (3.11) on unit vectors
+        return float(a @ b)
+
+    sim = phi @ psi.T  # sim[y, x] = s(phi(y), psi(x))
+    for r in range(7):
+        d = analysis.reference_distance(sim, r)
+        for u in range(7):
+            for v in range(7):
+                if u == v:
+                    continue
+                if s(phi[r], psi[u]) >= s(phi[r], psi[v]):  # u is closer to r: eq. (3.15)
+                    expected = 1 - s(phi[u], psi[v])
+                else:  # eq. (3.16)
+                    expected = 1 - s(phi[v], psi[u])
+                assert d[u, v] == pytest.approx(expected)
+
+
 def test_ties_keep_it_symmetric():
     sim = np.array([[1.0, 0.2, 0.2], [0.3, 1.0, 0.9], [0.1, 0.4, 1.0]])  # r = 0 ties 1 and 2
     d = analysis.reference_distance(sim, 0)
@@ -89,3 +112,23 @@ def test_betweenness_baseline_finds_four_rooms_doorway_region():
     layout = gridworld.get_layout("four_rooms")
     found = metrics.betweenness_subgoals(layout, 4)
     assert metrics.subgoal_scores(found, np.array(layout.bottlenecks))["precision"] == 1.0
+
+
+def _open_grid_neighbourhood(C):
+    """Cells within C moves of the centre of an open grid, the centre aside, by BFS."""
+    side = 2 * C + 3
+    layout = gridworld.parse_layout("open", "\n".join(
+        ["#" * side] + ["#" + "." * (side - 2) + "#" for _ in range(side - 2)] + ["#" * side]
+    ).replace(".", "S", 1))
+    centre = gridworld.cell_index(layout, (side // 2, side // 2))
+    return int((gridworld.shortest_path_lengths(layout)[centre] <= C).sum()) - 1
+
+
+def test_default_dbscan_rule_is_the_open_c_step_neighbourhood_capped_at_12():
+    assert [_open_grid_neighbourhood(C) for C in (1, 2, 3)] == [4, 12, 24]  # 2C(C+1)
+    assert analysis.dbscan_rule(1) == (4, 2.0)  # the move neighbourhood: the earlier rule
+    assert analysis.dbscan_rule(2) == (12, 1.5)
+    assert analysis.dbscan_rule(16) == analysis.dbscan_rule(64) == (12, 1.5)
+    assert analysis.dbscan_rule(64, min_samples=6) == (6, 2.0)
+    assert analysis.dbscan_rule(64, mads=3.0) == (12, 3.0)
+    assert analysis.dbscan_rule(64, num_cells=9) == (9, 2.0)

@@ -23,6 +23,7 @@ from jaxthesis.dt.paper_numbers import paper_table
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 RESULTS = ROOT / "docs" / "results"
+LAYOUTS = ("four_rooms", "dumbbell", "wide_door", "flask", "nail")
 
 # A number, but not the digits of a name (ML1, P_X) nor the hyphen of a range (0.6-0.8).
 NUMBER = re.compile(r"(?<![\w.])-?\d+(?:,\d{3})*(?:\.\d+)?")
@@ -99,6 +100,14 @@ def _paper(table: str, cells, *, means_only: bool = True) -> list[str]:
 def _reach(T: int, member: str, field: str, digits: int, *, std: bool = True) -> list[str]:
     a = _metrics(f"reachability_T/T{T}")["aggregate"][member][field]
     return [_fixed(a["mean"], digits)] + ([_fixed(a["std"], digits)] if std else [])
+
+
+def _five_layouts(C: int, negatives: str, field: str) -> list[str]:
+    """Issue 52's table: the seeds' mean of ``field`` on each layout, in the README's order."""
+    scores = json.loads((RESULTS / "subgoals_five_layouts" / "scores.json").read_text())
+    results = scores["results"]["embeddings"]
+    return [_fixed(sum(v) / len(v), 2) for layout in LAYOUTS
+            for v in [results[f"{layout},C={C},{negatives}"][field]]]
 
 
 def _reach_negatives(T: int, C: int, field: str, digits: int) -> list[str]:
@@ -203,8 +212,7 @@ ROWS = {
     "Figure B.1": (lambda: [], lambda: []),
     "Figure 3.1": (lambda: [], lambda: []),
     "Figure 3.2": (lambda: _reach(153600, "C=16,neg=px,K=1,tau=1", "spearman", 3), lambda: []),
-    "Figure 3.3": (lambda: _reach(153600, "C=16,neg=px,K=1,tau=1", "subgoals.f1", 2),
-                   lambda: []),
+    "Figure 3.3": (lambda: _five_layouts(64, "px", "f1"), lambda: []),
     "Figure 3.4": (
         lambda: _reach(153600, "C=1,neg=px,K=1,tau=1", "spearman", 3)
         + _reach(153600, "C=16,neg=px,K=1,tau=1", "spearman", 3),

@@ -181,6 +181,27 @@ def yaw_to_quat(yaw: jax.Array) -> jax.Array:
     return jnp.stack([jnp.cos(yaw / 2), zero, zero, jnp.sin(yaw / 2)], axis=-1)
 
 
+@struct.dataclass
+class Touch:
+    """What an action's substeps did, over all of them."""
+
+    collides: jax.Array  # bool: the chassis touched a wall
+    at_wall: jax.Array  # bool: a box touched a wall
+    pushes: jax.Array  # bool: the chassis touched a box
+    energy: jax.Array  # the robot's energy, eq. (1.21) summed over the substeps
+
+
+@struct.dataclass
+class StepCosts:
+    """One step's costs as the reward sees them."""
+
+    bounds: cost_lib.RunningCosts  # the batch's running bounds, updated with this step
+    episode_cost: jax.Array  # eq. (1.13) so far
+    episode_energy: jax.Array
+    c_step: jax.Array  # the normalised step cost
+    c_episode: jax.Array  # the normalised episode cost
+
+
 class PushEnv:
     """Base class of the pushing tasks; subclasses define the task hooks.
 
@@ -350,10 +371,54 @@ class PushEnv:
             action: [] int index into :data:`ACTIONS` (discrete) or [2] normalised
                 [right, left] wheel velocities in [-1, 1] (continuous).
         """
+        cfg = self._config
+        info, params = state.info, state.info["params"]
+        data, touch = self._simulate(state.data.replace(ctrl=self._ctrl(action)), params)
+        collides = touch.collides | touch.at_wall if cfg.box_wall_collides else touch.collides
+        xy0, quat0 = self._box_xy_quat(state.data.qpos)
+        xy1, quat1 = self._box_xy_quat(data.qpos)
+        step_cost = self._step_cost(xy0, xy1, quat0, quat1, params)
+        success = self._get_termination(xy1)
+        costs = self._running_costs(info, step_cost, touch.energy, success, params)
+        terms = self._get_reward(success=success, collides=collides, pushes=touch.pushes,
+                                 c_step=costs.c_step, c_episode=costs.c_episode)
+        scales = self.reward_scales()
+        n_steps = info["step"] + 1
+        at_limit = n_steps >= cfg.max_steps
+        done = success | at_limit
+        new_info = {
+            **info,
+            "step": n_steps,
+            "truncation": (at_limit & ~success).astype(jnp.float32),
+            "bounds": costs.bounds,
+            "episode_cost": costs.episode_cost,
+            "episode_energy": costs.episode_energy,
+            **self._task_info(info, xy0, xy1),
+        }
+        f32 = jnp.float32
+        metrics = {
+            "success": success.astype(f32),
+            "collision": collides.astype(f32),
+            "push": touch.pushes.astype(f32),
+            "cost": step_cost,
+            "cost_normalized": costs.c_step,
+            "robot_energy": touch.energy,
+            "box_tipped": jnp.any(cost_lib.tilt_cos(quat1) < TIPPED_COS).astype(f32),
+            "box_at_wall": touch.at_wall.astype(f32),  # where eq. (1.16) pushes for free
+            # successful-episode figures, 0 on other steps (average them over successes)
+            "episode_cost": jnp.where(success, costs.episode_cost, 0.0),
+            "episode_cost_normalized": jnp.where(success, costs.c_episode, 0.0),
+            **rewards_lib.scaled(terms, scales),
+            **self._task_metrics(new_info, xy1, success, done),
+        }
+        return State(data=data, obs=self._get_obs(data), reward=rewards_lib.total(terms, scales),
+                     done=done.astype(f32), metrics=metrics, info=new_info)
+
+    def _simulate(self, data: mjx.Data, params: PushParams) -> tuple[mjx.Data, Touch]:
+        """The action's n_substeps physics steps, and what their contacts touched: the one
+        place that reads the engine's contacts."""
         cfg, sc = self._config, self._scene
-        params = state.info["params"]
         model = self._model(params)
-        data = state.data.replace(ctrl=self._ctrl(action))
         wall_pair = jnp.asarray(self._wall_pair)
         box_wall_pair = jnp.asarray(self._box_wall_pair)
         box_pair = jnp.asarray(self._box_pair)
@@ -373,30 +438,26 @@ class PushEnv:
             return (d, collides, at_wall, pushes, energy), None
 
         no = jnp.zeros((), bool)
-        init = (data, no, no, no, jnp.zeros(()))
         (data, collides, at_wall, pushes, energy), _ = jax.lax.scan(
-            substep, init, None, length=sc.n_substeps
-        )
-        if cfg.box_wall_collides:
-            collides |= at_wall
+            substep, (data, no, no, no, jnp.zeros(())), None, length=sc.n_substeps)
+        return data, Touch(collides=collides, at_wall=at_wall, pushes=pushes, energy=energy)
 
-        xy0, quat0 = self._box_xy_quat(state.data.qpos)
-        xy1, quat1 = self._box_xy_quat(data.qpos)
-        mu = self._box_mu(xy0, xy1, params)
+    def _step_cost(self, xy0: jax.Array, xy1: jax.Array, quat0: jax.Array, quat1: jax.Array,
+                   params: PushParams) -> jax.Array:
+        """E(t): eq. (1.5) summed over the boxes."""
+        box_size = self._scene.box_size
         box_costs = cost_lib.step_cost(
-            xy0,
-            xy1,
-            cost_lib.vertical_rotation(quat0, quat1),
-            mass=params.box_mass,
-            mu=mu,
-            size_x=jnp.asarray(sc.box_size[:, 0], jnp.float32),
-            size_y=jnp.asarray(sc.box_size[:, 1], jnp.float32),
-        )
-        step_cost = jnp.sum(box_costs)  # E(t), eq. (1.5) summed over boxes
-        success = self._get_termination(xy1)
+            xy0, xy1, cost_lib.vertical_rotation(quat0, quat1), mass=params.box_mass,
+            mu=self._box_mu(xy0, xy1, params),
+            size_x=jnp.asarray(box_size[:, 0], jnp.float32),
+            size_y=jnp.asarray(box_size[:, 1], jnp.float32))
+        return jnp.sum(box_costs)
 
-        info = state.info
-        n_steps = info["step"] + 1
+    def _running_costs(self, info: dict, step_cost: jax.Array, energy: jax.Array,
+                       success: jax.Array, params: PushParams) -> StepCosts:
+        """The episode's sums (eq. 1.13), the batch's running bounds and the normalised step
+        and episode costs of the reward (eqs. 1.10, 1.12, or the fixed bounds)."""
+        cfg = self._config
         episode_cost = info["episode_cost"] + step_cost  # eq. (1.13)
         episode_energy = info["episode_energy"] + energy
         robot = cfg.reward == "robot-energy"
@@ -415,48 +476,9 @@ class PushEnv:
         else:
             c_step = bounds.step.normalize(signal)  # eq. (1.10)
             c_episode = bounds.episode.normalize(episode_signal)  # eq. (1.12)
-
-        terms = self._get_reward(
-            success=success, collides=collides, pushes=pushes, c_step=c_step, c_episode=c_episode
-        )
-        scales = self.reward_scales()
-        reward = rewards_lib.total(terms, scales)
-
-        at_limit = n_steps >= cfg.max_steps
-        done = success | at_limit
-        new_info = {
-            **info,
-            "step": n_steps,
-            "truncation": (at_limit & ~success).astype(jnp.float32),
-            "bounds": bounds,
-            "episode_cost": episode_cost,
-            "episode_energy": episode_energy,
-            **self._task_info(info, xy0, xy1),
-        }
-        f32 = jnp.float32
-        metrics = {
-            "success": success.astype(f32),
-            "collision": collides.astype(f32),
-            "push": pushes.astype(f32),
-            "cost": step_cost,
-            "cost_normalized": c_step,
-            "robot_energy": energy,
-            "box_tipped": jnp.any(cost_lib.tilt_cos(quat1) < TIPPED_COS).astype(f32),
-            "box_at_wall": at_wall.astype(f32),  # where eq. (1.16) pushes for free
-            # successful-episode figures, 0 on other steps (average them over successes)
-            "episode_cost": jnp.where(success, episode_cost, 0.0),
-            "episode_cost_normalized": jnp.where(success, c_episode, 0.0),
-            **rewards_lib.scaled(terms, scales),
-            **self._task_metrics(new_info, xy1, success, done),
-        }
-        return State(
-            data=data,
-            obs=self._get_obs(data),
-            reward=reward,
-            done=done.astype(f32),
-            metrics=metrics,
-            info=new_info,
-        )
+        return StepCosts(bounds=bounds, episode_cost=episode_cost,
+                                episode_energy=episode_energy, c_step=c_step,
+                                c_episode=c_episode)
 
     # --- helpers ----------------------------------------------------------------------
     def _model(self, params: PushParams) -> mjx.Model:

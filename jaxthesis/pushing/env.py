@@ -15,21 +15,6 @@ env holds the same bounds. They survive resets: ``reset(key, bounds=...)`` and
 :meth:`PushEnv.reset_done` carry them over, so a trainer that keeps its env states keeps the
 bounds for the whole run. Without ``batch_axis`` each env keeps its own bounds (right for a
 single env or an evaluation).
-
-Measured on the shared 2-core dev CPU (jax 0.10.2, MJX 3.3.7, 24 substeps of 1/240 s per
-action, no compilation cache), ``jax.jit(jax.vmap(env.step, axis_name=...))``:
-
-======== ===== ========= ============ ==================
-task     batch compile   one action   action steps / s
-======== ===== ========= ============ ==================
-friction 2     ~20 s     21 ms        95
-friction 16    ~22 s     151 ms       106
-mass     2     ~21 s     29 ms        68
-mass     16    ~40 s     284 ms       56
-======== ===== ========= ============ ==================
-
-(Timings vary by tens of percent with the other jobs on that machine; GPU figures belong in
-``benchmarks/``.)
 """
 
 from __future__ import annotations

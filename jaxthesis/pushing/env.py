@@ -20,7 +20,6 @@ single env or an evaluation).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +32,7 @@ from jaxthesis.core.physics import mjx
 from jaxthesis.pushing import cost as cost_lib
 from jaxthesis.pushing import rewards as rewards_lib
 from jaxthesis.pushing import scene as scene_lib
+from jaxthesis.rl.env import State
 
 # The discrete actions of section 1.5.2 as fractions of v, wheel order [right, left].
 ACTIONS = np.array([[1.0, 1.0], [0.5, -0.5], [-0.5, 0.5], [0.0, 0.0]], np.float32)
@@ -40,30 +40,6 @@ ACTION_NAMES = ("forward", "turn_left", "turn_right", "stop")
 # A box whose own z axis is more than 45 degrees off the vertical counts as tipped over (the
 # ``box_tipped`` metric: the share of steps with any box tipped).
 TIPPED_COS = float(np.cos(np.pi / 4))
-
-
-@struct.dataclass
-class State:
-    """One env's state (Playground's ``mjx_env.State``); batch dims lead under vmap.
-
-    Attributes:
-        data: the ``mjx.Data`` after the last action.
-        obs: [6 (K + 1)] position and Euler angles of the robot and each box.
-        reward: [] this step's reward.
-        done: [] 1.0 when the episode ended (success or the step limit).
-        metrics: named scalars of this step (reward terms under ``reward/<name>``).
-        info: ``step`` (actions taken), ``truncation`` (1.0 when the step limit, not success,
-            ended it), ``params`` (:class:`PushParams`), ``bounds``
-            (:class:`~jaxthesis.pushing.cost.RunningCosts`), episode accumulators and task
-            entries.
-    """
-
-    data: mjx.Data
-    obs: jax.Array
-    reward: jax.Array
-    done: jax.Array
-    metrics: dict[str, jax.Array]
-    info: dict[str, Any]
 
 
 @struct.dataclass
@@ -189,6 +165,13 @@ class StepCosts:
 
 class PushEnv:
     """Base class of the pushing tasks; subclasses define the task hooks.
+
+    Its :class:`~jaxthesis.rl.env.State` holds the ``mjx.Data`` after the last action, the
+    observation [6 (K + 1)] (position and Euler angles of the robot and each box), the reward
+    terms under ``reward/<name>`` in ``metrics``, and in ``info``: ``step`` (actions taken),
+    ``truncation`` (1.0 when the step limit, not success, ended the episode), ``params``
+    (:class:`PushParams`), ``bounds`` (:class:`~jaxthesis.pushing.cost.RunningCosts`), the
+    episode accumulators and the task's entries.
 
     Hooks: ``_initial_poses(key, params)``, ``_box_mu(xy0, xy1, params)``,
     ``_get_termination(box_xy)``, ``_get_reward(...)``, ``_task_info(...)`` and

@@ -157,10 +157,15 @@ def stack_hypers(members: list[Member]) -> tuple[jax.Array, Hyper]:
     return keys, hyper
 
 
+def make_encoders(config: ReachabilityConfig) -> ReachabilityEncoders:
+    """The config's two encoders (phi, psi)."""
+    return ReachabilityEncoders(hidden=config.hidden, layers=config.layers,
+                                features=config.features, symmetric=config.symmetric)
+
+
 def make_train(config: ReachabilityConfig) -> Trainer:
     """Builds the trainer; ``trainer(key, task, hyper) -> (state, metrics)`` is the whole run."""
-    model = ReachabilityEncoders(hidden=config.hidden, layers=config.layers,
-                                 features=config.features, symmetric=config.symmetric)
+    model = make_encoders(config)
     optimizer = optax.adam(config.learning_rate)
 
     def init(key: jax.Array, task: Task, hyper: Hyper) -> TrainState:
@@ -212,8 +217,6 @@ def make_train(config: ReachabilityConfig) -> Trainer:
 
 def embed(config: ReachabilityConfig, params: dict, task: Task) -> tuple[np.ndarray, np.ndarray]:
     """Unit-norm (phi, psi) of the task's real cells, [F, features] each, as numpy."""
-    model = ReachabilityEncoders(hidden=config.hidden, layers=config.layers,
-                                 features=config.features, symmetric=config.symmetric)
-    phi, psi = model.apply(params["encoders"], task.inputs)
+    phi, psi = make_encoders(config).apply(params["encoders"], task.inputs)
     free = int(task.num_free)
     return np.asarray(phi[:free], np.float64), np.asarray(psi[:free], np.float64)

@@ -17,17 +17,23 @@
 
 Every subcommand validates its whole config before any work and writes a run directory
 (DESIGN.md, "Runs"); ``--resume`` continues a killed run from its last checkpoint.
+
+Every fault ends in one line, ``jaxthesis STUDY: error: ...``, and no traceback unless
+``--debug`` (or ``JAXTHESIS_DEBUG=1``) asks for one. Exit codes: 2, a fault of the input (an
+option, a file, a run directory); 1, a run that failed (non-finite training, a full disk, a bug);
+130, Ctrl-C (the last checkpoint is kept and the message says how to continue).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from jaxthesis.core import config as config_lib
 from jaxthesis.core.checkpoint import CheckpointError
-from jaxthesis.core.run import RunDirError
+from jaxthesis.core.run import Interrupted, NonFiniteError, RunDirError
 from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.reachability.gridworld import LayoutError
 
@@ -243,6 +249,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     argv = sys.argv[1:] if argv is None else argv
     chosen = next((a for a in argv if not a.startswith("-")), None)
     parser = argparse.ArgumentParser(prog="jaxthesis", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an error (also JAXTHESIS_DEBUG=1; the "
+                             "option may come anywhere on the line)")
     studies = parser.add_subparsers(dest="study", required=True, metavar="STUDY")
     for name, (help_text, description, add_options) in STUDIES.items():
         sub = studies.add_parser(name, help=help_text, description=description)
@@ -251,15 +260,54 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+# Faults of the input: an option, a file, a run directory (exit 2).
+INPUT_ERRORS = (config_lib.ConfigError, LayoutError, RunDirError, CheckpointError, DatasetError)
+
+
+def _one_line(err: BaseException) -> str:
+    return "; ".join(line.strip() for line in str(err).splitlines() if line.strip())
+
+
+def _interrupted(study: str, err: KeyboardInterrupt) -> str:
+    """What Ctrl-C left behind and how to continue."""
+    if isinstance(err, Interrupted):
+        again = ("rerun the same command to continue" if study == "table" else
+                 f"continue with the same command and --resume --out {err.path}")
+        return f"{err}: {again}"
+    if study == "data":
+        return "interrupted; the tasks already written are kept: rerun the same command to continue"
+    return "interrupted"
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("JAXTHESIS_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]
     parser = build_parser(argv)
     args = parser.parse_args(argv)
+    prefix = f"jaxthesis {args.study}"
+    if debug:
+        args.handler(args)
+        return 0
     try:
         args.handler(args)
-    except (config_lib.ConfigError, LayoutError, RunDirError, CheckpointError,
-            DatasetError) as err:
-        print(f"jaxthesis {args.study}: error: {err}", file=sys.stderr)
+    except KeyboardInterrupt as err:
+        print(f"{prefix}: {_interrupted(args.study, err)}", file=sys.stderr)
+        return 130
+    except INPUT_ERRORS as err:
+        print(f"{prefix}: error: {_one_line(err)}", file=sys.stderr)
         return 2
+    except NonFiniteError as err:
+        print(f"{prefix}: error: {_one_line(err)}", file=sys.stderr)
+        return 1
+    except OSError as err:  # a full disk, a file that vanished, permissions
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"{prefix}: error: {where}{err.strerror or _one_line(err)}", file=sys.stderr)
+        return 1
+    except Exception as err:  # a bug: still one line, the traceback on request
+        print(f"{prefix}: error: internal error ({type(err).__name__}: {_one_line(err)}); rerun "
+              "with --debug for the traceback", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -46,7 +46,16 @@ from jaxthesis.control import expert_policy, registry
 from jaxthesis.control.locomotion import LocomotionEnv
 from jaxthesis.core.checkpoint import NonEmptyLeaves
 from jaxthesis.core.config import ConfigError, param, validate
-from jaxthesis.core.run import RunDir, already_finished, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.run import (
+    RunDir,
+    already_finished,
+    number,
+    prepare_run_dir,
+    read_curves,
+    read_json,
+    run_chunks,
+    write_json,
+)
 from jaxthesis.core.sharding import batch_mesh
 from jaxthesis.rl import ppo
 from jaxthesis.rl.env import Env, State
@@ -284,8 +293,12 @@ def _block(tree):
     return jax.block_until_ready(tree)
 
 
-def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = False) -> RunDir:
-    """Trains the expert, snapshots it, evaluates expert / medium / random, writes the run."""
+def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = False,
+              after_chunk=None) -> RunDir:
+    """Trains the expert, snapshots it, evaluates expert / medium / random, writes the run.
+
+    ``after_chunk(index, state)``, if given, is called after each chunk (tests: a run stopped
+    part-way)."""
     validate(config)
     devices = jax.device_count()
     if config.data_parallel and config.num_envs % devices:
@@ -326,8 +339,10 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
             metrics["eval_returns"] = result.returns
         return kept, metrics
 
-    def after_chunk(index: int, kept: list) -> None:
+    def snapshot(index: int, kept: list) -> None:
         done = index + 1
+        if after_chunk is not None:
+            after_chunk(index, layout.unpack(kept))
         if done not in evals:
             return
         state = layout.unpack(kept)
@@ -353,8 +368,9 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
                       num_chunks=config.num_chunks, run=run,
                       checkpoint_every=config.checkpoint_every, resume=resume,
                       summarize=summarize(suite.split_array()),
-                      desc=f"expert {config.suite}", after_chunk=after_chunk,
-                      to_saved=jax.device_get, from_saved=place)
+                      desc=f"expert {config.suite}", after_chunk=snapshot,
+                      to_saved=jax.device_get, from_saved=place,
+                      finite=lambda kept: layout.unpack(kept).params)
     state = layout.unpack(kept)
     # last: it marks the run finished
     write_json(run.metrics, final_report(config, run, evaluate, eval_key, state))
@@ -433,7 +449,7 @@ def final_report(config: ExpertConfig, run: RunDir, evaluate, eval_key, state) -
              "score": report["medium"]["score"]})
     else:
         report["medium"] = None  # a run with a single evaluation has no earlier snapshot
-    rows = [json.loads(line) for line in run.curves.read_text().splitlines() if line.strip()]
+    rows = read_curves(run.curves)
     rates = [r["env_steps_per_second"] for r in rows[1:]] or [rows[0]["env_steps_per_second"]]
     report["throughput"] = {"env_steps_per_second_median": float(np.median(rates)),
                             "first_chunk_seconds": rows[0]["seconds"],
@@ -443,7 +459,7 @@ def final_report(config: ExpertConfig, run: RunDir, evaluate, eval_key, state) -
 
 def summary_lines(run: RunDir) -> list[str]:
     """A few human lines about a finished run, for the CLI."""
-    data = json.loads(Path(run.metrics).read_text())
+    data = read_json(run.metrics)
     lines = [f"{data['suite']} expert after {data['env_steps']:,} env steps "
              f"({data['throughput']['env_steps_per_second_median']:,.0f} env steps/s)"]
     for name in ("expert", "medium", "random"):
@@ -451,9 +467,10 @@ def summary_lines(run: RunDir) -> list[str]:
         if part is None:
             lines.append(f"  {name}: none (no earlier snapshot)")
             continue
-        extra = f", score {part['score']:.1f}" if "score" in part else ""
-        lines.append(f"  {name}: return {part['mean_return']:.1f} (train "
-                     f"{part['train_mean_return']:.1f} / test {part['test_mean_return']:.1f}), "
-                     f"success {part['success_rate']:.2f}{extra}")
+        extra = f", score {number(part['score'], '.1f')}" if "score" in part else ""
+        lines.append(f"  {name}: return {number(part['mean_return'], '.1f')} (train "
+                     f"{number(part['train_mean_return'], '.1f')} / test "
+                     f"{number(part['test_mean_return'], '.1f')}), success "
+                     f"{number(part['success_rate'], '.2f')}{extra}")
     lines.append(f"policies: {(Path(run.path) / 'expert_params').resolve()}")
     return lines

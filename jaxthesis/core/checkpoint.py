@@ -80,7 +80,7 @@ class Checkpointer:
         manifest = self._manifest(step)
         if not step_dir.is_dir() or not manifest.exists():
             raise CheckpointError(f"checkpoint {step_dir}: missing or never finished saving")
-        if _digest(step_dir) != manifest.read_text().strip():
+        if _digest(step_dir) != manifest.read_bytes().decode(errors="replace").strip():
             raise CheckpointError(
                 f"checkpoint {step_dir}: its files do not match the checksum written with them "
                 "(corrupt or truncated); delete it or start the run afresh"

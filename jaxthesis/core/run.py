@@ -12,18 +12,29 @@ A run directory holds (DESIGN.md, "Runs"):
 logging each chunk's metrics and checkpointing the whole state. Because every bit of randomness
 lives in the state, a run resumed from chunk k's checkpoint ends exactly where an uninterrupted
 run would have.
+
+Every fault a user can cause ends in one of this module's errors, whose message the CLI prints
+as one line: a run file that is garbled (:func:`read_json`, :func:`read_curves`), an ``--out``
+that is a file or cannot be written (:func:`make_dir`), a second process on one run directory
+(:func:`lock_run_dir`: the run holds ``run.lock`` with an ``flock`` the kernel drops when its
+process ends, so a killed run never blocks its resume), training that turns non-finite
+(:class:`NonFiniteError`, raised before the bad chunk is saved) and Ctrl-C
+(:class:`Interrupted`, naming the checkpoint kept).
 """
 
 from __future__ import annotations
 
 import datetime
+import fcntl
 import json
+import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -32,7 +43,40 @@ from jaxthesis.core.checkpoint import Checkpointer
 
 
 class RunDirError(RuntimeError):
-    """A run directory that cannot be used as asked (exists without --resume, or mismatched)."""
+    """A run directory that cannot be used as asked (exists without --resume, mismatched,
+    garbled, unwritable, or in use by another process)."""
+
+
+class NonFiniteError(RuntimeError):
+    """Training turned a run's parameters non-finite; it stopped with its last good checkpoint."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during a run's training.
+
+    Attributes:
+        path: the run directory.
+        chunk: the chunk that was running (1-based).
+        num_chunks: chunks in the whole run.
+        latest: the newest complete checkpoint kept (a chunk), or None.
+    """
+
+    def __init__(self, path: Path, chunk: int, num_chunks: int, latest: int | None):
+        super().__init__(f"interrupted at chunk {chunk} of {num_chunks}; "
+                         + _kept(latest, path / "checkpoints"))
+        self.path, self.chunk, self.num_chunks, self.latest = path, chunk, num_chunks, latest
+
+
+def _kept(latest: int | None, checkpoints: Path) -> str:
+    if latest is None:
+        return "no checkpoint was complete yet"
+    return f"the last checkpoint, chunk {latest}, is kept in {checkpoints}"
+
+
+def number(value: Any, spec: str) -> str:
+    """``value`` formatted with ``spec``, or ``n/a`` where a score is undefined (None: JSON's
+    form of a NaN, e.g. the length ratio of a run whose planned episodes all failed)."""
+    return "n/a" if value is None else format(value, spec)
 
 
 def _to_jsonable(obj: Any) -> Any:
@@ -59,6 +103,106 @@ def write_json(path: Path, obj: Any) -> None:
     tmp.replace(path)
 
 
+def read_json(path: str | Path, fix: str = "restore it or start the run afresh in a new --out"
+              ) -> dict:
+    """One of a run's JSON files (``config.json``, ``metrics.json``) as a dict.
+
+    Raises:
+        RunDirError: naming the file, if it is missing, garbled or not a JSON object; ``fix``
+            says what to do about it.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RunDirError(f"{path}: missing; {fix}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise RunDirError(f"{path}: unreadable (truncated or corrupt: {err}); {fix}") from None
+    if not isinstance(data, dict):
+        raise RunDirError(f"{path}: holds a JSON {type(data).__name__}, not an object; {fix}")
+    return data
+
+
+def read_curves(path: str | Path) -> list[dict]:
+    """The rows of a ``metrics.jsonl``, in order. A last line cut short (a kill mid-write; its
+    chunk was never saved, so a resume recomputes it) is left out.
+
+    Raises:
+        RunDirError: naming the file and line, if an earlier line is garbled.
+    """
+    path = Path(path)
+    if not path.exists():
+        return []
+    try:
+        lines = [line for line in path.read_text().splitlines() if line.strip()]
+    except UnicodeDecodeError as err:
+        raise RunDirError(f"{path}: unreadable (corrupt: {err}); delete it and the run's "
+                          "checkpoints, or start the run afresh in a new --out") from None
+    rows = []
+    for lineno, line in enumerate(lines, 1):
+        try:
+            row = json.loads(line)
+            if not isinstance(row, dict) or not isinstance(row.get("chunk"), int):
+                raise ValueError("not a chunk's row")
+        except ValueError as err:
+            if lineno == len(lines):
+                break
+            raise RunDirError(f"{path}: line {lineno} is garbled ({err}); start the run "
+                              "afresh in a new --out") from None
+        rows.append(row)
+    return rows
+
+
+def make_dir(path: Path, what: str = "--out") -> None:
+    """``mkdir -p path``, or :class:`RunDirError` naming ``what`` (the option that chose it)."""
+    if path.exists() and not path.is_dir():
+        raise RunDirError(f"{what}: {path} is a file, not a directory; choose another {what}")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RunDirError(f"{what}: cannot create {path}: {err.strerror or err}") from None
+
+
+_LOCKS: dict[Path, Any] = {}  # run directories this process holds -> their open lock files
+
+
+def lock_run_dir(run: RunDir) -> None:
+    """Takes ``run.lock`` for this process until it ends (or :func:`unlock_run_dir`), writing
+    its pid there. A process killed at any moment drops its ``flock`` with it, so a stale lock
+    file never blocks; this process taking a run it already holds (a run it stopped, resumed
+    in-process) takes it afresh.
+
+    Raises:
+        RunDirError: if another live process holds the run, naming its pid.
+    """
+    unlock_run_dir(run)
+    try:
+        handle = open(run.path / "run.lock", "a+")
+    except OSError as err:
+        raise RunDirError(f"--out: cannot write {run.path / 'run.lock'}: "
+                          f"{err.strerror or err}") from None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        pid = handle.read().strip() or "unknown"
+        handle.close()
+        raise RunDirError(f"{run.path} is in use by another jaxthesis process (pid {pid}); "
+                          "wait for it to end, or stop it, before running on this --out") from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
+    _LOCKS[run.path.resolve()] = handle
+
+
+def unlock_run_dir(run: RunDir) -> None:
+    """Lets go of ``run`` if this process holds it."""
+    handle = _LOCKS.pop(run.path.resolve(), None)
+    if handle is not None:
+        handle.close()
+
+
 class RunDir:
     """The paths of one run directory."""
 
@@ -76,14 +220,27 @@ class RunDir:
 SAVE_FIELDS = ("checkpoint_every",)
 
 
+def stored_config(run: RunDir, config_cls: type) -> Any:
+    """The config a run was written with (its ``config.json``).
+
+    Raises:
+        RunDirError: if ``config.json`` is garbled or holds a field or value its class refuses.
+    """
+    data = read_json(run.config)
+    try:
+        return config_lib.from_dict(config_cls, data)
+    except (config_lib.ConfigError, TypeError) as err:
+        raise RunDirError(f"{run.config}: not a config this version reads ({err}); restore it "
+                          "or start the run afresh in a new --out") from None
+
+
 def config_difference(run: RunDir, config: Any, *,
                       ignore: tuple[str, ...] = SAVE_FIELDS) -> tuple[str, Any, Any] | None:
     """The first field (by name) in which the config stored in ``run`` differs from ``config``,
     but for ``ignore``: (its name, ``config``'s value, the stored value), or None. A field added
     since the run was written reads as its default."""
     wanted = config_lib.to_dict(config)
-    stored = config_lib.to_dict(
-        config_lib.from_dict(type(config), json.loads(run.config.read_text())))
+    stored = config_lib.to_dict(stored_config(run, type(config)))
     for key in sorted((set(stored) | set(wanted)) - set(ignore)):
         if stored.get(key) != wanted.get(key):
             return key, wanted.get(key), stored.get(key)
@@ -102,7 +259,9 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
 
     Raises:
         RunDirError: if ``out`` already holds a run and ``resume`` is off, if ``resume`` finds
-            no run there, or if the stored config differs (the message names the field).
+            no run there, if the stored config differs (the message names the field) or is
+            garbled, if ``out`` is a file or cannot be written, or if another process holds it
+            (:func:`lock_run_dir`).
     """
     if out is None:
         if resume:
@@ -111,9 +270,13 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
         out = str(Path("runs") / f"{study}-{stamp}")
     run = RunDir(out)
     wanted = config_lib.to_dict(config)
+    if run.path.exists() and not run.path.is_dir():
+        raise RunDirError(f"--out: {run.path} is a file, not a directory; choose another --out")
+    if resume and not run.config.exists():
+        raise RunDirError(f"--resume: {run.path} holds no run (no config.json)")
+    make_dir(run.path)
+    lock_run_dir(run)  # before the checks below: two processes starting at once see each other
     if resume:
-        if not run.config.exists():
-            raise RunDirError(f"--resume: {run.path} holds no run (no config.json)")
         difference = config_difference(run, config)
         if difference:
             key, value, stored = difference
@@ -124,9 +287,11 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
     elif run.config.exists():
         raise RunDirError(f"{run.path} already holds a run: pass --resume to continue it, "
                           "or choose another --out")
-    run.path.mkdir(parents=True, exist_ok=True)
-    run.figures.mkdir(exist_ok=True)
-    write_json(run.config, wanted)
+    make_dir(run.figures)
+    try:
+        write_json(run.config, wanted)
+    except OSError as err:
+        raise RunDirError(f"--out: cannot write {run.config}: {err.strerror or err}") from None
     return run
 
 
@@ -134,6 +299,8 @@ def already_finished(run: RunDir, *, resume: bool) -> bool:
     """Whether ``--resume`` found a run that has finished: it holds ``metrics.json``, which
     every study writes last, so there is nothing left to do and the study returns it as it is."""
     if resume and run.metrics.exists():
+        read_json(run.metrics, "delete it and --resume to recompute the results from the last "
+                  "checkpoint")
         print(f"--resume: the run in {run.path} has finished; nothing to do", file=sys.stderr)
         return True
     return False
@@ -143,9 +310,39 @@ def _truncate_curves(path: Path, last_chunk: int) -> None:
     """Drops curve lines logged after ``last_chunk``: they are recomputed on resume."""
     if not path.exists():
         return
-    kept = [line for line in path.read_text().splitlines()
-            if line.strip() and json.loads(line)["chunk"] <= last_chunk]
-    path.write_text("".join(line + "\n" for line in kept))
+    kept = [row for row in read_curves(path) if row["chunk"] <= last_chunk]
+    path.write_text("".join(json.dumps(row) + "\n" for row in kept))
+
+
+def non_finite_members(tree: Any, members: int | None) -> list[int]:
+    """Indices of the members (leading axis of ``tree``'s leaves, ``members`` long) with a
+    non-finite float anywhere in ``tree``; with ``members`` None, ``[0]`` if any is."""
+    floats = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    if not floats:
+        return []
+    if members is None:
+        bad = np.asarray(jnp.stack([~jnp.all(jnp.isfinite(x)) for x in floats]))
+        return [0] if bad.any() else []
+    bad = np.asarray(jnp.stack([~jnp.isfinite(x).reshape(members, -1).all(1) for x in floats]))
+    return [int(i) for i in np.flatnonzero(bad.any(0))]
+
+
+def _non_finite_message(bad: list[int], members: Sequence[str] | None, done: int,
+                        num_chunks: int, latest: int | None, run: RunDir) -> str:
+    where = f"chunk {done} of {num_chunks}"
+    kept = _kept(latest, run.checkpoints)
+    if members is None:
+        return (f"{where}: the parameters became non-finite (NaN or inf); the run stopped before "
+                f"saving this chunk and {kept}. Lower the learning rate (or clip the gradients) "
+                "and start a new --out: resuming would diverge again")
+    names = ", ".join(members[i] for i in bad)
+    others = len(members) - len(bad)
+    return (f"{where}: member {names} turned non-finite (NaN or inf) ({len(bad)} of "
+            f"{len(members)}); the run stopped before saving this chunk"
+            + (f", and the other {others} stop with it (the members train as one program)"
+               if others else "")
+            + f"; {kept}. Lower that member's learning rate, or leave it out, and start a new "
+            "--out: resuming would diverge again")
 
 
 def run_chunks(
@@ -161,6 +358,8 @@ def run_chunks(
     after_chunk: Callable[[int, Any], None] | None = None,
     to_saved: Callable[[Any], Any] = lambda state: state,
     from_saved: Callable[[Any], Any] = lambda state: state,
+    finite: Callable[[Any], Any] | None = None,
+    members: Sequence[str] | None = None,
 ) -> Any:
     """Runs ``chunk`` ``num_chunks`` times from ``state``, with progress, curves and checkpoints.
 
@@ -177,9 +376,19 @@ def run_chunks(
         to_saved, from_saved: map the running state to what a checkpoint holds and back, e.g.
             to drop the padding of a sharded sweep so that checkpoints restore on any number
             of devices (:mod:`jaxthesis.core.sharding`).
+        finite: maps the saved state to the part that must stay finite (the parameters);
+            checked after every chunk, before it is logged or saved.
+        members: the labels of the members along ``finite``'s leading axis (a vmapped sweep),
+            to name the ones that went bad; None for a single run.
 
     Returns:
         The final state.
+
+    Raises:
+        NonFiniteError: when ``finite`` finds a NaN or inf, naming the chunk and the members;
+            the checkpoints hold only the chunks before it.
+        Interrupted: on Ctrl-C, naming the checkpoint kept.
+        RunDirError: if the run's files cannot be written (full disk, permissions).
     """
     checkpointer = Checkpointer(run.checkpoints)
     start = 0
@@ -191,21 +400,34 @@ def run_chunks(
     _truncate_curves(run.curves, start)
     bar = tqdm(total=num_chunks, initial=start, desc=desc, unit="chunk", file=sys.stderr,
                dynamic_ncols=True, mininterval=2.0)
+    index = start
     try:
         with run.curves.open("a") as curves:
             for index in range(start, num_chunks):
                 state, metrics = chunk(state)
-                row = {"chunk": index + 1}
+                done = index + 1
+                if finite is not None:
+                    bad = non_finite_members(finite(to_saved(state)),
+                                             None if members is None else len(members))
+                    if bad:
+                        raise NonFiniteError(_non_finite_message(
+                            bad, members, done, num_chunks, checkpointer.latest_step(), run))
+                row = {"chunk": done}
                 if summarize is not None:
                     row.update(_to_jsonable(summarize(jax.device_get(metrics))))
                 curves.write(json.dumps(row) + "\n")
                 curves.flush()
-                done = index + 1
                 if done % checkpoint_every == 0 or done == num_chunks:
                     checkpointer.save(done, to_saved(state))
                 bar.update(1)
                 if after_chunk is not None:
                     after_chunk(index, state)
+    except KeyboardInterrupt:
+        raise Interrupted(run.path, index + 1, num_chunks, checkpointer.latest_step()) from None
+    except OSError as err:
+        raise RunDirError(f"cannot write {err.filename or run.path}: {err.strerror or err}; "
+                          f"{_kept(checkpointer.latest_step(), run.checkpoints)}: free the "
+                          "space (or fix the permissions) and --resume") from None
     finally:
         bar.close()
         checkpointer.close()

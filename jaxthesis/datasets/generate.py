@@ -49,6 +49,7 @@ from tqdm.auto import tqdm
 
 from jaxthesis.control.suite import TaskSuite
 from jaxthesis.core.config import ConfigError, param
+from jaxthesis.core.run import make_dir
 from jaxthesis.datasets import registry, storage
 from jaxthesis.datasets.collect import CollectRequest, TaskRollouts
 from jaxthesis.datasets.storage import DatasetError
@@ -346,7 +347,7 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
     donor = None if references is None else _load_references(references, spec, settings, tasks)
     root = storage.dataset_dir(data_dir, suite, quality)
     task_dir = root / storage.TASK_DIR
-    task_dir.mkdir(parents=True, exist_ok=True)
+    make_dir(task_dir, "--data-dir")
     manifest_path = root / storage.MANIFEST
     done = [t for t in range(tasks.num_tasks) if _task_complete(task_dir, t, settings)]
     wanted = range(tasks.num_tasks) if only_tasks is None else list(dict.fromkeys(only_tasks))

@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import importlib.util
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -25,8 +24,16 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
+from jaxthesis.core import run as core_run
 from jaxthesis.core.config import ConfigError
-from jaxthesis.core.run import RunDir, already_finished, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.run import (
+    RunDir,
+    already_finished,
+    number,
+    prepare_run_dir,
+    run_chunks,
+    write_json,
+)
 from jaxthesis.core.sharding import (
     BATCH_AXIS,
     batch_mesh,
@@ -325,7 +332,7 @@ def aggregate(members: list[Member], row: dict) -> dict:
 
 
 def read_curves(run: RunDir) -> list[dict]:
-    return [json.loads(line) for line in run.curves.read_text().splitlines() if line.strip()]
+    return core_run.read_curves(run.curves)
 
 
 def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
@@ -399,7 +406,8 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
         run_chunks(state=state, chunk=chunk, num_chunks=settings.num_chunks, run=run,
                    resume=resume, summarize=lambda row: row, desc=desc,
                    after_chunk=after_chunk, to_saved=lambda s: unshard_members(s, count),
-                   from_saved=place)
+                   from_saved=place, finite=lambda s: s.params,
+                   members=[m.label for m in members])
     finally:
         evaluator.close()
     curves = read_curves(run)
@@ -428,11 +436,12 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
 
 def summary_lines(run: RunDir) -> list[str]:
     """A few human lines about a finished run, for the CLI."""
-    data = json.loads(run.metrics.read_text())
+    data = core_run.read_json(run.metrics)
     lines = [f"{data['suite']} ({data['quality']}), {data['iterations']} iterations; "
              "normalised score (eq. 2.2), mean +- std over seeds:"]
     for method, scores in data["aggregate"].items():
-        parts = [f"{split} {s['mean']:.2f} +- {s['std']:.2f}" for split, s in scores.items()]
+        parts = [f"{split} {number(s['mean'], '.2f')} +- {number(s['std'], '.2f')}"
+                 for split, s in scores.items()]
         lines.append(f"  {method:13s} " + ", ".join(parts))
     lines.append(f"figures: {Path(run.figures).resolve()}")
     return lines

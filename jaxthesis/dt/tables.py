@@ -23,15 +23,22 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from jaxthesis.core.config import ConfigError, from_dict, validate
-from jaxthesis.core.run import SAVE_FIELDS, RunDir, RunDirError, config_difference
+from jaxthesis.core import run as core_run
+from jaxthesis.core.config import ConfigError, validate
+from jaxthesis.core.run import (
+    SAVE_FIELDS,
+    RunDir,
+    RunDirError,
+    config_difference,
+    make_dir,
+    read_json,
+)
 from jaxthesis.datasets.dataset import normalized_score
 from jaxthesis.dt import paper_numbers
 from jaxthesis.dt.config import LEARNED_TOKENS, DTConfig
@@ -119,7 +126,8 @@ def run_configs(table_cells: list[Cell], *, data_dir: str,
 
 def _score(run: RunDir, cell: Cell, reference: str) -> dict | None:
     """The cell's mean, std and seed count, eq. (2.2) with ``reference``'s 100."""
-    metrics = json.loads(run.metrics.read_text())
+    metrics = read_json(run.metrics, "delete it and rerun the table to recompute that run's "
+                        "results")
     if reference == "expert-mean":
         return metrics["aggregate"].get(cell.method, {}).get(cell.split)
     scores = dataset_max_scores(metrics, cell.split)  # {} when the split was not evaluated
@@ -195,7 +203,7 @@ def check_existing_runs(out: Path, configs: dict[tuple, DTConfig]) -> None:
 
 def stored_config(run: RunDir) -> DTConfig:
     """The config a run trained with (its ``config.json``)."""
-    return from_dict(DTConfig, json.loads(run.config.read_text()))
+    return core_run.stored_config(run, DTConfig)
 
 
 def training_scale(runs: list[RunDir]) -> str:
@@ -283,7 +291,7 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
     to_train = {key: config for key, config in configs.items()
                 if not progress_only and (suites is None or key[0] in suites)}
     check_existing_runs(out, to_train)
-    out.mkdir(parents=True, exist_ok=True)
+    make_dir(out)
     runs: dict[tuple, RunDir] = {}
     for key, config in configs.items():
         run = RunDir(out / run_name(key))

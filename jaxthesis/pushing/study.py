@@ -40,7 +40,10 @@ from jaxthesis.core.run import (
     RunDirError,
     already_finished,
     prepare_run_dir,
+    read_curves,
+    read_json,
     run_chunks,
+    stored_config,
     write_json,
 )
 from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
@@ -96,7 +99,9 @@ def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: Trai
                       summarize=lambda m: summarize_chunk(unshard_members(m, count), batch),
                       desc=f"pushing {config.task} x{count}", after_chunk=hook,
                       to_saved=lambda kept: unshard_members(kept, count),
-                      from_saved=lambda kept: shard_members(kept, mesh))
+                      from_saved=lambda kept: shard_members(kept, mesh),
+                      finite=lambda kept: layout.unpack(kept).params,
+                      members=[m.label for m in members])
     return unshard_members(layout.unpack(kept), count)
 
 
@@ -175,7 +180,7 @@ def draw_figures(config: PushingConfig, run: RunDir, members: list[Member],
                  arrays: dict[str, np.ndarray], scores: list[dict]) -> None:
     """Figures 1.3-1.7 and A.1/A.2 into ``run.figures``, from the run's curves and its
     evaluation ``arrays`` (:data:`EPISODE_ARRAYS`)."""
-    rows = [json.loads(line) for line in run.curves.read_text().splitlines() if line.strip()]
+    rows = read_curves(run.curves)
     groups = [m.group for m in members]
     labels = [m.label for m in members]
     mass = config.task == "mass"
@@ -283,11 +288,11 @@ def _finished_part(path: str) -> tuple[PushingConfig, RunDir, dict, dict]:
     run = RunDir(path)
     if not run.config.exists():
         raise RunDirError(f"merge: {run.path} holds no run (no config.json)")
-    config = config_lib.from_dict(PushingConfig, json.loads(run.config.read_text()))
+    config = stored_config(run, PushingConfig)
     if not run.metrics.exists():
         raise RunDirError(f"merge: {run.path} has not finished (no metrics.json): resume it "
                           "with --resume first")
-    metrics = json.loads(run.metrics.read_text())
+    metrics = read_json(run.metrics, "delete it and --resume that run to recompute it")
     arrays = {}
     for name in EPISODE_ARRAYS:
         file = run.path / f"{name}.npy"
@@ -349,8 +354,7 @@ def merge_runs(parts: list[str], out: str) -> RunDir:
         raise RunDirError("merge: the parts do not make up one sweep of reward variants x "
                           f"seeds x configurations; missing {', '.join(missing)}")
     order = [where[label] for label in wanted]
-    curves = [[json.loads(line) for line in run.curves.read_text().splitlines() if line.strip()]
-              for _, run, _, _ in loaded]
+    curves = [read_curves(run.curves) for _, run, _, _ in loaded]
     chunks = {len(rows) for rows in curves}
     steps = {metrics["env_steps_per_member"] for _, _, metrics, _ in loaded}
     if len(chunks) != 1 or len(steps) != 1:
@@ -383,7 +387,7 @@ def merge_runs(parts: list[str], out: str) -> RunDir:
 
 def summary_lines(run: RunDir) -> list[str]:
     """A few human lines about a finished run, for the CLI."""
-    data = json.loads(run.metrics.read_text())
+    data = read_json(run.metrics)
     lines = [f"{data['task']} task, {len(data['member_order'])} agents of "
              f"{data['env_steps_per_member']:,} env steps each"]
     for group, scores in data["aggregate"].items():

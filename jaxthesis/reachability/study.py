@@ -14,7 +14,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxthesis.core.run import RunDir, already_finished, prepare_run_dir, run_chunks, write_json
+from jaxthesis.core.run import (
+    RunDir,
+    already_finished,
+    number,
+    prepare_run_dir,
+    read_json,
+    run_chunks,
+    write_json,
+)
 from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
 from jaxthesis.reachability import analysis, exact, figures, gridworld
 from jaxthesis.reachability.config import ReachabilityConfig
@@ -62,7 +70,8 @@ def train_sweep(config: ReachabilityConfig, run: RunDir, *, resume: bool, after_
         summarize=lambda m: jax.tree.map(lambda x: x[:count], m),
         desc=f"reachability {layout.name}", after_chunk=after_chunk,
         to_saved=lambda s: unshard_members(s, count),
-        from_saved=lambda s: shard_members(s, mesh))
+        from_saved=lambda s: shard_members(s, mesh),
+        finite=lambda s: s.params, members=[m.label for m in members])
     return unshard_members(state, count)
 
 
@@ -194,28 +203,31 @@ def run_study(config: ReachabilityConfig, *, out: str | None = None, resume: boo
 
 
 def summary_lines(run: RunDir) -> list[str]:
-    """A few human lines about a finished run, for the CLI."""
-    data = json.loads(run.metrics.read_text())
+    """A few human lines about a finished run, for the CLI. A score that is undefined (None in
+    ``metrics.json``: the length ratio when no planned episode succeeded) reads ``n/a``."""
+    data = read_json(run.metrics)
     head = data["headline"]
     lines = [f"headline member {head['member']}:",
-             f"  spearman {head['spearman']:.3f} over {head['spearman_pairs']} reachable pairs"]
+             f"  spearman {number(head['spearman'], '.3f')} over {head['spearman_pairs']} "
+             "reachable pairs"]
     if head.get("asymmetry_sign_agreement") is not None:
         lines.append(f"  asymmetry sign agreement {head['asymmetry_sign_agreement']:.3f} "
                      f"over {head['asymmetric_pairs']} clearly asymmetric pairs")
-    sub, base = head["subgoals"], head["betweenness_baseline"]
-    lines.append(f"  subgoals F1 {sub['f1']:.2f} (P {sub['precision']:.2f}, R {sub['recall']:.2f})"
-                 f"; betweenness baseline F1 {base['f1']:.2f} (within one cell)")
-    sub, base = head["subgoals_exact"], head["betweenness_baseline_exact"]
-    lines.append(f"  subgoals F1 {sub['f1']:.2f} (P {sub['precision']:.2f}, R {sub['recall']:.2f})"
-                 f"; betweenness baseline F1 {base['f1']:.2f} (the annotated cells exactly)")
+    for found, baseline, how in (("subgoals", "betweenness_baseline", "within one cell"),
+                                 ("subgoals_exact", "betweenness_baseline_exact",
+                                  "the annotated cells exactly")):
+        sub, base = head[found], head[baseline]
+        lines.append(f"  subgoals F1 {number(sub['f1'], '.2f')} (P "
+                     f"{number(sub['precision'], '.2f')}, R {number(sub['recall'], '.2f')}); "
+                     f"betweenness baseline F1 {number(base['f1'], '.2f')} ({how})")
     plan = head["planning"]
-    lines.append(f"  planning success {plan['success']:.2f}, length ratio "
-                 f"{plan['length_ratio']:.3f}; jumping straight to the goal succeeds "
-                 f"{plan['direct_success']:.2f}")
+    lines.append(f"  planning success {number(plan['success'], '.2f')}, length ratio "
+                 f"{number(plan['length_ratio'], '.3f')}; jumping straight to the goal "
+                 f"succeeds {number(plan['direct_success'], '.2f')}")
     for member in data["member_order"][1:]:
         score = data["members"][member]
-        lines.append(f"  {member}: spearman {score['spearman']:.3f}, subgoal F1 "
-                     f"{score['subgoals']['f1']:.2f}")
+        lines.append(f"  {member}: spearman {number(score['spearman'], '.3f')}, subgoal F1 "
+                     f"{number(score['subgoals']['f1'], '.2f')}")
     figures_dir = Path(run.figures)
     lines.append(f"figures: {figures_dir.resolve()}")
     return lines

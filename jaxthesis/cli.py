@@ -32,8 +32,9 @@ import os
 import sys
 
 from jaxthesis.core import config as config_lib
+from jaxthesis.core import run as run_lib
 from jaxthesis.core.checkpoint import CheckpointError
-from jaxthesis.core.run import Interrupted, NonFiniteError, RunDirError
+from jaxthesis.core.run import Interrupted, NonFiniteError, RunDirError, WriteError
 from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.reachability.gridworld import LayoutError
 
@@ -268,41 +269,71 @@ def _one_line(err: BaseException) -> str:
     return "; ".join(line.strip() for line in str(err).splitlines() if line.strip())
 
 
-def _interrupted(study: str, err: KeyboardInterrupt) -> str:
+def _interrupted(args: argparse.Namespace, err: KeyboardInterrupt) -> str:
     """What Ctrl-C left behind and how to continue."""
+    out = err.path if isinstance(err, Interrupted) else getattr(args, "out", None) or "DIR"
+    again = ("rerun the same command to continue" if args.study in ("table", "data") else
+             f"continue with the same command and --resume --out {out}")
     if isinstance(err, Interrupted):
-        again = ("rerun the same command to continue" if study == "table" else
-                 f"continue with the same command and --resume --out {err.path}")
         return f"{err}: {again}"
-    if study == "data":
-        return "interrupted; the tasks already written are kept: rerun the same command to continue"
-    return "interrupted"
+    if args.study == "data":
+        return f"interrupted; the tasks already written are kept: {again}"
+    if args.study == "pushing-merge":
+        return "interrupted; the merged run is incomplete: delete its --out and merge again"
+    return f"interrupted; the checkpoints already written are kept: {again}"
+
+
+def _chosen_study(argv: list[str]) -> str:
+    return next((a for a in argv if not a.startswith("-")), "")
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv or os.environ.get("JAXTHESIS_DEBUG", "") not in ("", "0")
     argv = [a for a in argv if a != "--debug"]
-    parser = build_parser(argv)
-    args = parser.parse_args(argv)
-    prefix = f"jaxthesis {args.study}"
-    if debug:
-        args.handler(args)
-        return 0
+    prefix = f"jaxthesis {_chosen_study(argv)}".rstrip()
+    held = set(run_lib._LOCKS)
     try:
+        if debug:
+            args = build_parser(argv).parse_args(argv)
+            args.handler(args)
+            return 0
+        return _run(argv, prefix)
+    finally:  # in-process callers (tests, notebooks) let go of the runs they finished with
+        for path in set(run_lib._LOCKS) - held:
+            run_lib._LOCKS.pop(path).close()
+
+
+def _run(argv: list[str], prefix: str) -> int:
+    """Runs the command, turning every error into one line on stderr and an exit code."""
+    args = None
+    try:
+        args = build_parser(argv).parse_args(argv)  # argparse's errors exit 2 on their own
         args.handler(args)
     except KeyboardInterrupt as err:
-        print(f"{prefix}: {_interrupted(args.study, err)}", file=sys.stderr)
+        if args is None:
+            print(f"{prefix}: interrupted", file=sys.stderr)
+        else:
+            print(f"{prefix}: {_interrupted(args, err)}", file=sys.stderr)
         return 130
     except INPUT_ERRORS as err:
         print(f"{prefix}: error: {_one_line(err)}", file=sys.stderr)
         return 2
-    except NonFiniteError as err:
+    except (NonFiniteError, WriteError) as err:
         print(f"{prefix}: error: {_one_line(err)}", file=sys.stderr)
+        return 1
+    except ImportError as err:  # a study's optional stack missing
+        print(f"{prefix}: error: {_one_line(err)} (install the extra this study needs, e.g. "
+              "pip install -e '.[physics]')", file=sys.stderr)
         return 1
     except OSError as err:  # a full disk, a file that vanished, permissions
         where = f"{err.filename}: " if err.filename else ""
-        print(f"{prefix}: error: {where}{err.strerror or _one_line(err)}", file=sys.stderr)
+        kept = ""
+        if args is not None and args.study in _STUDY_MODULES:
+            out = getattr(args, "out", None) or "DIR"
+            kept = ("; the checkpoints already written are kept: free the space (or fix the "
+                    f"permissions) and continue with the same command and --resume --out {out}")
+        print(f"{prefix}: error: {where}{err.strerror or _one_line(err)}{kept}", file=sys.stderr)
         return 1
     except Exception as err:  # a bug: still one line, the traceback on request
         print(f"{prefix}: error: internal error ({type(err).__name__}: {_one_line(err)}); rerun "

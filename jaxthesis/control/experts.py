@@ -53,6 +53,7 @@ from jaxthesis.core.run import (
     prepare_run_dir,
     read_curves,
     read_json,
+    releases_run_locks,
     run_chunks,
     write_json,
 )
@@ -293,6 +294,7 @@ def _block(tree):
     return jax.block_until_ready(tree)
 
 
+@releases_run_locks
 def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = False,
               after_chunk=None) -> RunDir:
     """Trains the expert, snapshots it, evaluates expert / medium / random, writes the run.
@@ -323,7 +325,6 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
     evaluate = jax.jit(make_evaluate(env, config.suite, goals, episodes=config.eval_episodes))
     eval_key = jax.random.fold_in(jax.random.PRNGKey(config.seed), EVAL_KEY)
     batch = config.ppo_config().train_batch_size * config.iterations_per_chunk
-    evals: dict[int, EvalResult] = {}
 
     def chunk(kept: list) -> tuple[list, dict]:
         start = time.perf_counter()
@@ -331,27 +332,24 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
         seconds = time.perf_counter() - start
         metrics = {**metrics, "seconds": seconds, "env_steps_per_second": batch / seconds}
         state = layout.unpack(kept)
-        index = int(state.iteration) // config.iterations_per_chunk  # chunks done
-        if index % config.eval_every == 0 or index == config.num_chunks:
-            result = evaluate(_state_arrays(state), jax.random.fold_in(eval_key, index),
+        done = int(state.iteration) // config.iterations_per_chunk  # chunks done
+        if done % config.eval_every == 0 or done == config.num_chunks:
+            result = evaluate(_state_arrays(state), jax.random.fold_in(eval_key, done),
                               jnp.bool_(False))
-            evals[index] = jax.device_get(result)
             metrics["eval_returns"] = result.returns
+            # Written here, before run_chunks checkpoints this chunk: a run killed in between
+            # recomputes the chunk, and its snapshot, on --resume.
+            per_task = np.asarray(result.returns).mean(-1)
+            expert_policy.save_expert(
+                run.path / "snapshots" / f"chunk_{done:04d}.npz", _state_arrays(state),
+                {"suite": config.suite, "chunk": done, "env_steps": int(state.env_steps),
+                 "mean_return": float(per_task.mean()), "per_task_return": per_task.tolist(),
+                 "eval_episodes": config.eval_episodes})
         return kept, metrics
 
-    def snapshot(index: int, kept: list) -> None:
-        done = index + 1
+    def hook(index: int, kept: list) -> None:
         if after_chunk is not None:
             after_chunk(index, layout.unpack(kept))
-        if done not in evals:
-            return
-        state = layout.unpack(kept)
-        per_task = np.asarray(evals.pop(done).returns).mean(-1)
-        expert_policy.save_expert(
-            run.path / "snapshots" / f"chunk_{done:04d}.npz", _state_arrays(state),
-            {"suite": config.suite, "chunk": done, "env_steps": int(state.env_steps),
-             "mean_return": float(per_task.mean()), "per_task_return": per_task.tolist(),
-             "eval_episodes": config.eval_episodes})
 
     if config.data_parallel:
         mesh = batch_mesh()
@@ -368,7 +366,7 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
                       num_chunks=config.num_chunks, run=run,
                       checkpoint_every=config.checkpoint_every, resume=resume,
                       summarize=summarize(suite.split_array()),
-                      desc=f"expert {config.suite}", after_chunk=snapshot,
+                      desc=f"expert {config.suite}", after_chunk=hook,
                       to_saved=jax.device_get, from_saved=place,
                       finite=lambda kept: layout.unpack(kept).params)
     state = layout.unpack(kept)
@@ -461,7 +459,8 @@ def summary_lines(run: RunDir) -> list[str]:
     """A few human lines about a finished run, for the CLI."""
     data = read_json(run.metrics)
     lines = [f"{data['suite']} expert after {data['env_steps']:,} env steps "
-             f"({data['throughput']['env_steps_per_second_median']:,.0f} env steps/s)"]
+             f"({number(data['throughput']['env_steps_per_second_median'], ',.0f')} env "
+             "steps/s)"]
     for name in ("expert", "medium", "random"):
         part = data.get(name)
         if part is None:

@@ -83,7 +83,7 @@ class Checkpointer:
         if _digest(step_dir) != manifest.read_bytes().decode(errors="replace").strip():
             raise CheckpointError(
                 f"checkpoint {step_dir}: its files do not match the checksum written with them "
-                "(corrupt or truncated); delete it or start the run afresh"
+                f"({manifest.name}; corrupt or truncated); delete it or start the run afresh"
             )
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
         try:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import datetime
 import fcntl
+import functools
 import json
 import os
 import sys
@@ -49,6 +50,11 @@ class RunDirError(RuntimeError):
 
 class NonFiniteError(RuntimeError):
     """Training turned a run's parameters non-finite; it stopped with its last good checkpoint."""
+
+
+class WriteError(RuntimeError):
+    """A run's files could not be written mid-run (a full disk, permissions); the checkpoints
+    written before are kept and ``--resume`` continues from the last one."""
 
 
 class Interrupted(KeyboardInterrupt):
@@ -203,6 +209,23 @@ def unlock_run_dir(run: RunDir) -> None:
         handle.close()
 
 
+def releases_run_locks(function: Callable) -> Callable:
+    """Decorates a study's ``run_study``: the ``run.lock`` files it took are let go when it
+    returns or raises, so that a process that goes on (a notebook, a table of runs, a test)
+    does not keep holding a run it has finished with."""
+
+    @functools.wraps(function)
+    def wrapped(*args, **kwargs):
+        held = set(_LOCKS)
+        try:
+            return function(*args, **kwargs)
+        finally:
+            for path in set(_LOCKS) - held:
+                _LOCKS.pop(path).close()
+
+    return wrapped
+
+
 class RunDir:
     """The paths of one run directory."""
 
@@ -311,19 +334,23 @@ def _truncate_curves(path: Path, last_chunk: int) -> None:
     if not path.exists():
         return
     kept = [row for row in read_curves(path) if row["chunk"] <= last_chunk]
-    path.write_text("".join(json.dumps(row) + "\n" for row in kept))
+    tmp = path.with_suffix(path.suffix + ".tmp")  # a kill mid-write keeps the old file whole
+    tmp.write_text("".join(json.dumps(row) + "\n" for row in kept))
+    tmp.replace(path)
 
 
 def non_finite_members(tree: Any, members: int | None) -> list[int]:
-    """Indices of the members (leading axis of ``tree``'s leaves, ``members`` long) with a
-    non-finite float anywhere in ``tree``; with ``members`` None, ``[0]`` if any is."""
+    """Indices of the members (the first ``members`` entries of the leading axis of ``tree``'s
+    leaves; a sharded sweep pads that axis beyond them) with a non-finite float anywhere in
+    ``tree``; with ``members`` None (a single run), ``[0]`` if any float is non-finite."""
     floats = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
     if not floats:
         return []
     if members is None:
         bad = np.asarray(jnp.stack([~jnp.all(jnp.isfinite(x)) for x in floats]))
         return [0] if bad.any() else []
-    bad = np.asarray(jnp.stack([~jnp.isfinite(x).reshape(members, -1).all(1) for x in floats]))
+    bad = np.asarray(jnp.stack([~jnp.isfinite(x).reshape(x.shape[0], -1).all(1)[:members]
+                                for x in floats]))
     return [int(i) for i in np.flatnonzero(bad.any(0))]
 
 
@@ -341,7 +368,7 @@ def _non_finite_message(bad: list[int], members: Sequence[str] | None, done: int
             f"{len(members)}); the run stopped before saving this chunk"
             + (f", and the other {others} stop with it (the members train as one program)"
                if others else "")
-            + f"; {kept}. Lower that member's learning rate, or leave it out, and start a new "
+            + f"; {kept}. Leave that member out (or lower the learning rate) and start a new "
             "--out: resuming would diverge again")
 
 
@@ -376,8 +403,9 @@ def run_chunks(
         to_saved, from_saved: map the running state to what a checkpoint holds and back, e.g.
             to drop the padding of a sharded sweep so that checkpoints restore on any number
             of devices (:mod:`jaxthesis.core.sharding`).
-        finite: maps the saved state to the part that must stay finite (the parameters);
-            checked after every chunk, before it is logged or saved.
+        finite: maps the running state to the part that must stay finite (the parameters);
+            checked after every chunk, before it is logged or saved. A non-finite loss makes
+            the parameters non-finite in the same update, so this stops at the first one.
         members: the labels of the members along ``finite``'s leading axis (a vmapped sweep),
             to name the ones that went bad; None for a single run.
 
@@ -388,7 +416,8 @@ def run_chunks(
         NonFiniteError: when ``finite`` finds a NaN or inf, naming the chunk and the members;
             the checkpoints hold only the chunks before it.
         Interrupted: on Ctrl-C, naming the checkpoint kept.
-        RunDirError: if the run's files cannot be written (full disk, permissions).
+        WriteError: if the run's files cannot be written (full disk, permissions); the
+            checkpoints before are kept.
     """
     checkpointer = Checkpointer(run.checkpoints)
     start = 0
@@ -407,7 +436,7 @@ def run_chunks(
                 state, metrics = chunk(state)
                 done = index + 1
                 if finite is not None:
-                    bad = non_finite_members(finite(to_saved(state)),
+                    bad = non_finite_members(finite(state),
                                              None if members is None else len(members))
                     if bad:
                         raise NonFiniteError(_non_finite_message(
@@ -425,9 +454,11 @@ def run_chunks(
     except KeyboardInterrupt:
         raise Interrupted(run.path, index + 1, num_chunks, checkpointer.latest_step()) from None
     except OSError as err:
-        raise RunDirError(f"cannot write {err.filename or run.path}: {err.strerror or err}; "
-                          f"{_kept(checkpointer.latest_step(), run.checkpoints)}: free the "
-                          "space (or fix the permissions) and --resume") from None
+        raise WriteError(f"chunk {index + 1} of {num_chunks}: cannot write "
+                         f"{err.filename or run.path}: {err.strerror or err}; "
+                         f"{_kept(checkpointer.latest_step(), run.checkpoints)}: free the space "
+                         "(or fix the permissions) and continue with the same command and "
+                         f"--resume --out {run.path}") from None
     finally:
         bar.close()
         checkpointer.close()

@@ -31,6 +31,7 @@ from jaxthesis.core.run import (
     already_finished,
     number,
     prepare_run_dir,
+    releases_run_locks,
     run_chunks,
     write_json,
 )
@@ -335,6 +336,7 @@ def read_curves(run: RunDir) -> list[dict]:
     return core_run.read_curves(run.curves)
 
 
+@releases_run_locks
 def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
               make_figures: bool = True, after_chunk=None) -> RunDir:
     """Trains every member, evaluates it every ``eval_every`` iterations, writes the run."""

@@ -39,9 +39,11 @@ from jaxthesis.core.run import (
     RunDir,
     RunDirError,
     already_finished,
+    number,
     prepare_run_dir,
     read_curves,
     read_json,
+    releases_run_locks,
     run_chunks,
     stored_config,
     write_json,
@@ -255,6 +257,7 @@ def write_results(config: PushingConfig, run: RunDir, members: list[Member],
     })
 
 
+@releases_run_locks
 def run_study(config: PushingConfig, *, out: str | None = None, resume: bool = False,
               make_figures: bool = True, after_chunk=None) -> RunDir:
     """Trains, evaluates and writes the run directory; returns it."""
@@ -306,6 +309,7 @@ def _finished_part(path: str) -> tuple[PushingConfig, RunDir, dict, dict]:
     return config, run, metrics, arrays
 
 
+@releases_run_locks
 def merge_runs(parts: list[str], out: str) -> RunDir:
     """Joins finished runs of one sweep's disjoint parts into ``out``, as the whole sweep's run.
 
@@ -394,7 +398,8 @@ def summary_lines(run: RunDir) -> list[str]:
         parts = []
         for name in ("success_rate", "episode_cost", "alpha_success_mean", "heavy_boxes"):
             if name in scores and scores[name]["mean"] is not None:
-                parts.append(f"{name} {scores[name]['mean']:.3g} +- {scores[name]['std']:.2g}")
+                parts.append(f"{name} {number(scores[name]['mean'], '.3g')} +- "
+                             f"{number(scores[name]['std'], '.2g')}")
         lines.append(f"  {group}: " + (", ".join(parts) if parts else "no successes"))
     lines.append(f"figures: {Path(run.figures).resolve()}")
     return lines

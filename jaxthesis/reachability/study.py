@@ -20,6 +20,7 @@ from jaxthesis.core.run import (
     number,
     prepare_run_dir,
     read_json,
+    releases_run_locks,
     run_chunks,
     write_json,
 )
@@ -158,6 +159,7 @@ def _figures(config, layout, members, evaluations, run: RunDir, chain_cache, sim
                       f"{evaluation.scores['spearman']:.3f}")
 
 
+@releases_run_locks
 def run_study(config: ReachabilityConfig, *, out: str | None = None, resume: bool = False,
               make_figures: bool = True, after_chunk=None) -> RunDir:
     """Trains, evaluates and writes the run directory; returns it."""

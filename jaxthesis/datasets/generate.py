@@ -38,6 +38,7 @@ import dataclasses
 import datetime
 import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Iterator, Sequence
 from importlib import metadata
@@ -273,11 +274,19 @@ def _collect(suite: registry.DatasetSuite, request: CollectRequest, tasks: TaskS
 
     # spawn: forking a process that has started JAX's threads can deadlock
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    # Ctrl-C reaches the workers too (one process group): they ignore it, so that only this
+    # process reports it (one line, the CLI's); the tasks not yet started are dropped.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                             initializer=signal.signal,
+                             initargs=(signal.SIGINT, signal.SIG_IGN)) as pool:
         futures = {pool.submit(suite.collect_task, t, tasks.params[t], request): t
                    for t in pending}
-        for future in as_completed(futures):
-            yield futures[future], future.result()
+        try:
+            for future in as_completed(futures):
+                yield futures[future], future.result()
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
 
 
 def _with_wall_time(items: Iterator) -> Iterator[tuple[Any, float]]:

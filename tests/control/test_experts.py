@@ -20,7 +20,7 @@ from jaxthesis.control import expert_policy, experts
 from jaxthesis.control.registry import make_env, task_suite
 from jaxthesis.core import config as config_lib
 from jaxthesis.core.config import ConfigError
-from jaxthesis.core.run import RunDir, RunDirError
+from jaxthesis.core.run import RunDir, RunDirError, read_curves
 from jaxthesis.rl import ppo
 from jaxthesis.rl.normalize import RunningStats, normalize
 
@@ -153,16 +153,48 @@ def test_tiny_run_writes_its_directory_and_exports(tiny_run):
     assert any("return" in line for line in experts.summary_lines(run))
 
 
-def test_tiny_run_resumes_to_the_same_result(tiny_run):
-    before = json.loads(tiny_run.metrics.read_text())
+# What a resumed run must reproduce exactly: every figure but the wall-clock ones.
+TIMINGS = ("seconds", "env_steps_per_second", "throughput")
+
+
+def _untimed(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in row.items() if k not in TIMINGS} for row in rows]
+
+
+def _same_results(run: RunDir, ref: RunDir) -> None:
+    """``run`` ended with ``ref``'s curves, snapshots, exported policies and scores."""
+    assert _untimed(read_curves(run.curves)) == _untimed(read_curves(ref.curves))
+    got, want = (json.loads(r.metrics.read_text()) for r in (run, ref))
+    assert _untimed([got]) == _untimed([want])
+    for folder in ("snapshots", "expert_params"):
+        names = sorted(p.name for p in (ref.path / folder).glob("*.npz"))
+        assert sorted(p.name for p in (run.path / folder).glob("*.npz")) == names
+        for name in names:
+            a, b = (expert_policy.load_expert_file(r.path / folder / name) for r in (run, ref))
+            jax.tree.map(np.testing.assert_array_equal, a.params, b.params)
+            assert ({k: v for k, v in a.meta.items() if k != "config"}
+                    == {k: v for k, v in b.meta.items() if k != "config"})
+
+
+class Stopped(Exception):
+    pass
+
+
+def _stop_after_first_chunk(index, state):
+    if index == 0:
+        raise Stopped
+
+
+def test_tiny_run_stopped_part_way_resumes_to_the_same_result(tiny_run, tmp_path):
+    out = str(tmp_path / "run")
+    with pytest.raises(Stopped):  # after chunk 1 of 2, its checkpoint and snapshot written
+        experts.run_study(TINY, out=out, after_chunk=_stop_after_first_chunk)
+    assert [r["chunk"] for r in read_curves(RunDir(out).curves)] == [1]
+    assert not RunDir(out).metrics.exists()
     with pytest.raises(RunDirError, match="seed"):
-        experts.run_study(experts.ExpertConfig(**{**TINY.__dict__, "seed": 1}),
-                          out=str(tiny_run.path), resume=True)
-    run = experts.run_study(TINY, out=str(tiny_run.path), resume=True)
-    after = json.loads(RunDir(run.path).metrics.read_text())
-    np.testing.assert_allclose(after["expert"]["per_task_return"],
-                               before["expert"]["per_task_return"], rtol=1e-5)
-    assert after["env_steps"] == before["env_steps"]
+        experts.run_study(experts.ExpertConfig(**{**TINY.__dict__, "seed": 1}), out=out,
+                          resume=True)
+    _same_results(experts.run_study(TINY, out=out, resume=True), tiny_run)
 
 
 FOUR_DEVICES = """
@@ -177,7 +209,15 @@ def spy(state, mesh):  # the envs really are split: report over how many devices
     return state
 experts.ppo.shard_envs = spy
 config = from_dict(experts.ExpertConfig, json.loads(sys.argv[2]))
-run = experts.run_study(config, out=sys.argv[1])
+class Stopped(Exception):
+    pass
+def stop(index, state):
+    if index == 0:
+        raise Stopped
+try:  # stopped after its first chunk: the 1-device process resumes it
+    experts.run_study(config, out=sys.argv[1], after_chunk=stop)
+except Stopped:
+    print("stopped after chunk 1")
 try:
     experts.run_study(dataclasses.replace(config, num_envs=6, minibatch_size=24),
                       out=sys.argv[1] + "-bad")
@@ -206,12 +246,20 @@ def test_data_parallel_expert_run_resumes_on_one_device(tiny_run, tmp_path):
     assert "envs over 4 devices" in done.stdout
     assert "refused: num_envs: 6 does not split over the 4 devices" in done.stdout
     assert not (tmp_path / "four-bad").exists()
-    four = json.loads((out / "metrics.json").read_text())
-    ref = json.loads(tiny_run.metrics.read_text())
-    assert four.keys() == ref.keys()
-    # the last checkpoint restores on this one-device process and finishes (nothing left to do)
+    assert "stopped after chunk 1" in done.stdout
+    assert [r["chunk"] for r in read_curves(out / "metrics.jsonl")] == [1]
+    # the chunk-1 checkpoint of 4 devices restores on this one-device process and finishes
     run = experts.run_study(config, out=str(out), resume=True)
-    assert json.loads(run.metrics.read_text()).keys() == ref.keys()
+    got, want = (_untimed(read_curves(r.curves)) for r in (run, tiny_run))
+    assert [r["env_steps"] for r in got] == [r["env_steps"] for r in want] == [128, 256]
+    # the first chunk trained on 4 devices: as in tests/pushing, MJX contacts amplify its
+    # rounding, so the figures match closely rather than bit for bit
+    np.testing.assert_allclose(got[0]["eval_return_per_task"],
+                               want[0]["eval_return_per_task"], rtol=1e-3, atol=1e-3)
+    a, b = (json.loads(r.metrics.read_text()) for r in (run, tiny_run))
+    assert a["medium"]["chunk"] == b["medium"]["chunk"] == 1
+    np.testing.assert_allclose(a["expert"]["per_task_return"], b["expert"]["per_task_return"],
+                               rtol=0.05, atol=1.0)
 
 
 # --- the committed expert ---------------------------------------------------------------------

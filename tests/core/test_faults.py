@@ -61,6 +61,9 @@ EXPERT = ["expert", "--suite", "cheetah-velocity", "--num-envs", "8", "--unroll-
           "--minibatch-size", "32", "--num-epochs", "1", "--hidden-size", "16",
           "--num-iterations", "4", "--iterations-per-chunk", "2"]
 # tests/dt/test_dt_study.py's dataset.
+# A process-pool suite (spawned workers), 8 tasks.
+TOY = ["data", "make", "toy-reach", "--trajectories-per-task", "3", "--prompt-trajectories", "1",
+       "--reference-episodes", "2", "--workers", "2"]
 MAKE = ["data", "make", "maze2d", "--trajectories-per-task", "1", "--prompt-trajectories", "1",
         "--reference-episodes", "1", "--tasks-per-batch", "2", "--seed", "3"]
 DT = ["dt", "--suite", "maze2d", "--methods", "dt", "--seeds", "1", "--prompt-length", "2",
@@ -100,7 +103,8 @@ def _env() -> dict:
 
 # Runs ``jaxthesis ARGV`` and sends itself SIGNAL midway through one save: with MODE
 # "checkpoint", once checkpoint AT's files are written but not its checksum (a save cut
-# short); with "record", once task AT's trajectories of a dataset are written but not its record.
+# short); with "record", once task AT's trajectories of a dataset are written but not its record
+# ("record-group": the signal to its whole process group, a process pool's workers too).
 KILLER = textwrap.dedent("""
     import os, signal, sys, time
     from jaxthesis import cli
@@ -117,7 +121,10 @@ KILLER = textwrap.dedent("""
         time.sleep(30)
     def record_cut_short(path, record):
         if path.name == storage.task_stem(at) + ".json":
-            os.kill(os.getpid(), sig)
+            if mode == "record-group":  # as Ctrl-C in a terminal: to the workers too
+                os.killpg(os.getpgid(0), sig)
+            else:
+                os.kill(os.getpid(), sig)
             time.sleep(30)
         return write_record(path, record)
     if mode == "checkpoint":
@@ -131,7 +138,13 @@ KILLER = textwrap.dedent("""
 def _killed(mode: str, at: int, sig: str, argv) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", KILLER, mode, str(at), sig,
                            *map(str, argv)], env=_env(), capture_output=True, text=True,
-                          timeout=900)
+                          timeout=900, start_new_session=True)
+
+
+def _last_line(stderr: str) -> str:
+    """The line a command ended with (progress bars redraw with carriage returns)."""
+    assert "Traceback" not in stderr, stderr[-3000:]
+    return stderr.replace("\r", "\n").strip().splitlines()[-1]
 
 
 def _same_files(got: Path, want: Path, names=None) -> None:
@@ -325,8 +338,7 @@ def test_sigint_to_a_run_is_one_line_and_exit_130(tmp_path):
     out = tmp_path / "run"
     done = _killed("checkpoint", 2, "SIGINT", [*REACH, "--out", out])
     assert done.returncode == 130, done.stderr[-3000:]
-    assert "Traceback" not in done.stderr
-    assert done.stderr.strip().splitlines()[-1].startswith(
+    assert _last_line(done.stderr).startswith(
         "jaxthesis reachability: interrupted at chunk 2 of 4; the last checkpoint, chunk 1, "
         "is kept")
     assert Checkpointer(out / "checkpoints").latest_step() == 1
@@ -525,6 +537,17 @@ def test_data_make_killed_mid_generation_then_rerun_makes_the_same_files(data_re
     manifest, ref = (json.loads((d / "dataset.json").read_text()) for d in (dataset, want))
     assert ([(t["file"], t["bytes"], t["sha256"]) for t in manifest["tasks"]]
             == [(t["file"], t["bytes"], t["sha256"]) for t in ref["tasks"]])
+
+
+def test_ctrl_c_in_a_process_pool_generation_is_one_line(tmp_path, capsys):
+    root = tmp_path / "data"
+    done = _killed("record-group", 3, "SIGINT", [*TOY, "--data-dir", root])
+    assert done.returncode == 130, done.stderr[-3000:]
+    assert _last_line(done.stderr) == ("jaxthesis data: interrupted; the tasks already written "
+                                       "are kept: rerun the same command to continue")
+    assert not (root / "toy-reach" / "expert" / "tasks" / "task_003.json").exists()
+    code, out, _ = _main([*TOY, "--data-dir", root], capsys)
+    assert code == 0 and "already complete)" in out
 
 
 def test_truncated_dataset_file_is_refused_before_training(data_ref, tmp_path, capsys):

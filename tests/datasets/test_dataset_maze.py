@@ -64,8 +64,14 @@ def test_manifest_split_params_and_references(expert_dir):
     expert = np.array([r["reference"]["expert"] for r in recs])
     rand = np.array([r["reference"]["random"] for r in recs])
     assert expert.min() > 250 and rand.mean() < 0.2 * expert.mean()
-    scores = normalized_score(expert, rand, expert)
-    np.testing.assert_allclose(scores, 100.0)
+    # eq. (2.2) of the dataset's own expert trajectories, against references from other
+    # episodes: about 100 on average (one trajectory a task, so each task's varies: 62-153 here).
+    # Task 0 by hand: dataset return 414, expert reference 370, random 0: 100 * 414 / 370.
+    returns = np.array([r["returns"]["mean"] for r in recs])
+    scores = normalized_score(returns, rand, expert)
+    assert (returns[0], expert[0], rand[0]) == (414.0, 370.0, 0.0)
+    np.testing.assert_allclose(scores[0], 111.89, atol=0.01)
+    assert 85 < scores.mean() < 115 and np.all(scores > 50), scores
 
 
 def test_random_quality_is_uniform_actions(tmp_path):

@@ -54,8 +54,16 @@ def test_run_directory_holds_everything(finished):
     assert len(metrics["members"]) == 6
     for method in ("dt", "task-learned", "trajectory"):
         for split in ("test", "train"):
+            # a seed's score is its mean over the split's tasks (eq. 2.2), recomputed here from
+            # the per-task scores; the aggregate is the mean and std over the two seeds
+            seeds = [np.mean(metrics["task_scores"][split][f"{method},seed={seed}"])
+                     for seed in (1, 2)]
+            for seed, value in zip((1, 2), seeds):
+                assert metrics["members"][f"{method},seed={seed}"][split] == pytest.approx(value)
             score = metrics["aggregate"][method][split]
-            assert score["seeds"] == 2 and np.isfinite(score["mean"]) and score["std"] >= 0
+            assert score["seeds"] == 2
+            assert score["mean"] == pytest.approx(np.mean(seeds))
+            assert score["std"] == pytest.approx(abs(seeds[0] - seeds[1]) / 2)  # two values
     assert len(metrics["task_scores"]["test"]["dt,seed=1"]) == 5
     lines = summary_lines(finished)
     assert "maze2d (expert), 4 iterations" in lines[0]
@@ -80,11 +88,16 @@ def test_the_training_tasks_are_evaluated_every_train_eval_every(tiny, finished,
     assert png_width(run.figures / "curves.png") == png_width(finished.figures / "curves.png")
 
 
-def test_the_tiny_run_learns(finished):
-    """The action loss falls over 20 steps for every member (a broken step does not)."""
-    rows = [json.loads(line) for line in finished.curves.read_text().splitlines()]
-    first, last = rows[0]["loss"], rows[-1]["loss"]
-    assert all(last[m] < first[m] for m in first), (first, last)
+def test_the_tiny_run_learns(tiny, finished, tmp_path):
+    """Every member's action loss ends well below the untrained model's on the same batches:
+    the same run with a learning rate of 1e-9 (its batches and dropout come from the seed and
+    the step, so they are the very same; learning_rate is a hyperparameter array, so the
+    program is the same compiled one)."""
+    frozen = run_study(dataclasses.replace(tiny, learning_rate=1e-9),
+                       out=str(tmp_path / "frozen"), make_figures=False)
+    trained, untrained = (read_curves(run)[-1]["loss"] for run in (finished, frozen))
+    print({m: (trained[m], untrained[m]) for m in trained})
+    assert all(trained[m] < 0.8 * untrained[m] for m in trained), (trained, untrained)
 
 
 def test_interrupted_run_resumes_to_the_same_results(tiny, finished, tmp_path):

@@ -118,7 +118,7 @@ def _data_info(args: argparse.Namespace) -> None:
     lines, ok = summary_lines(args.path)
     print("\n".join(lines))
     if not ok:
-        print("jaxthesis data info: some files failed their checks", file=sys.stderr)
+        print("jaxthesis data: error: some files failed their checks (above)", file=sys.stderr)
         raise SystemExit(1)
 
 

@@ -196,9 +196,11 @@ def lock_run_dir(run: RunDir) -> None:
         raise RunDirError(f"{run.path} is in use by another jaxthesis process (pid {pid}); "
                           "wait for it to end, or stop it, before running on this --out") from None
     handle.seek(0)
-    handle.truncate()
-    handle.write(f"{os.getpid()}\n")
-    handle.flush()
+    if handle.read() != f"{os.getpid()}\n":  # left as it is when this process wrote it
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
     _LOCKS[run.path.resolve()] = handle
 
 

@@ -17,17 +17,24 @@
 
 Every subcommand validates its whole config before any work and writes a run directory
 (DESIGN.md, "Runs"); ``--resume`` continues a killed run from its last checkpoint.
+
+Every fault ends in one line, ``jaxthesis STUDY: error: ...``, and no traceback unless
+``--debug`` (or ``JAXTHESIS_DEBUG=1``) asks for one. Exit codes: 2, a fault of the input (an
+option, a file, a run directory); 1, a run that failed (non-finite training, a full disk, a bug);
+130, Ctrl-C (the last checkpoint is kept and the message says how to continue).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from jaxthesis.core import config as config_lib
+from jaxthesis.core import run as run_lib
 from jaxthesis.core.checkpoint import CheckpointError
-from jaxthesis.core.run import RunDirError
+from jaxthesis.core.run import Interrupted, NonFiniteError, RunDirError, WriteError
 from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.reachability.gridworld import LayoutError
 
@@ -111,7 +118,7 @@ def _data_info(args: argparse.Namespace) -> None:
     lines, ok = summary_lines(args.path)
     print("\n".join(lines))
     if not ok:
-        print("jaxthesis data info: some files failed their checks", file=sys.stderr)
+        print("jaxthesis data: error: some files failed their checks (above)", file=sys.stderr)
         raise SystemExit(1)
 
 
@@ -243,6 +250,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     argv = sys.argv[1:] if argv is None else argv
     chosen = next((a for a in argv if not a.startswith("-")), None)
     parser = argparse.ArgumentParser(prog="jaxthesis", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an error (also JAXTHESIS_DEBUG=1; the "
+                             "option may come anywhere on the line)")
     studies = parser.add_subparsers(dest="study", required=True, metavar="STUDY")
     for name, (help_text, description, add_options) in STUDIES.items():
         sub = studies.add_parser(name, help=help_text, description=description)
@@ -251,15 +261,84 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+# Faults of the input: an option, a file, a run directory (exit 2).
+INPUT_ERRORS = (config_lib.ConfigError, LayoutError, RunDirError, CheckpointError, DatasetError)
+
+
+def _one_line(err: BaseException) -> str:
+    return "; ".join(line.strip() for line in str(err).splitlines() if line.strip())
+
+
+def _interrupted(args: argparse.Namespace, err: KeyboardInterrupt) -> str:
+    """What Ctrl-C left behind and how to continue."""
+    out = err.path if isinstance(err, Interrupted) else getattr(args, "out", None) or "DIR"
+    again = ("rerun the same command to continue" if args.study in ("table", "data") else
+             f"continue with the same command and --resume --out {out}")
+    if isinstance(err, Interrupted):
+        return f"{err}: {again}"
+    if args.study == "data":
+        return f"interrupted; the tasks already written are kept: {again}"
+    if args.study == "pushing-merge":
+        return "interrupted; the merged run is incomplete: delete its --out and merge again"
+    return f"interrupted; the checkpoints already written are kept: {again}"
+
+
+def _chosen_study(argv: list[str]) -> str:
+    return next((a for a in argv if not a.startswith("-")), "")
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser(argv)
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("JAXTHESIS_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]
+    prefix = f"jaxthesis {_chosen_study(argv)}".rstrip()
+    held = set(run_lib._LOCKS)
     try:
+        if debug:
+            args = build_parser(argv).parse_args(argv)
+            args.handler(args)
+            return 0
+        return _run(argv, prefix)
+    finally:  # in-process callers (tests, notebooks) let go of the runs they finished with
+        for path in set(run_lib._LOCKS) - held:
+            run_lib._LOCKS.pop(path).close()
+
+
+def _run(argv: list[str], prefix: str) -> int:
+    """Runs the command, turning every error into one line on stderr and an exit code."""
+    args = None
+    try:
+        args = build_parser(argv).parse_args(argv)  # argparse's errors exit 2 on their own
         args.handler(args)
-    except (config_lib.ConfigError, LayoutError, RunDirError, CheckpointError,
-            DatasetError) as err:
-        print(f"jaxthesis {args.study}: error: {err}", file=sys.stderr)
+    except KeyboardInterrupt as err:
+        if args is None:
+            print(f"{prefix}: interrupted", file=sys.stderr)
+        else:
+            print(f"{prefix}: {_interrupted(args, err)}", file=sys.stderr)
+        return 130
+    except INPUT_ERRORS as err:
+        print(f"{prefix}: error: {_one_line(err)}", file=sys.stderr)
         return 2
+    except (NonFiniteError, WriteError) as err:
+        print(f"{prefix}: error: {_one_line(err)}", file=sys.stderr)
+        return 1
+    except ImportError as err:  # a study's optional stack missing
+        print(f"{prefix}: error: {_one_line(err)} (install the extra this study needs, e.g. "
+              "pip install -e '.[physics]')", file=sys.stderr)
+        return 1
+    except OSError as err:  # a full disk, a file that vanished, permissions
+        where = f"{err.filename}: " if err.filename else ""
+        kept = ""
+        if args is not None and args.study in _STUDY_MODULES:
+            out = getattr(args, "out", None) or "DIR"
+            kept = ("; the checkpoints already written are kept: free the space (or fix the "
+                    f"permissions) and continue with the same command and --resume --out {out}")
+        print(f"{prefix}: error: {where}{err.strerror or _one_line(err)}{kept}", file=sys.stderr)
+        return 1
+    except Exception as err:  # a bug: still one line, the traceback on request
+        print(f"{prefix}: error: internal error ({type(err).__name__}: {_one_line(err)}); rerun "
+              "with --debug for the traceback", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -38,6 +38,7 @@ import dataclasses
 import datetime
 import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Iterator, Sequence
 from importlib import metadata
@@ -49,6 +50,7 @@ from tqdm.auto import tqdm
 
 from jaxthesis.control.suite import TaskSuite
 from jaxthesis.core.config import ConfigError, param
+from jaxthesis.core.run import make_dir
 from jaxthesis.datasets import registry, storage
 from jaxthesis.datasets.collect import CollectRequest, TaskRollouts
 from jaxthesis.datasets.storage import DatasetError
@@ -272,11 +274,19 @@ def _collect(suite: registry.DatasetSuite, request: CollectRequest, tasks: TaskS
 
     # spawn: forking a process that has started JAX's threads can deadlock
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    # Ctrl-C reaches the workers too (one process group): they ignore it, so that only this
+    # process reports it (one line, the CLI's); the tasks not yet started are dropped.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                             initializer=signal.signal,
+                             initargs=(signal.SIGINT, signal.SIG_IGN)) as pool:
         futures = {pool.submit(suite.collect_task, t, tasks.params[t], request): t
                    for t in pending}
-        for future in as_completed(futures):
-            yield futures[future], future.result()
+        try:
+            for future in as_completed(futures):
+                yield futures[future], future.result()
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
 
 
 def _with_wall_time(items: Iterator) -> Iterator[tuple[Any, float]]:
@@ -346,7 +356,7 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
     donor = None if references is None else _load_references(references, spec, settings, tasks)
     root = storage.dataset_dir(data_dir, suite, quality)
     task_dir = root / storage.TASK_DIR
-    task_dir.mkdir(parents=True, exist_ok=True)
+    make_dir(task_dir, "--data-dir")
     manifest_path = root / storage.MANIFEST
     done = [t for t in range(tasks.num_tasks) if _task_complete(task_dir, t, settings)]
     wanted = range(tasks.num_tasks) if only_tasks is None else list(dict.fromkeys(only_tasks))

@@ -26,8 +26,9 @@ def test_a_pack_keeps_results_and_only_the_newest_finished_checkpoint_of_an_unfi
            "tables/b1-dt/config.json", "tables/b1-dt/checkpoints/500/state",
            "tables/b1-dt/checkpoints/500.sha256", "data/maze2d/expert/manifest.json")
     dest = tmp_path / "state.tgz"
-    done = subprocess.run(["bash", str(ROOT / "benchmarks" / "pack_runs.sh"), f"{runs}/", str(dest)],
-                          capture_output=True, text=True)
+    script = ROOT / "benchmarks" / "pack_runs.sh"
+    done = subprocess.run(["bash", str(script), f"{runs}/", str(dest)], capture_output=True,
+                          text=True)
     assert done.returncode == 0, done.stderr
     with tarfile.open(dest) as tar:
         files = {m.name.removeprefix("./") for m in tar.getmembers() if m.isfile()}

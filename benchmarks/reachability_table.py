@@ -4,7 +4,7 @@
 
 One row per run and swept setting (C, P_n, K, tau), with the run's walk length T and walk count
 N: the Spearman correlation with the setting's own optimum (eq. 3.14) and the subgoal F1 within
-one cell and on the annotated cells exactly (README, chapter 3). ``--stack-figures`` also writes
+one cell and on the annotated cells exactly (docs/chapter3.md). ``--stack-figures`` also writes
 each run's figures 3.5 and 3.6 one above the other, in the order given, as the dissertation's
 figures are (a row per walk length T).
 """

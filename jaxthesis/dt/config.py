@@ -68,7 +68,7 @@ class DTConfig:
         choices=("last", "random"))
     task_embedding: str = param(
         "mlp", "how c becomes a token: the author's Task-DT MLP, or one linear layer (which "
-        "saturates on Cheetah-Velocity's fast goals: README, table 2.1)", choices=TASK_EMBEDDINGS)
+        "saturates on Cheetah-Velocity's fast goals: docs/chapter2.md)", choices=TASK_EMBEDDINGS)
     return_scale: float | None = param(
         None, "divide returns-to-go by this (unset: Prompt-DT's per suite)", low=0,
         low_inclusive=False)

@@ -26,7 +26,7 @@ Every task is still generated and stored, with its original index, so indices ke
 same Meta-World task; the dataset records which tasks are dropped
 (:attr:`~jaxthesis.datasets.dataset.Dataset.dropped_indices`) and the decision transformer
 leaves them out of training and evaluation. With the scripts fed the true target, nearly every
-task is kept (the README lists the measured rates and what was dropped).
+task is kept (docs/chapter2.md lists the measured rates and what was dropped).
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ sees and what datasets store, the patched one never leaves this function.
 Expert episodes add Gaussian noise of std :data:`EXPERT_ACTION_NOISE` to the scripted action
 (then clip to [-1, 1]). Without it every episode of a task would be the same trajectory (a v3
 reset is deterministic and the script has no randomness), leaving 100 copies of one episode
-per task; at 0.1 the scripts still succeed about as often as without noise (measured in the
-README). Random episodes draw actions uniformly from [-1, 1]^4.
+per task; at 0.1 the scripts still succeed about as often as without noise (measured in
+docs/chapter2.md). Random episodes draw actions uniformly from [-1, 1]^4.
 
 An episode succeeds when ``info["success"]`` is set on any of its steps (Meta-World's
 evaluation rule); Meta-World never terminates an episode, so it always runs to the time limit.

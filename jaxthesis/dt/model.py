@@ -22,7 +22,6 @@ method lacks, is exactly that method. The choices the text leaves open (c's MLP 
 token order, initialisation, mixed precision) are in docs/chapter2.md, "Departures".
 """
 
-
 from __future__ import annotations
 
 import dataclasses

@@ -11,7 +11,6 @@ is the Prompt-DT code's, docs/chapter2.md). The learning rate is a per-member ar
 of different methods share one program.
 """
 
-
 from __future__ import annotations
 
 import dataclasses

@@ -46,10 +46,10 @@ def test_reachability_chunks_trace_once(tmp_path):
     from jaxthesis.reachability.config import ReachabilityConfig
     from jaxthesis.reachability.study import run_study
 
+    # tests/reachability/test_study.py's TINY (its compiled programs come from the cache)
     config = validate(ReachabilityConfig(
-        layout="four_rooms", T=2000, C=(4, 2), negatives=("px", "uniform"), seeds=(0, 1),
-        steps=60, steps_per_chunk=20, batch_size=32, hidden=16, features=8, references=2,
-        plan_goals=2))
+        layout="one_way", T=4000, C=(8, 2), negatives=("px",), steps=900, steps_per_chunk=300,
+        temperature=(0.1,), batch_size=256, hidden=64, references=2, plan_goals=3))
     seen = traces_after_each_chunk(lambda after: run_study(
         config, out=str(tmp_path / "run"), make_figures=False, after_chunk=after))
     assert len(seen) == 3 and seen[2] == seen[0], seen
@@ -60,12 +60,12 @@ def test_pushing_chunks_trace_once(tmp_path):
     from jaxthesis.pushing.study import run_study
     from jaxthesis.pushing.train import PushingConfig
 
-    argv = ["--task", "friction", "--reward", "basic", "physics", "--seeds", "1", "2",
-            "--num-envs", "2", "--unroll-length", "8", "--minibatch-size", "8",
-            "--num-epochs", "1", "--num-iterations", "3", "--iterations-per-chunk", "1",
-            "--episode-length", "6", "--hidden-size", "8", "--eval-episodes", "1"]
-    config = config_lib.from_args(PushingConfig, cli.build_parser(["pushing", *argv])
-                                  .parse_args(["pushing", *argv]))
+    # tests/pushing/test_pushing_train.py's TINY: two agents, two chunks
+    argv = ["pushing", "--task", "friction", "--reward", "basic", "physics", "--seeds", "1",
+            "--num-envs", "2", "--unroll-length", "8", "--minibatch-size", "8", "--num-epochs",
+            "2", "--num-iterations", "2", "--iterations-per-chunk", "1", "--episode-length",
+            "6", "--hidden-size", "16", "--eval-episodes", "2", "--checkpoint-every", "1"]
+    config = config_lib.from_args(PushingConfig, cli.build_parser(argv).parse_args(argv))
     seen = traces_after_each_chunk(lambda after: run_study(
         config, out=str(tmp_path / "run"), make_figures=False, after_chunk=after))
-    assert len(seen) == 3 and seen[2] == seen[0], seen
+    assert len(seen) == 2 and seen[1] == seen[0], seen

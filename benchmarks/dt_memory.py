@@ -50,7 +50,7 @@ def program_memory(config, dims) -> dict:
     mcfg = study.model_config(config, dims)
     settings = dataclasses.replace(study.train_settings(config), steps_per_chunk=1)
     members = study.members_of(config)
-    keys, hypers = study.stack_hypers(config, members)
+    keys, hypers = study.stack_members(config, members)
     state = jax.eval_shape(jax.vmap(make_init(mcfg, settings)), keys, hypers)
     shape = (dims.n_train, dims.episode_length, dims.state_dim, dims.act_dim)
     data = TrainData(episodes=_episodes(shape[0], dims.episodes, *shape[1:]),

@@ -118,7 +118,7 @@ def main() -> None:
                       eval_train_tasks="train" in args.splits, **overrides)
     data = synthetic_data(args.suite, args.horizon)
     mcfg = study.model_config(config, data)
-    keys, hypers = study.stack_hypers(config, study.members_of(config))
+    keys, hypers = study.stack_members(config, study.members_of(config))
     state = jax.vmap(make_init(mcfg, study.train_settings(config)))(keys, hypers)
     params, switch = state.params, state.hypers.switch
     evaluator = study.Evaluator(config, data, mcfg, max_envs=args.max_envs)

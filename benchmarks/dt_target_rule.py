@@ -34,7 +34,7 @@ def scores_by_rule(run: Path, episodes: int) -> dict[str, dict[str, dict[str, fl
     config = dataclasses.replace(config, eval_episodes=episodes)
     dataset = load_dataset(study.dataset_path(config))
     members = study.members_of(config)
-    keys, hypers = study.stack_hypers(config, members)
+    keys, hypers = study.stack_members(config, members)
     checkpointer = Checkpointer(run / "checkpoints")
     step = checkpointer.latest_step()
     if step is None:

@@ -28,14 +28,14 @@ from jaxthesis.core.config import validate
 from jaxthesis.reachability import gridworld
 from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.evaluate import evaluate_member, ground_truth
-from jaxthesis.reachability.train import Member, config_task, embed, make_train, stack_hypers
+from jaxthesis.reachability.train import Member, config_task, embed, make_train, stack_members
 
 SWEEP_LAYOUTS = ("four_rooms", "dumbbell", "wide_door", "flask", "nail")
 
 
 def run_members(config, tasks, members):
     """Trains stacked members; returns (final state, seconds including compile)."""
-    keys, hyper = stack_hypers(members)
+    keys, hyper = stack_members(members)
     trainer = make_train(config)
     start = time.perf_counter()
     state, _ = jax.jit(jax.vmap(trainer))(keys, tasks, hyper)
@@ -52,7 +52,7 @@ def throughput(config, batch_sizes):
         cfg = validate(dataclasses.replace(config, batch_size=batch, steps=2000,
                                            steps_per_chunk=1000, C=(16,), negatives=("px",)))
         trainer = make_train(cfg)
-        keys, hyper = stack_hypers([Member(0, 16, "px", 1.0, 1.0)])
+        keys, hyper = stack_members([Member(0, 16, "px", 1.0, 1.0)])
         tasks = jax.tree.map(lambda x: x[None], task)
         state = jax.jit(jax.vmap(trainer.init))(keys, tasks, hyper)
         chunk = jax.jit(jax.vmap(trainer.chunk))

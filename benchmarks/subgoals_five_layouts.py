@@ -74,7 +74,7 @@ def train_variant(config: ReachabilityConfig, members: list[Member]) -> tuple[di
     import jax
     import jax.numpy as jnp
 
-    from jaxthesis.reachability.train import config_task, embed, make_train, stack_hypers
+    from jaxthesis.reachability.train import config_task, embed, make_train, stack_members
 
     layouts = [gridworld.get_layout(name) for name in LAYOUTS]
     num_cells = max(len(layout.cells) for layout in layouts)
@@ -84,7 +84,7 @@ def train_variant(config: ReachabilityConfig, members: list[Member]) -> tuple[di
         tasks.append(config_task(config, layout, num_cells=num_cells))
         owners.append(layout.name)
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *tasks)
-    keys, hyper = stack_hypers(everyone)
+    keys, hyper = stack_members(everyone)
     trainer = make_train(config)
     start = time.perf_counter()
     state, _ = jax.jit(jax.vmap(trainer))(keys, stacked, hyper)

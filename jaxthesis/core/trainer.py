@@ -15,6 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,6 +36,11 @@ class Trainer:
         """The whole run: returns (final state, metrics stacked as [num_chunks, steps, ...])."""
         state = self.init(*inputs)
         return jax.lax.scan(lambda s, _: self.chunk(s), state, None, length=self.num_chunks)
+
+
+def stack(trees: list[Any]) -> Any:
+    """Members' pytrees stacked into one with a leading [M] axis, for ``jax.vmap``."""
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *trees)
 
 
 def scan_steps(step: Callable[[Any], tuple[Any, Any]], num_steps: int):

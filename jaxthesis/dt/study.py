@@ -43,6 +43,7 @@ from jaxthesis.core.sharding import (
     shard_members,
     unshard_members,
 )
+from jaxthesis.core.trainer import stack
 from jaxthesis.datasets import storage
 from jaxthesis.datasets.dataset import load_dataset, normalized_score, read_manifest, verify
 from jaxthesis.datasets.storage import DatasetError
@@ -177,11 +178,12 @@ def eval_tasks(data: SuiteData, tasks: tuple[int, ...]) -> EvalTasks:
                      state_std=jnp.asarray(data.state_std))
 
 
-def stack_hypers(config: DTConfig, members: list[Member]) -> tuple[jax.Array, Hypers]:
+def stack_members(config: DTConfig, members: list[Member]) -> tuple[jax.Array, Hypers]:
+    """Stacked PRNG keys [M, 2] and ``Hypers`` [M] for ``members``."""
     keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in members])
-    hypers = [Hypers(learning_rate=jnp.float32(config.learning_rate_of(m.method)),
-                     switch=switch_for(m.method, config.learned_tokens)) for m in members]
-    return keys, jax.tree.map(lambda *x: jnp.stack(x), *hypers)
+    return keys, stack([Hypers(learning_rate=jnp.float32(config.learning_rate_of(m.method)),
+                               switch=switch_for(m.method, config.learned_tokens))
+                        for m in members])
 
 
 def task_scores(returns: np.ndarray, data: SuiteData, tasks: tuple[int, ...]) -> np.ndarray:
@@ -372,7 +374,7 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
     device_data = jax.device_put(TrainData(
         episodes=data.train, task=jnp.asarray(data.params[train]),
         prompts=data.prompts.take(train)))
-    keys, hypers = stack_hypers(config, members)
+    keys, hypers = stack_members(config, members)
     count = len(members)
     if config.data_parallel:  # one batch split over the devices, every member on each
         mesh = batch_mesh()

@@ -27,7 +27,7 @@ import numpy as np
 
 from jaxthesis.core import physics
 from jaxthesis.core.config import ConfigError, param, validate
-from jaxthesis.core.trainer import Trainer
+from jaxthesis.core.trainer import Trainer, stack
 from jaxthesis.pushing import mass as mass_lib
 from jaxthesis.pushing import registry
 from jaxthesis.pushing import scene as scene_lib
@@ -247,11 +247,9 @@ def stack_members(config: PushingConfig, env: TrainingEnv, members: list[Member]
     :class:`EnvParams` [M] for ``jax.vmap(trainer.init)``."""
     ppo_config = config.ppo_config()
     keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in members])
-    hypers = ppo.stack_hypers([ppo.Hyper.from_config(ppo_config, kl_coeff=m.kl_coeff,
-                                                     clip_param=m.clip_param)
-                               for m in members])
-    params = [env.params(m.reward, configuration=m.configuration) for m in members]
-    env_params = jax.tree.map(lambda *xs: jnp.stack(xs), *params)
+    hypers = stack([ppo.Hyper.from_config(ppo_config, kl_coeff=m.kl_coeff,
+                                          clip_param=m.clip_param) for m in members])
+    env_params = stack([env.params(m.reward, configuration=m.configuration) for m in members])
     return keys, hypers, env_params
 
 

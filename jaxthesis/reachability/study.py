@@ -33,7 +33,7 @@ from jaxthesis.reachability.train import (
     config_task,
     embed,
     make_train,
-    stack_hypers,
+    stack_members,
     sweep_members,
 )
 
@@ -56,7 +56,7 @@ def train_sweep(config: ReachabilityConfig, run: RunDir, *, resume: bool, after_
     """
     layout = layout_of(config)
     members = sweep_members(config)
-    keys, hyper = stack_hypers(members)
+    keys, hyper = stack_members(members)
     task = config_task(config, layout)
     tasks = jax.tree.map(lambda x: jnp.broadcast_to(x, (len(members), *x.shape)), task)
     trainer = make_train(config)

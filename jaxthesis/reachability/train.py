@@ -22,7 +22,7 @@ import numpy as np
 import optax
 from flax import struct
 
-from jaxthesis.core.trainer import Trainer, scan_steps
+from jaxthesis.core.trainer import Trainer, scan_steps, stack
 from jaxthesis.reachability import gridworld
 from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.losses import binary_nce_loss, classifier_accuracy
@@ -145,16 +145,12 @@ def sweep_members(config: ReachabilityConfig) -> list[Member]:
         config.C, config.negatives, config.K, config.temperature, config.seeds)]
 
 
-def stack_hypers(members: list[Member]) -> tuple[jax.Array, Hyper]:
+def stack_members(members: list[Member]) -> tuple[jax.Array, Hyper]:
     """Stacked PRNG keys [M, 2] and ``Hyper`` arrays [M] for ``members``."""
     keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in members])
-    hyper = Hyper(
-        C=jnp.array([m.C for m in members], jnp.int32),
-        negative=jnp.array([NEGATIVE_INDEX[m.negative] for m in members], jnp.int32),
-        K=jnp.array([m.K for m in members], jnp.float32),
-        temperature=jnp.array([m.temperature for m in members], jnp.float32),
-    )
-    return keys, hyper
+    return keys, stack([Hyper(C=jnp.int32(m.C), negative=jnp.int32(NEGATIVE_INDEX[m.negative]),
+                              K=jnp.float32(m.K), temperature=jnp.float32(m.temperature))
+                        for m in members])
 
 
 def make_encoders(config: ReachabilityConfig) -> ReachabilityEncoders:

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -138,11 +138,6 @@ class Hyper:
                               f"{', '.join(values)}")
         values.update(overrides)
         return cls(**{k: jnp.float32(v) for k, v in values.items()})
-
-
-def stack_hypers(hypers: Sequence[Hyper]) -> Hyper:
-    """Stacks members into one ``Hyper`` with a leading [M] axis, for ``jax.vmap``."""
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *hypers)
 
 
 @struct.dataclass

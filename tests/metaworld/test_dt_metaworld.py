@@ -55,7 +55,7 @@ def test_evaluation_in_waves_equals_one_vector_env(config):
     data = suite_data(load_dataset(study.dataset_path(config)), return_scale=config.return_scale,
                       target=config.target_return, delayed=False, train_episodes=None)
     mcfg = study.model_config(config, data)
-    keys, hypers = study.stack_hypers(config, study.members_of(config))
+    keys, hypers = study.stack_members(config, study.members_of(config))
     state = jax.vmap(make_init(mcfg, study.train_settings(config)))(keys, hypers)
     # untrained members act alike: scale the second one's weights so that they differ
     params = jax.tree.map(lambda x: x.at[1].multiply(3.0), state.params)

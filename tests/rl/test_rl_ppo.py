@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from jaxthesis.core.config import ConfigError, validate
+from jaxthesis.core.trainer import stack
 from jaxthesis.rl import losses
 from jaxthesis.rl.networks import make_networks
 from jaxthesis.rl.ppo import (
@@ -19,7 +20,6 @@ from jaxthesis.rl.ppo import (
     Transition,
     compute_advantages,
     make_train,
-    stack_hypers,
 )
 from jaxthesis.rl.toy_envs import PointGoal
 
@@ -117,8 +117,8 @@ def test_vmap_two_seeds_by_two_kl_coeffs(discrete_fns):
         return trainer.chunk(trainer.init(key, hyper))
 
     keys = jnp.stack([jax.random.PRNGKey(0), jax.random.PRNGKey(1)])
-    hypers = stack_hypers([Hyper.from_config(TINY, kl_coeff=0.2),
-                           Hyper.from_config(TINY, kl_coeff=0.3)])
+    hypers = stack([Hyper.from_config(TINY, kl_coeff=0.2),
+                    Hyper.from_config(TINY, kl_coeff=0.3)])
     # Outer axis: kl_coeff; inner axis: seed. One jitted call trains all four members.
     sweep = jax.jit(jax.vmap(jax.vmap(one_chunk, in_axes=(0, None)), in_axes=(None, 0)))
     states, metrics = sweep(keys, hypers)

@@ -24,7 +24,12 @@ K = 20, synthetic data on the device, as ``dt_train_step.py``) under each ``--va
   their tiles): whether those pads cost more than the added rows (under Triton's gemms they did,
   13.5 % a segment; with ``default``'s cuBLAS gemms padding buys nothing: RESULTS.md);
 - ``rbg PRNG``: jax's ``rbg`` random-bit generator instead of threefry for the batch sampling
-  and the dropout masks (other random numbers, the same distribution): what threefry costs.
+  and the dropout masks (other random numbers, the same distribution): what threefry costs;
+- ``cuBLASLt``: the default's options plus ``xla_gpu_enable_cublaslt`` (cuBLASLt's gemms, which
+  can fuse a bias and a ReLU into the product's epilogue);
+- ``command buffers``: the default's options plus every command-buffer kind, the while loop of
+  the scanned steps included, from graphs of one kernel up (CUDA graphs: what launching each
+  kernel from the host costs).
 
 ``--trace`` then records a profile of the default step with ``jax.profiler`` and prints the
 kernels that take the most device time (from the Perfetto trace it writes), grouped by name,
@@ -62,7 +67,13 @@ from jaxthesis.dt.train import Hypers, TrainData, TrainSettings, make_batch, mak
 
 VARIANTS = ("default", "Triton gemm", "dropout 0", "matmul highest", "matmul bfloat16",
             "bfloat16 activations", "sampling only", "flat optimizer", "batch a multiple of 64",
-            "rbg PRNG")
+            "rbg PRNG", "cuBLASLt", "command buffers")
+EXTRA_OPTIONS = {
+    "cuBLASLt": {"xla_gpu_enable_cublaslt": True},
+    "command buffers": {"xla_gpu_enable_command_buffer":
+                        "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL",
+                        "xla_gpu_graph_min_graph_size": 1},
+}
 
 
 def variant_data(variant: str, data: TrainData, per_task: int) -> TrainData:
@@ -77,7 +88,9 @@ def variant_data(variant: str, data: TrainData, per_task: int) -> TrainData:
 
 def variant_options(variant: str) -> dict:
     """The compiler options of the variant's chunk."""
-    return {} if variant == "Triton gemm" else train.CHUNK_COMPILER_OPTIONS
+    if variant == "Triton gemm":
+        return {}
+    return {**train.CHUNK_COMPILER_OPTIONS, **EXTRA_OPTIONS.get(variant, {})}
 
 
 def variant_config(args, variant: str, dims) -> M.ModelConfig:
@@ -290,7 +303,10 @@ def main() -> None:
                "batch": batch, "chunk": args.chunk, "variants": [],
                "kernels": []}
     for variant in args.variants:
-        row = time_variant(args, variant, variant_data(variant, data, args.per_task), dims)
+        try:
+            row = time_variant(args, variant, variant_data(variant, data, args.per_task), dims)
+        except Exception as error:  # an XLA option this build refuses: the row says so
+            row = {"variant": variant, "error": str(error).splitlines()[0][:200]}
         print(row, flush=True)
         results["variants"].append(row)
     if args.trace:
@@ -318,6 +334,9 @@ def main() -> None:
           "GB/step (XLA) |")
     print("| --- | --- | --- | --- | --- | --- |")
     for r in results["variants"]:
+        if "error" in r:
+            print(f"| {r['variant']} | failed: {r['error']} | | | | |")
+            continue
         print(f"| {r['variant']} | {r['batch']} | {r['ms_per_step']:.3f} | "
               f"{r['compile_and_first_s']:.1f} | "
               f"{r.get('gflop', float('nan')):.1f} | {r.get('gb_accessed', float('nan')):.2f} |")

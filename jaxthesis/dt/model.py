@@ -61,6 +61,8 @@ class ModelConfig:
         if self.compute_dtype not in COMPUTE_DTYPES:
             raise ValueError(f"compute_dtype: {self.compute_dtype!r}; expected one of "
                              f"{COMPUTE_DTYPES}")
+        if self.layers < 1:
+            raise ValueError(f"layers: {self.layers}; expected at least 1")
         if self.task_embedding not in TASK_EMBEDDINGS:
             raise ValueError(f"task_embedding: {self.task_embedding!r}; expected one of "
                              f"{TASK_EMBEDDINGS}")
@@ -199,8 +201,8 @@ class CausalSelfAttention(nn.Module):
 
     @nn.compact
     def __call__(self, shared: jax.Array | None, shared_mask: jax.Array | None, x: jax.Array,
-                 key_mask: jax.Array, group: jax.Array, *,
-                 deterministic: bool) -> tuple[jax.Array | None, jax.Array]:
+                 key_mask: jax.Array, group: jax.Array, *, deterministic: bool,
+                 queries: slice | None = None) -> tuple[jax.Array | None, jax.Array]:
         cfg = self.config
         width = x.shape[-1]
         nh, hs = cfg.heads, width // cfg.heads
@@ -226,6 +228,8 @@ class CausalSelfAttention(nn.Module):
 
         q, k, v = heads(x)  # (B, nh, L, hs)
         allowed = causal(x.shape[1]) & key_mask[:, None, None, :]  # (B, 1, L, L)
+        if queries is not None:  # only these rows' outputs are read
+            q, allowed = q[:, :, queries], allowed[:, :, queries]
         if shared is None:
             return None, attend(q, k, v, allowed)
         q_p, k_p, v_p = heads(shared)  # (G, nh, Ps, hs)
@@ -239,14 +243,15 @@ class CausalSelfAttention(nn.Module):
 
 class Block(nn.Module):
     """A pre-LayerNorm GPT-2 block: attention, then a ReLU MLP, each residual; on the shared
-    prefix (None: none) and the sequences alike."""
+    prefix (None: none) and the sequences alike. With ``queries`` (a slice of the sequence
+    rows) only those rows' outputs are computed, reading every row as keys."""
 
     config: ModelConfig
 
     @nn.compact
     def __call__(self, shared: jax.Array | None, shared_mask: jax.Array | None, x: jax.Array,
-                 key_mask: jax.Array, group: jax.Array, *,
-                 deterministic: bool) -> tuple[jax.Array | None, jax.Array]:
+                 key_mask: jax.Array, group: jax.Array, *, deterministic: bool,
+                 queries: slice | None = None) -> tuple[jax.Array | None, jax.Array]:
         cfg = self.config
         ln_1, ln_2 = _layer_norm(cfg, "ln_1"), _layer_norm(cfg, "ln_2")
         c_fc = _gpt2_dense(cfg, cfg.inner, "c_fc")
@@ -254,7 +259,9 @@ class Block(nn.Module):
         drop = nn.Dropout(cfg.dropout)
         a_shared, a = CausalSelfAttention(cfg, name="attn")(
             None if shared is None else ln_1(shared), shared_mask, ln_1(x), key_mask, group,
-            deterministic=deterministic)
+            deterministic=deterministic, queries=queries)
+        if queries is not None:
+            x = x[:, queries]
 
         def residual_mlp(t):
             return t + drop(c_proj(nn.relu(c_fc(ln_2(t)))), deterministic=deterministic)
@@ -355,12 +362,13 @@ class DecisionTransformer(nn.Module):
         if tokens.shared.shape[1]:
             shared = drop(tokens.shared, deterministic=deterministic)
             shared_mask = tokens.shared_mask
-        for i in range(cfg.layers):
-            shared, x = Block(cfg, name=f"h_{i}")(shared, shared_mask, x, mask, group,
-                                                  deterministic=deterministic)
-        x = nn.LayerNorm(1e-5, name="ln_f")(x)  # float32 from here: the head and the loss
-        states_out = x[:, tokens.own.shape[1]:].reshape(b, k, 3, cfg.width)[:, :, 1]  # at s_t
-        return jnp.tanh(nn.Dense(cfg.act_dim, name="predict_action")(states_out))
+        at_states = slice(tokens.own.shape[1] + 1, None, 3)  # the rows of s_0, s_1, ...
+        for i in range(cfg.layers):  # the last block computes only the rows the head reads
+            shared, x = Block(cfg, name=f"h_{i}")(
+                shared, shared_mask, x, mask, group, deterministic=deterministic,
+                queries=at_states if i == cfg.layers - 1 else None)
+        x = nn.LayerNorm(1e-5, name="ln_f")(x)  # (B, K, width), float32 from here
+        return jnp.tanh(nn.Dense(cfg.act_dim, name="predict_action")(x))
 
 
 def dummy_inputs(config: ModelConfig, batch: int = 1) -> tuple[Segment, PromptInputs]:

@@ -239,3 +239,44 @@ def test_bfloat16_activations_match_float32_and_keep_float32_parameters(union):
         assert np.abs(np.asarray(half) - np.asarray(full)).max() > 0, "bfloat16 not applied"
     with pytest.raises(ValueError, match="compute_dtype"):
         M.ModelConfig(**{**config.__dict__, "compute_dtype": "float16"})
+
+
+class EveryRow(M.DecisionTransformer):
+    """The reference: the same model with every block computing every row, the head then
+    reading the rows of s_t (what the model did before its last block skipped the rest)."""
+
+    @M.nn.compact
+    def __call__(self, segment, prompt, switch, *, deterministic=True):
+        cfg = self.config
+        b, k = segment.mask.shape
+        t_emb = M.nn.Embed(cfg.max_timestep, cfg.width, name="embed_timestep")(segment.timesteps)
+        r = M._dense(cfg, cfg.width, "embed_return")(segment.returns[..., None])
+        s = M._dense(cfg, cfg.width, "embed_state")(segment.states)
+        a = M._dense(cfg, cfg.width, "embed_action")(segment.actions)
+        x = M._layer_norm(cfg, "embed_ln")(M.interleave(r + t_emb, s + t_emb, a + t_emb))
+        tokens = M.Prompt(cfg, name="prompt")(prompt, switch, b)
+        x = jnp.concatenate([tokens.own, x], axis=1)
+        mask = jnp.concatenate([tokens.own_mask, jnp.repeat(segment.mask, 3, axis=1)], axis=1)
+        shared = tokens.shared if tokens.shared.shape[1] else None
+        for i in range(cfg.layers):
+            shared, x = M.Block(cfg, name=f"h_{i}")(shared, tokens.shared_mask, x, mask,
+                                                    jnp.arange(b), deterministic=True)
+        x = M.nn.LayerNorm(1e-5, name="ln_f")(x)
+        at_states = x[:, tokens.own.shape[1]:].reshape(b, k, 3, cfg.width)[:, :, 1]
+        return jnp.tanh(M.nn.Dense(cfg.act_dim, name="predict_action")(at_states))
+
+
+def test_the_last_block_computes_only_the_rows_the_head_reads():
+    """The actions of every method equal the reference's, whose blocks compute every row."""
+    config = M.config_for(M.METHODS, learned=N_LEARNED, trajectory_steps=TRAJ_STEPS,
+                          **{**SIZES, "layers": 2})
+    params = init(config)
+    seg, prompt = inputs(config, jax.random.PRNGKey(6), batch=3)
+    for method in M.METHODS:
+        switch = M.switch_for(method, N_LEARNED)
+        got = apply(config)({"params": params}, seg, prompt, switch)
+        want = jax.jit(EveryRow(config).apply)({"params": params}, seg, prompt, switch)
+        assert got.shape == (3, config.context, config.act_dim)
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6, err_msg=method)
+    with pytest.raises(ValueError, match="layers: 0"):
+        M.ModelConfig(**{**config.__dict__, "layers": 0})

@@ -91,7 +91,8 @@ def _table(args: argparse.Namespace) -> None:
                  if v is not None}
     for path in tables.reproduce(args.name, out=args.out, data_dir=args.data_dir,
                                  overrides=overrides, progress_only=args.progress_only,
-                                 score_reference=args.score_reference, suites=args.suites):
+                                 score_reference=args.score_reference, suites=args.suites,
+                                 methods=args.methods):
         print(path.resolve())
 
 
@@ -170,6 +171,9 @@ def _add_table(table: argparse.ArgumentParser) -> None:
                        help="train only these suites' runs (rows); the other rows come from "
                             "their finished runs as they are, as with --progress-only (default: "
                             "all of the table's suites)")
+    table.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                       help="train only these methods' runs (of --suites' rows), the others "
+                            "likewise (default: all of the table's methods)")
     table.add_argument("--progress-only", action="store_true",
                        help="only write the table from the runs already finished, as they "
                             "are (without it a finished run that trained otherwise than the "

@@ -254,8 +254,8 @@ def _write(path: Path, title: str, rows: list[str], columns: list[str],
 
 def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
               overrides: dict[str, Any] | None = None, progress_only: bool = False,
-              score_reference: str = "expert-mean",
-              suites: Sequence[str] | None = None) -> list[Path]:
+              score_reference: str = "expert-mean", suites: Sequence[str] | None = None,
+              methods: Sequence[str] | None = None) -> list[Path]:
     """Runs (or resumes, or reuses) every run of ``table`` and writes it.
 
     Args:
@@ -269,27 +269,31 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
             writes ``table_<name>_dataset_max.md`` / ``.csv``.
         suites: train only these suites' runs (rows, say, one device session at a time); the
             other rows come from their finished runs as they are, as with ``progress_only``.
+        methods: train only these methods' runs (of ``suites``' rows), the others likewise.
 
     Returns:
         The files written.
 
     Raises:
-        ConfigError: before any work, if one of ``suites`` has no cell in ``table``.
+        ConfigError: before any work, if one of ``suites`` or ``methods`` has no cell in
+            ``table``.
         RunDirError: before any work, if a run in ``out`` that this call would train or reuse
             (``suites``' runs; none with ``progress_only``) trained with other settings than the
             table's (and ``overrides``).
     """
     table_cells = cells(table)
-    table_suites = list(dict.fromkeys(cell.suite for cell in table_cells))
-    for suite in suites or ():
-        if suite not in table_suites:
-            raise ConfigError(f"suites: {suite!r} is not in table {table}; its suites are "
-                              f"{', '.join(table_suites)}")
+    for field, chosen in (("suites", suites), ("methods", methods)):
+        held = list(dict.fromkeys(getattr(cell, field[:-1]) for cell in table_cells))
+        for name in chosen or ():
+            if name not in held:
+                raise ConfigError(f"{field}: {name!r} is not in table {table}; its {field} "
+                                  f"are {', '.join(held)}")
     configs = run_configs(table_cells, data_dir=data_dir, overrides=overrides)
     check_score_reference(score_reference, table, configs)
     out = Path(out)
     to_train = {key: config for key, config in configs.items()
-                if not progress_only and (suites is None or key[0] in suites)}
+                if not progress_only and (suites is None or key[0] in suites)
+                and (methods is None or key[-1] in methods)}
     check_existing_runs(out, to_train)
     make_dir(out)
     runs: dict[tuple, RunDir] = {}

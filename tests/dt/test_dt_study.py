@@ -579,8 +579,8 @@ def test_microbatched_run_trains_as_the_whole_batch(data_dir, tmp_path):
     np.testing.assert_allclose(losses[1]["task,seed=1"], losses[0]["task,seed=1"], rtol=1e-5)
 
 
-def test_suites_trains_only_those_rows_and_an_unknown_suite_is_refused(finished, tmp_path,
-                                                                       monkeypatch):
+def test_suites_and_methods_train_only_their_runs_and_an_unknown_one_is_refused(
+        finished, tmp_path, monkeypatch):
     """``suites`` trains only its rows' runs, in the table's order, and holds only those to the
     table's settings (another row's run, of other settings, neither blocks it nor is retrained);
     a suite the table does not hold fails before any work, naming the field and the table's
@@ -606,3 +606,10 @@ def test_suites_trains_only_those_rows_and_an_unknown_suite_is_refused(finished,
     assert trained == [("cheetah-velocity", (m,)) for m in tables.METHOD_ORDER]
     with pytest.raises(RunDirError, match="ml1-reach-expert-dt used"):
         tables.reproduce("2.1", out=tmp_path, data_dir="unused", suites=["ml1-reach"])
+    trained.clear()
+    tables.reproduce("2.1", out=tmp_path, data_dir="unused", suites=["cheetah-velocity"],
+                     methods=["dt", "task"])
+    assert trained == [("cheetah-velocity", ("task",)), ("cheetah-velocity", ("dt",))]
+    with pytest.raises(ConfigError, match=r"^methods: 'tasks' is not in table 2\.1; its "
+                       r"methods are task-learned, task, trajectory, pure-learned, dt$"):
+        tables.reproduce("2.1", out=tmp_path, data_dir="unused", methods=["tasks"])

@@ -16,6 +16,7 @@ import dataclasses
 import functools
 import importlib.util
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -339,13 +340,9 @@ def read_curves(run: RunDir) -> list[dict]:
 
 
 @releases_run_locks
-def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
-              make_figures: bool = True, after_chunk=None) -> RunDir:
-    """Trains every member, evaluates it every ``eval_every`` iterations, writes the run."""
-    check_inputs(config)
-    run = prepare_run_dir(out, "dt", config, resume=True) if resume else None
-    if run is not None and already_finished(run, resume=True):
-        return run  # before the dataset is read: a finished run needs none of it
+def load_checked_data(config: DTConfig) -> SuiteData:
+    """The run's :class:`SuiteData`, refused (``ConfigError``) when eq. (2.2) is undefined on
+    a task or the batch does not split into the microbatches and devices asked for."""
     dataset = load_dataset(dataset_path(config))
     data = suite_data(dataset, return_scale=config.return_scale, target=config.target_return,
                       delayed=config.delayed_rewards, train_episodes=config.train_episodes)
@@ -365,29 +362,58 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
                           f"training tasks = {batch} segments in {config.microbatches} "
                           f"microbatches do not split over the {jax.device_count()} devices "
                           "of data_parallel")
+    return data
+
+
+def placement(config: DTConfig, settings: TrainSettings) -> tuple[TrainSettings, Callable]:
+    """The settings and ``place(state)`` of the run's layout: with ``data_parallel`` one batch
+    split over the devices and every member on each, otherwise the members sharded."""
+    if config.data_parallel:
+        mesh = batch_mesh()
+        settings = dataclasses.replace(
+            settings, batch_sharding=NamedSharding(mesh, PartitionSpec(BATCH_AXIS)))
+        return settings, lambda state: replicate(state, mesh)
+    mesh = member_mesh()
+    return settings, lambda state: shard_members(state, mesh)
+
+
+def final_metrics(config: DTConfig, data: SuiteData, members: list[Member], last: dict) -> dict:
+    """``metrics.json`` of a finished run from its last curve row."""
+    return {
+        "suite": config.suite, "quality": config.quality, "iterations": last["iteration"],
+        "member_order": [m.label for m in members],
+        "test_tasks": list(data.test_tasks), "train_tasks": list(data.train_tasks),
+        "dropped_tasks": list(data.dropped_tasks),
+        "members": {m.label: {split: last[f"{split}_score"][m.label]
+                              for split in ("test", "train") if f"{split}_score" in last}
+                    for m in members},
+        "task_scores": {split: last[f"{split}_task_scores"] for split in ("test", "train")
+                        if f"{split}_task_scores" in last},
+        "aggregate": aggregate(members, last),
+        "reference": {"targets": data.targets, "expert": data.expert_returns,
+                      "random": data.random_returns, "return_scale": data.return_scale},
+    }
+
+
+def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
+              make_figures: bool = True, after_chunk=None) -> RunDir:
+    """Trains every member, evaluates it every ``eval_every`` iterations, writes the run."""
+    check_inputs(config)
+    run = prepare_run_dir(out, "dt", config, resume=True) if resume else None
+    if run is not None and already_finished(run, resume=True):
+        return run  # before the dataset is read: a finished run needs none of it
+    data = load_checked_data(config)
     if run is None:  # a new run's directory is made only once its inputs are known good
         run = prepare_run_dir(out, "dt", config, resume=False)
     members = members_of(config)
     mcfg = model_config(config, data)
-    settings = train_settings(config)
+    settings, place = placement(config, train_settings(config))
     train = np.asarray(data.train_tasks)
     device_data = jax.device_put(TrainData(
         episodes=data.train, task=jnp.asarray(data.params[train]),
         prompts=data.prompts.take(train)))
     keys, hypers = stack_members(config, members)
     count = len(members)
-    if config.data_parallel:  # one batch split over the devices, every member on each
-        mesh = batch_mesh()
-        settings = dataclasses.replace(
-            settings, batch_sharding=NamedSharding(mesh, PartitionSpec(BATCH_AXIS)))
-
-        def place(state):
-            return replicate(state, mesh)
-    else:  # members sharded over the devices
-        mesh = member_mesh()
-
-        def place(state):
-            return shard_members(state, mesh)
     init, train_chunk = training_programs(mcfg, settings)
     # placed exactly as a restored checkpoint is, so a resumed run reuses the compiled chunk
     state = place(init(keys, hypers))
@@ -415,26 +441,12 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
     finally:
         evaluator.close()
     curves = read_curves(run)
-    last = curves[-1]
     if make_figures:
         from jaxthesis.dt import figures
 
         figures.curves(run.figures / "curves.png", [(curves, members)],
                        title=f"{config.suite} ({config.quality}): mean and std over seeds")
-    write_json(run.metrics, {  # last: it marks the run finished
-        "suite": config.suite, "quality": config.quality, "iterations": last["iteration"],
-        "member_order": [m.label for m in members],
-        "test_tasks": list(data.test_tasks), "train_tasks": list(data.train_tasks),
-        "dropped_tasks": list(data.dropped_tasks),
-        "members": {m.label: {split: last[f"{split}_score"][m.label]
-                              for split in ("test", "train") if f"{split}_score" in last}
-                    for m in members},
-        "task_scores": {split: last[f"{split}_task_scores"] for split in ("test", "train")
-                        if f"{split}_task_scores" in last},
-        "aggregate": aggregate(members, last),
-        "reference": {"targets": data.targets, "expert": data.expert_returns,
-                      "random": data.random_returns, "return_scale": data.return_scale},
-    })
+    write_json(run.metrics, final_metrics(config, data, members, curves[-1]))  # marks it done
     return run
 
 

@@ -189,6 +189,38 @@ def _layer_norm(config: ModelConfig, name: str) -> nn.LayerNorm:
     return nn.LayerNorm(1e-5, name=name, dtype=config.dtype)
 
 
+@jax.custom_jvp
+def relu(x: jax.Array) -> jax.Array:
+    """``max(x, 0)``, whose derivative reads its output instead of its input (``jax.nn.relu``'s
+    reads ``x``): the same values, and the product before it has one reader, so a GPU can add
+    the bias and apply the ReLU in that product's epilogue."""
+    return jnp.maximum(x, 0)
+
+
+@relu.defjvp
+def _relu_jvp(primals, tangents):
+    y = relu(primals[0])
+    return y, jnp.where(y > 0, tangents[0], 0)
+
+
+class QKV(nn.Module):
+    """GPT-2's ``c_attn`` (one [width, 3 width] kernel and its bias, a Dense's parameters and
+    initialisation) as three products, so that q, k and v each come out contiguous: splitting
+    one [.., 3 width] output costs a copy of all three."""
+
+    config: ModelConfig
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        width = x.shape[-1]
+        kernel = self.param("kernel", nn.initializers.normal(0.02), (width, 3 * width))
+        bias = self.param("bias", nn.initializers.zeros, (3 * width,))
+        dtype = self.config.dtype
+        x, kernel, bias = x.astype(dtype), kernel.astype(dtype), bias.astype(dtype)
+        return tuple(x @ kernel[:, i * width:(i + 1) * width] + bias[i * width:(i + 1) * width]
+                     for i in range(3))
+
+
 class CausalSelfAttention(nn.Module):
     """GPT-2 attention with a key mask on top of the causal mask, over a shared prefix.
 
@@ -206,14 +238,13 @@ class CausalSelfAttention(nn.Module):
         cfg = self.config
         width = x.shape[-1]
         nh, hs = cfg.heads, width // cfg.heads
-        c_attn = _gpt2_dense(cfg, 3 * width, "c_attn")
+        c_attn = QKV(cfg, name="c_attn")
         c_proj = _gpt2_dense(cfg, width, "c_proj", 1.0 / jnp.sqrt(2.0 * cfg.layers))
         drop = nn.Dropout(cfg.dropout)
 
         def heads(t):  # (N, L, width) -> q, k, v, each (N, nh, L, hs)
             n, length, _ = t.shape
-            qkv = c_attn(t).reshape(n, length, 3, nh, hs)
-            return (qkv[:, :, i].transpose(0, 2, 1, 3) for i in range(3))
+            return (y.reshape(n, length, nh, hs).transpose(0, 2, 1, 3) for y in c_attn(t))
 
         def attend(q, k, v, allowed):  # allowed: (N, 1, Lq, Lk) bool
             logits = (q @ k.transpose(0, 1, 3, 2)).astype(jnp.float32) / jnp.sqrt(hs)
@@ -264,7 +295,7 @@ class Block(nn.Module):
             x = x[:, queries]
 
         def residual_mlp(t):
-            return t + drop(c_proj(nn.relu(c_fc(ln_2(t)))), deterministic=deterministic)
+            return t + drop(c_proj(relu(c_fc(ln_2(t)))), deterministic=deterministic)
 
         x = residual_mlp(x + a)
         return (None if shared is None else residual_mlp(shared + a_shared)), x

@@ -280,3 +280,58 @@ def test_the_last_block_computes_only_the_rows_the_head_reads():
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6, err_msg=method)
     with pytest.raises(ValueError, match="layers: 0"):
         M.ModelConfig(**{**config.__dict__, "layers": 0})
+
+
+def test_a_block_is_gpt2_by_hand():
+    """One block (2 heads, a padded key) against NumPy: pre-LayerNorm, masked causal attention
+    over q, k, v = x W + b split in three, the ReLU MLP, both residuals; and the same rows when
+    the block computes only some of them (``queries``)."""
+    cfg = M.ModelConfig(state_dim=3, act_dim=2, context=4, layers=1, heads=2, width=8, inner=16,
+                        dropout=0.0)
+    x = jax.random.normal(jax.random.PRNGKey(0), (2, 5, 8))
+    key_mask = jnp.ones((2, 5), bool).at[0, :2].set(False)
+    group = jnp.arange(2)
+    block = M.Block(cfg)
+    params = block.init(jax.random.PRNGKey(1), None, None, x, key_mask, group,
+                        deterministic=True)["params"]
+    params = jax.tree.map(lambda p: p + 0.1 * jax.random.normal(jax.random.PRNGKey(2), p.shape),
+                          params)  # nonzero biases and LayerNorm offsets
+    got = block.apply({"params": params}, None, None, x, key_mask, group, deterministic=True)[1]
+    p = jax.tree.map(lambda a: np.asarray(a, np.float64), params)
+
+    def ln(v, q):
+        mu = v.mean(-1, keepdims=True)
+        return (v - mu) / np.sqrt(((v - mu) ** 2).mean(-1, keepdims=True) + 1e-5) * q["scale"] \
+            + q["bias"]
+
+    def dense(v, q):
+        return v @ q["kernel"] + q["bias"]
+
+    v = np.asarray(x, np.float64)
+    want = np.zeros_like(v)
+    for b in range(2):
+        h = dense(ln(v[b], p["ln_1"]), p["attn"]["c_attn"])  # [L, 3 width]
+        heads = []
+        for i in range(2):
+            q, k, val = (h[:, j * 8 + i * 4: j * 8 + (i + 1) * 4] for j in range(3))
+            logits = q @ k.T / 2.0  # sqrt(head size 4)
+            allowed = np.tril(np.ones((5, 5), bool)) & np.asarray(key_mask[b])[None]
+            logits = np.where(allowed, logits, -1e30)
+            w = np.exp(logits - logits.max(-1, keepdims=True))
+            heads.append((w / w.sum(-1, keepdims=True)) @ val)
+        x1 = v[b] + dense(np.concatenate(heads, -1), p["attn"]["c_proj"])
+        mlp = dense(np.maximum(dense(ln(x1, p["ln_2"]), p["c_fc"]), 0), p["c_proj"])
+        want[b] = x1 + mlp
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
+    rows = block.apply({"params": params}, None, None, x, key_mask, group, deterministic=True,
+                       queries=slice(1, None, 2))[1]
+    np.testing.assert_allclose(rows, want[:, 1::2], rtol=1e-5, atol=1e-5)
+
+
+def test_relu_and_its_gradient_are_jax_nn_relus():
+    x = jnp.array([-2.0, -0.0, 0.0, 1e-30, 3.0, jnp.nan])
+    np.testing.assert_array_equal(M.relu(x), jax.nn.relu(x))
+    grad = jax.grad(lambda v: jnp.sum(M.relu(v) * jnp.arange(1.0, 7.0)))(x)
+    np.testing.assert_array_equal(grad, [0, 0, 0, 4, 5, 0])
+    np.testing.assert_array_equal(grad, jax.grad(lambda v: jnp.sum(jax.nn.relu(v)
+                                                                   * jnp.arange(1.0, 7.0)))(x))

@@ -15,6 +15,12 @@
                               [--data-dir DIR] [--seed S]
     jaxthesis data info PATH
 
+The study commands (reachability, pushing, expert, dt) also take ``--coordinator HOST:PORT
+--num-processes N --process-id I`` (or ``JAXTHESIS_COORDINATOR``, ``JAXTHESIS_NUM_PROCESSES``,
+``JAXTHESIS_PROCESS_ID``; under srun or mpirun none is needed): the command then runs as one
+process of many, on one mesh of every process's devices, and process 0 writes the run
+directory (:mod:`jaxthesis.core.distributed`).
+
 Every subcommand validates its whole config before any work and writes a run directory
 (DESIGN.md, "Runs"); ``--resume`` continues a killed run from its last checkpoint.
 
@@ -32,6 +38,7 @@ import os
 import sys
 
 from jaxthesis.core import config as config_lib
+from jaxthesis.core import distributed
 from jaxthesis.core import run as run_lib
 from jaxthesis.core.checkpoint import CheckpointError
 from jaxthesis.core.run import Interrupted, NonFiniteError, RunDirError, WriteError
@@ -43,6 +50,44 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default=None, help="run directory (default: runs/<study>-<time>)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its last checkpoint")
+
+
+def _add_cluster_options(parser: argparse.ArgumentParser) -> None:
+    """One process of many (JAX's multi-controller runtime, :mod:`jaxthesis.core.distributed`);
+    under srun or mpirun JAX finds all three itself. Checked by us, not argparse, so that a bad
+    value is one line naming the flag."""
+    parser.add_argument("--coordinator", metavar="HOST:PORT", default=None,
+                        help="process 0's address, where the processes of one run meet "
+                             f"(also {distributed.ENV_COORDINATOR}; default: one process, or "
+                             "srun's or mpirun's tasks)")
+    parser.add_argument("--num-processes", metavar="N", default=None,
+                        help=f"how many processes the run has (also "
+                             f"{distributed.ENV_NUM_PROCESSES}; with --coordinator)")
+    parser.add_argument("--process-id", metavar="I", default=None,
+                        help=f"this process's index, 0 to N - 1; process 0 writes the run "
+                             f"directory (also {distributed.ENV_PROCESS_ID}; with --coordinator)")
+
+
+# The studies whose run directory and checkpoints are written right by several processes
+# (process 0 writes the files, every process its checkpoint shards); the others refuse them.
+MULTI_PROCESS_STUDIES = ("reachability",)
+
+
+def _join(name: str, args: argparse.Namespace) -> None:
+    """Joins the cluster that the flags (or the environment) name, before any device is used,
+    and prints the line saying what it joined; alone, does nothing."""
+    cluster = distributed.cluster_from_args(args.coordinator, args.num_processes,
+                                            args.process_id)
+    if not distributed.joins(cluster):
+        return
+    if name not in MULTI_PROCESS_STUDIES and (cluster.num_processes or 2) > 1:
+        raise distributed.ClusterError(
+            f"--coordinator: `jaxthesis {name}` runs as one process for now (only "
+            f"{', '.join(MULTI_PROCESS_STUDIES)} runs over several); leave out --coordinator, "
+            "--num-processes and --process-id, and run one srun or mpirun task")
+    line = distributed.initialize(cluster)
+    if line is not None:
+        print(line, file=sys.stderr, flush=True)
 
 
 # A study command -> (its study module, the module and name of its config class). A study
@@ -65,11 +110,15 @@ def _study_options(name: str):
         config_cls = getattr(importlib.import_module(config_module), config_name)
         config_lib.add_arguments(parser, config_cls)
         _add_run_options(parser)
+        _add_cluster_options(parser)
 
         def handler(args: argparse.Namespace) -> None:
+            config = config_lib.from_args(config_cls, args)
+            _join(name, args)  # after the config's checks, before any device is used
             study = importlib.import_module(study_module)
-            run = study.run_study(config_lib.from_args(config_cls, args), out=args.out,
-                                  resume=args.resume)
+            run = study.run_study(config, out=args.out, resume=args.resume)
+            if not distributed.is_main():  # process 0 reports for the whole run
+                return
             print(f"run directory: {run.path.resolve()}")
             for line in study.summary_lines(run):
                 print(line)
@@ -262,7 +311,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 
 # Faults of the input: an option, a file, a run directory (exit 2).
-INPUT_ERRORS = (config_lib.ConfigError, LayoutError, RunDirError, CheckpointError, DatasetError)
+INPUT_ERRORS = (config_lib.ConfigError, LayoutError, RunDirError, CheckpointError, DatasetError,
+                distributed.ClusterError)
 
 
 def _one_line(err: BaseException) -> str:

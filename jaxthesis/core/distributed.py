@@ -16,6 +16,7 @@ import time
 from collections.abc import Mapping
 
 import jax
+import numpy as np
 
 ENV_COORDINATOR = "JAXTHESIS_COORDINATOR"
 ENV_NUM_PROCESSES = "JAXTHESIS_NUM_PROCESSES"
@@ -39,20 +40,43 @@ class Cluster:
         return self.coordinator is not None
 
 
-def cluster_from_env(environ: Mapping[str, str] = os.environ) -> Cluster:
-    """The :class:`Cluster` that ``JAXTHESIS_*`` variables name.
+# Each setting: (its Cluster field, its command-line flag, its environment variable).
+SETTINGS = (("coordinator", "--coordinator", ENV_COORDINATOR),
+            ("num_processes", "--num-processes", ENV_NUM_PROCESSES),
+            ("process_id", "--process-id", ENV_PROCESS_ID))
+
+
+def cluster_from_args(coordinator: str | None = None, num_processes: str | None = None,
+                      process_id: str | None = None, *,
+                      environ: Mapping[str, str] = os.environ) -> Cluster:
+    """The :class:`Cluster` that the flags name, each flag left out read from its
+    ``JAXTHESIS_*`` variable; none of either: alone (or under srun or mpirun).
 
     Raises:
-        ClusterError: naming the variable that is missing or not an integer in range.
+        ClusterError: naming the flag or variable that gave a bad value (or the one missing)
+            and what is allowed.
     """
-    coordinator = environ.get(ENV_COORDINATOR) or None
-    if coordinator is None:
+    given = {}
+    for (field, flag, env), value in zip(SETTINGS, (coordinator, num_processes, process_id)):
+        if value is not None:
+            given[field] = (flag, str(value))
+        elif environ.get(env):
+            given[field] = (env, environ[env])
+    if "coordinator" not in given:
+        for field, _, _ in SETTINGS[1:]:
+            if field in given:
+                raise ClusterError(f"{given[field][0]}: given without --coordinator HOST:PORT "
+                                   f"(or {ENV_COORDINATOR}); under srun or mpirun give none "
+                                   "of them")
         return Cluster()
+    by_flag = given["coordinator"][0].startswith("--")
 
-    def integer(name: str, low: int, high: int | None) -> int:
-        text = environ.get(name)
-        if text is None:
-            raise ClusterError(f"{name}: not set; {ENV_COORDINATOR} needs it")
+    def integer(field: str, low: int, high: int | None) -> int:
+        _, flag, env = next(s for s in SETTINGS if s[0] == field)
+        if field not in given:
+            missing, needs = (flag, "--coordinator") if by_flag else (env, ENV_COORDINATOR)
+            raise ClusterError(f"{missing}: not set; {needs} needs it")
+        name, text = given[field]
         try:
             value = int(text)
         except ValueError:
@@ -62,10 +86,26 @@ def cluster_from_env(environ: Mapping[str, str] = os.environ) -> Cluster:
             raise ClusterError(f"{name}: {text!r}; expected {allowed}")
         return value
 
-    if ":" not in coordinator:
-        raise ClusterError(f"{ENV_COORDINATOR}: {coordinator!r}; expected HOST:PORT")
-    count = integer(ENV_NUM_PROCESSES, 1, None)
-    return Cluster(coordinator, count, integer(ENV_PROCESS_ID, 0, count))
+    name, address = given["coordinator"]
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ClusterError(f"{name}: {address!r}; expected HOST:PORT, a port from 1 to 65535")
+    count = integer("num_processes", 1, None)
+    return Cluster(address, count, integer("process_id", 0, count))
+
+
+def cluster_from_env(environ: Mapping[str, str] = os.environ) -> Cluster:
+    """The :class:`Cluster` that ``JAXTHESIS_*`` variables name.
+
+    Raises:
+        ClusterError: naming the variable that is missing or not an integer in range.
+    """
+    return cluster_from_args(environ=environ)
+
+
+def joins(cluster: Cluster, environ: Mapping[str, str] = os.environ) -> bool:
+    """Whether this process is one of several: an explicit cluster, or srun's or mpirun's."""
+    return cluster.explicit or _scheduler_launched(environ)
 
 
 def _scheduler_launched(environ: Mapping[str, str]) -> bool:
@@ -111,7 +151,7 @@ def initialize(cluster: Cluster | None = None, *, timeout_s: int = 120,
             are bad.
     """
     cluster = cluster_from_env(environ) if cluster is None else cluster
-    if not cluster.explicit and not _scheduler_launched(environ):
+    if not joins(cluster, environ):
         return None
     jax.config.update("jax_cpu_collectives_implementation", "gloo")  # CPU devices: collectives
     where = cluster.coordinator or "the scheduler's coordinator"
@@ -128,3 +168,27 @@ def initialize(cluster: Cluster | None = None, *, timeout_s: int = 120,
     return (f"process {jax.process_index()} of {jax.process_count()}: "
             f"{jax.local_device_count()} local of {jax.device_count()} devices "
             f"({jax.default_backend()}), coordinator {where}")
+
+
+def is_main() -> bool:
+    """Whether this is process 0, the one that writes the run directory (alone: always)."""
+    return jax.process_index() == 0
+
+
+_TEXT_BYTES = 4096  # one shape for every broadcast, so that its program compiles once
+
+
+def broadcast_text(text: str) -> str:
+    """Process 0's ``text`` on every process (alone: ``text``); every process must call it.
+    Longer than 4,096 UTF-8 bytes, it is cut there."""
+    if jax.process_count() == 1:
+        return text
+    from jax.experimental import multihost_utils
+
+    data = text.encode()[:_TEXT_BYTES - 4]
+    buffer = np.zeros(_TEXT_BYTES, np.uint8)
+    buffer[:4] = np.frombuffer(np.uint32(len(data)).tobytes(), np.uint8)
+    buffer[4:4 + len(data)] = np.frombuffer(data, np.uint8)
+    got = np.asarray(multihost_utils.broadcast_one_to_all(buffer))
+    size = int(np.frombuffer(got[:4].tobytes(), np.uint32)[0])
+    return got[4:4 + size].tobytes().decode(errors="replace")

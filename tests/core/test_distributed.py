@@ -90,3 +90,41 @@ def test_two_processes_of_two_devices_form_one_mesh(tmp_path):
                                f"localhost:{port}")
         np.testing.assert_array_equal(out["w"], [[1.5, 3.5], [6.5, 8.5], [11.5, 13.5]])
         assert out["k"] == [2, 3, 4]
+
+
+CLUSTER = ["--coordinator", "localhost:1234", "--num-processes", "2"]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["reachability", "--coordinator", "localhost:1234", "--num-processes", "two",
+      "--process-id", "0"], "--num-processes: 'two'; expected an integer >= 1"),
+    (["reachability", *CLUSTER, "--process-id", "2"],
+     "--process-id: '2'; expected an integer >= 0 and < 2"),
+    (["reachability", "--coordinator", "node0", "--num-processes", "2", "--process-id", "0"],
+     "--coordinator: 'node0'; expected HOST:PORT, a port from 1 to 65535"),
+    (["reachability", "--num-processes", "2"], "--num-processes: given without --coordinator"),
+    (["reachability", "--coordinator", "localhost:1234", "--process-id", "1"],
+     "--num-processes: not set; --coordinator needs it"),
+    (["expert", *CLUSTER, "--process-id", "1"],
+     "--coordinator: `jaxthesis expert` runs as one process"),
+])
+def test_bad_cluster_flags_are_one_line_and_exit_2(argv, message, tmp_path, capsys):
+    from jax._src import xla_bridge
+
+    from jaxthesis import cli
+
+    before = xla_bridge.backends_are_initialized()
+    out = tmp_path / "never"
+    assert cli.main([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"jaxthesis {argv[0]}: error: {message}")
+    assert not out.exists()
+    assert xla_bridge.backends_are_initialized() == before  # nothing was joined or started
+
+
+def test_flags_come_before_the_environment_and_name_themselves():
+    env = {D.ENV_COORDINATOR: "node0:1234", D.ENV_NUM_PROCESSES: "4", D.ENV_PROCESS_ID: "3"}
+    assert D.cluster_from_args("node1:99", None, "1", environ=env) == D.Cluster("node1:99", 4, 1)
+    with pytest.raises(D.ClusterError, match="--process-id: '9'; expected an integer >= 0 "
+                                             "and < 4"):
+        D.cluster_from_args(None, None, "9", environ=env)

@@ -5,6 +5,10 @@ of that, every finished step gets a SHA-256 manifest of its files; a step whose 
 match it (truncated, edited, bit rot) is refused with :class:`CheckpointError` rather than
 silently restored, and a step without a manifest (a save cut short) is ignored, and replaced
 when the resumed run saves that step again.
+
+Over several processes (:mod:`jaxthesis.core.distributed`) each process writes the pieces of
+the arrays its devices hold and process 0 the manifest; a step restores on any number of
+processes and devices, laid out as the template passed to :meth:`Checkpointer.restore`.
 """
 
 from __future__ import annotations
@@ -52,12 +56,20 @@ class Checkpointer:
 
     def save(self, step: int, state: Any) -> None:
         """Writes ``state`` as ``step`` and blocks until it is on disk with its manifest; a
-        ``step`` already there (one whose manifest a kill cut short) is replaced."""
+        ``step`` already there (one whose manifest a kill cut short) is replaced.
+
+        Over several processes every one calls this: each writes its own pieces of the arrays
+        (orbax's multi-process save), and process 0, once orbax has committed the step, the
+        manifest."""
+        main = jax.process_index() == 0
         if step in self._manager.all_steps():
             self._manager.delete(step)
-            self._manifest(step).unlink(missing_ok=True)
+            if main:
+                self._manifest(step).unlink(missing_ok=True)
         self._manager.save(step, args=ocp.args.StandardSave(state), force=True)
         self._manager.wait_until_finished()
+        if not main:
+            return
         self._manifest(step).write_text(_digest(self.directory / str(step)))
         kept = {str(s) for s in self._manager.all_steps()}
         for manifest in self.directory.glob("*.sha256"):

@@ -20,10 +20,16 @@ that is a file or cannot be written (:func:`make_dir`), a second process on one 
 process ends, so a killed run never blocks its resume), training that turns non-finite
 (:class:`NonFiniteError`, raised before the bad chunk is saved) and Ctrl-C
 (:class:`Interrupted`, naming the checkpoint kept).
+
+Over several processes (:mod:`jaxthesis.core.distributed`) every process runs the same driver,
+and only process 0 writes the run directory: it alone takes the lock and writes
+``config.json``, the curves and (in the studies) the results; the others write only their
+pieces of each checkpoint. The run directory must be on a file system that every host sees.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import fcntl
 import functools
@@ -40,7 +46,9 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from jaxthesis.core import config as config_lib
+from jaxthesis.core import distributed
 from jaxthesis.core.checkpoint import Checkpointer
+from jaxthesis.core.sharding import gather
 
 
 class RunDirError(RuntimeError):
@@ -275,6 +283,9 @@ def config_difference(run: RunDir, config: Any, *,
 def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -> RunDir:
     """Creates (or, with ``resume``, reopens) a run directory and writes ``config.json``.
 
+    Over several processes, process 0 does it all and every process gets its directory (the
+    default one is named by process 0's clock) or the same :class:`RunDirError`.
+
     Args:
         out: the directory; ``None`` means ``runs/<study>-<timestamp>``.
         study: the study's name, for the default directory.
@@ -288,6 +299,24 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
             garbled, if ``out`` is a file or cannot be written, or if another process holds it
             (:func:`lock_run_dir`).
     """
+    if jax.process_count() == 1:
+        return _prepare_run_dir(out, study, config, resume=resume)
+    message, error = "", None
+    if distributed.is_main():
+        try:
+            message = json.dumps({"path": str(_prepare_run_dir(out, study, config,
+                                                               resume=resume).path)})
+        except Exception as err:  # the others must hear of it, or they wait for process 0
+            message, error = json.dumps({"error": str(err)[:2000]}), err
+    said = json.loads(distributed.broadcast_text(message))
+    if error is not None:
+        raise error
+    if "error" in said:
+        raise RunDirError(said["error"])
+    return RunDir(said["path"])
+
+
+def _prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -> RunDir:
     if out is None:
         if resume:
             raise RunDirError("--resume needs --out DIR: the run directory to continue")
@@ -326,7 +355,9 @@ def already_finished(run: RunDir, *, resume: bool) -> bool:
     if resume and run.metrics.exists():
         read_json(run.metrics, "delete it and --resume to recompute the results from the last "
                   "checkpoint")
-        print(f"--resume: the run in {run.path} has finished; nothing to do", file=sys.stderr)
+        if distributed.is_main():
+            print(f"--resume: the run in {run.path} has finished; nothing to do",
+                  file=sys.stderr)
         return True
     return False
 
@@ -349,10 +380,10 @@ def non_finite_members(tree: Any, members: int | None) -> list[int]:
     if not floats:
         return []
     if members is None:
-        bad = np.asarray(jnp.stack([~jnp.all(jnp.isfinite(x)) for x in floats]))
+        bad = np.stack([gather(~jnp.all(jnp.isfinite(x))) for x in floats])
         return [0] if bad.any() else []
-    bad = np.asarray(jnp.stack([~jnp.isfinite(x).reshape(x.shape[0], -1).all(1)[:members]
-                                for x in floats]))
+    bad = np.stack([gather(~jnp.isfinite(x).reshape(x.shape[0], -1).all(1))[:members]
+                    for x in floats])
     return [int(i) for i in np.flatnonzero(bad.any(0))]
 
 
@@ -411,6 +442,10 @@ def run_chunks(
         members: the labels of the members along ``finite``'s leading axis (a vmapped sweep),
             to name the ones that went bad; None for a single run.
 
+    Over several processes every process calls this alike (each chunk, gathering the metrics
+    and saving a checkpoint are collectives); process 0 alone shows progress and writes
+    ``metrics.jsonl``.
+
     Returns:
         The final state.
 
@@ -428,12 +463,14 @@ def run_chunks(
         if latest is not None:
             state = from_saved(checkpointer.restore(latest, to_saved(state)))
             start = latest
-    _truncate_curves(run.curves, start)
+    main = distributed.is_main()
+    if main:
+        _truncate_curves(run.curves, start)
     bar = tqdm(total=num_chunks, initial=start, desc=desc, unit="chunk", file=sys.stderr,
-               dynamic_ncols=True, mininterval=2.0)
+               dynamic_ncols=True, mininterval=2.0, disable=not main)
     index = start
     try:
-        with run.curves.open("a") as curves:
+        with run.curves.open("a") if main else contextlib.nullcontext() as curves:
             for index in range(start, num_chunks):
                 state, metrics = chunk(state)
                 done = index + 1
@@ -445,9 +482,10 @@ def run_chunks(
                             bad, members, done, num_chunks, checkpointer.latest_step(), run))
                 row = {"chunk": done}
                 if summarize is not None:
-                    row.update(_to_jsonable(summarize(jax.device_get(metrics))))
-                curves.write(json.dumps(row) + "\n")
-                curves.flush()
+                    row.update(_to_jsonable(summarize(jax.tree.map(gather, metrics))))
+                if main:
+                    curves.write(json.dumps(row) + "\n")
+                    curves.flush()
                 if done % checkpoint_every == 0 or done == num_chunks:
                     checkpointer.save(done, to_saved(state))
                 bar.update(1)

@@ -21,6 +21,7 @@ each process holds the same host values and hands each of its devices its own pi
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import jax
@@ -41,6 +42,13 @@ def member_mesh(devices: list | None = None) -> Mesh:
 def batch_mesh(devices: list | None = None) -> Mesh:
     """A 1-D mesh over ``devices`` (default: all visible devices) named ``batch``."""
     return Mesh(np.array(devices if devices is not None else jax.devices()), (BATCH_AXIS,))
+
+
+def member_sharding(mesh: Mesh) -> NamedSharding:
+    """The leading (member) axis split over ``mesh``: pass it as a sweep's ``out_shardings``,
+    so that leaves XLA would replicate (an optimiser's zeros) do not change layout after the
+    first chunk and make it compile twice."""
+    return NamedSharding(mesh, PartitionSpec(MEMBER_AXIS))
 
 
 def put(x: Any, sharding: NamedSharding) -> jax.Array:
@@ -94,11 +102,15 @@ def shard_members(tree: Any, mesh: Mesh) -> Any:
     """Pads the leading member axis to a multiple of the device count and shards it.
 
     Padding repeats the last member, so padded members run real (duplicate) work and never
-    produce NaNs; :func:`unshard_members` drops them.
+    produce NaNs; :func:`unshard_members` drops them. A leaf may be host data (the same on
+    every process) or an array already on devices, also one spread over several processes
+    (a restored checkpoint, :func:`real_members`).
     """
-    sharding = NamedSharding(mesh, PartitionSpec(MEMBER_AXIS))
+    sharding = member_sharding(mesh)
 
     def place(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            return _pad_members(x, padded_size(x.shape[0], mesh) - x.shape[0], sharding)
         x = jnp.asarray(x)
         pad = padded_size(x.shape[0], mesh) - x.shape[0]
         if pad:
@@ -111,3 +123,25 @@ def shard_members(tree: Any, mesh: Mesh) -> Any:
 def unshard_members(tree: Any, count: int) -> Any:
     """The first ``count`` members (the real ones), gathered off the mesh."""
     return jax.tree.map(lambda x: gather(x)[:count], tree)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _pad_members(x: jax.Array, pad: int, sharding: NamedSharding) -> jax.Array:
+    x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
+    return jax.lax.with_sharding_constraint(x, sharding)
+
+
+def real_members(tree: Any, count: int, mesh: Mesh) -> Any:
+    """The first ``count`` members (the real ones) of a sharded sweep, left on ``mesh``: what
+    a checkpoint holds. Split over the member axis where ``count`` divides the device count,
+    so that each process saves only its own members' pieces; whole on every device otherwise
+    (an uneven split is no array's layout), so that process 0 saves them. Either restores on
+    any number of processes and devices (:meth:`Checkpointer.restore` lays them out as the
+    template it is given, this function's value on the new mesh)."""
+    spec = PartitionSpec(MEMBER_AXIS) if count % mesh.devices.size == 0 else PartitionSpec()
+    return _first(tree, count, NamedSharding(mesh, spec))
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _first(tree: Any, count: int, sharding: NamedSharding) -> Any:
+    return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x[:count], sharding), tree)

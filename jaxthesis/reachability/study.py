@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxthesis.core.distributed import is_main
 from jaxthesis.core.run import (
     RunDir,
     already_finished,
@@ -24,7 +25,13 @@ from jaxthesis.core.run import (
     run_chunks,
     write_json,
 )
-from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
+from jaxthesis.core.sharding import (
+    member_mesh,
+    member_sharding,
+    real_members,
+    shard_members,
+    unshard_members,
+)
 from jaxthesis.reachability import analysis, exact, figures, gridworld
 from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.evaluate import Evaluation, evaluate_member, ground_truth
@@ -60,17 +67,19 @@ def train_sweep(config: ReachabilityConfig, run: RunDir, *, resume: bool, after_
     task = config_task(config, layout)
     tasks = jax.tree.map(lambda x: jnp.broadcast_to(x, (len(members), *x.shape)), task)
     trainer = make_train(config)
-    # Members are sharded over every visible device (padded to a multiple of their count).
+    # Members are sharded over every visible device, those of every process of a cluster
+    # included (padded to a multiple of their count); checkpoints hold the real members only.
     mesh = member_mesh()
     count = len(members)
     keys, tasks, hyper = shard_members((keys, tasks, hyper), mesh)
-    state = jax.jit(jax.vmap(trainer.init))(keys, tasks, hyper)
+    state = jax.jit(jax.vmap(trainer.init), out_shardings=member_sharding(mesh))(
+        keys, tasks, hyper)
     chunk = jax.jit(jax.vmap(trainer.chunk))
     state = run_chunks(
         state=state, chunk=chunk, num_chunks=trainer.num_chunks, run=run, resume=resume,
         summarize=lambda m: jax.tree.map(lambda x: x[:count], m),
         desc=f"reachability {layout.name}", after_chunk=after_chunk,
-        to_saved=lambda s: unshard_members(s, count),
+        to_saved=lambda s: real_members(s, count, mesh),
         from_saved=lambda s: shard_members(s, mesh),
         finite=lambda s: s.params, members=[m.label for m in members])
     return unshard_members(state, count)
@@ -162,7 +171,12 @@ def _figures(config, layout, members, evaluations, run: RunDir, chain_cache, sim
 @releases_run_locks
 def run_study(config: ReachabilityConfig, *, out: str | None = None, resume: bool = False,
               make_figures: bool = True, after_chunk=None) -> RunDir:
-    """Trains, evaluates and writes the run directory; returns it."""
+    """Trains, evaluates and writes the run directory; returns it.
+
+    Over several processes each trains its devices' members, every process gets every
+    member's parameters and evaluates them all (the same numbers), and process 0 alone writes
+    the results; the others return once they have evaluated, before process 0 has written.
+    """
     layout = layout_of(config)
     run = prepare_run_dir(out, "reachability", config, resume=resume)
     if already_finished(run, resume=resume):
@@ -183,6 +197,8 @@ def run_study(config: ReachabilityConfig, *, out: str | None = None, resume: boo
         evaluation = evaluate_member(config, layout, member, phi, psi, float(temperatures[i]),
                                      chain=chain_cache[member.C], shortest=shortest)
         evaluations.append(evaluation)
+    if not is_main():
+        return run
     cells = layout.cells
     np.save(run.path / "cells.npy", cells)
     np.savez(run.path / "embeddings.npz", phi=np.stack(phis), psi=np.stack(psis),

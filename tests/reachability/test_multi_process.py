@@ -1,0 +1,140 @@
+"""One sweep over two processes of two CPU devices each (JAX's multi-controller runtime, gloo
+collectives), launched as the CLI is on a cluster: the same metrics as one process, one run
+directory written by process 0, and a checkpoint of the two processes resumed by one (issue 55).
+
+On this CPU the two processes' results are bit-identical to one process with 4 devices (one
+member per device either way), and equal to one process with 1 device, the reference here, to
+float tolerance: 4 members vmapped on one device round differently (about 2e-7 in the
+embeddings, 3e-7 in a Spearman score).
+"""
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from jaxthesis.core.config import to_dict, validate
+from jaxthesis.reachability.config import ReachabilityConfig
+from jaxthesis.reachability.study import run_study
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# 2 seeds x 2 temperatures: 4 members, one per device of the 2 x 2; 2 chunks.
+TINY = validate(ReachabilityConfig(
+    layout="one_way", T=1000, C=(8,), negatives=("px",), temperature=(1.0, 0.5), seeds=(0, 1),
+    steps=200, steps_per_chunk=100, batch_size=64, hidden=16, features=16, references=2,
+    plan_goals=2))
+
+
+def _flags(config) -> list[str]:
+    argv = []
+    for key, value in to_dict(config).items():
+        if value is None or value is False:
+            continue
+        flag = "--" + key.replace("_", "-")
+        argv += [flag] if value is True else [flag, *map(str, np.atleast_1d(value))]
+    return argv
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def two_processes(tmp_path_factory):
+    """``jaxthesis reachability`` as process 0 and 1 of 2, each with 2 CPU devices."""
+    out = tmp_path_factory.mktemp("two") / "run"
+    port = _free_port()
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT),
+               XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
+               JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
+    procs = [subprocess.Popen(
+        [sys.executable, "-m", "jaxthesis.cli", "reachability", *_flags(TINY), "--out", str(out),
+         "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
+        env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]
+    outputs = []
+    for p in procs:
+        stdout, stderr = p.communicate(timeout=300)
+        assert p.returncode == 0, stderr[-3000:]
+        outputs.append((stdout, stderr))
+    return out, port, outputs, procs[0].pid
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory):
+    return run_study(TINY, out=str(tmp_path_factory.mktemp("one") / "run"), make_figures=False)
+
+
+def _results(path: Path) -> tuple[dict, np.ndarray, np.ndarray, list[dict]]:
+    embeddings = np.load(path / "embeddings.npz")
+    curves = [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines()]
+    return (json.loads((path / "metrics.json").read_text()), embeddings["phi"],
+            embeddings["psi"], curves)
+
+
+def _assert_close(a, b, path=""):
+    """Equal structure and strings; numbers to float tolerance."""
+    if isinstance(a, dict):
+        assert sorted(a) == sorted(b), path
+        for key in a:
+            _assert_close(a[key], b[key], f"{path}.{key}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_close(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == pytest.approx(b, rel=1e-5, abs=1e-6), path
+    else:
+        assert a == b, path
+
+
+def test_two_processes_give_the_metrics_of_one(two_processes, one_process):
+    out, port, outputs, pid0 = two_processes
+    for i, (stdout, stderr) in enumerate(outputs):
+        assert (f"process {i} of 2: 2 local of 4 devices (cpu), coordinator localhost:{port}"
+                in stderr)
+        assert ("run directory:" in stdout) == (i == 0)  # process 0 reports for the run
+    metrics, phi, psi, curves = _results(out)
+    ref_metrics, ref_phi, ref_psi, ref_curves = _results(one_process.path)
+    assert phi.shape == (4, 62, 16)
+    np.testing.assert_allclose(phi, ref_phi, atol=1e-5)
+    np.testing.assert_allclose(psi, ref_psi, atol=1e-5)
+    _assert_close(metrics, ref_metrics)
+    _assert_close(curves, ref_curves)
+    # One run directory: process 0 took the lock and wrote the files (the figures too, as
+    # the CLI draws them); each process wrote its own members' pieces of the checkpoints.
+    assert (out / "run.lock").read_text() == f"{pid0}\n"
+    assert {p.name for p in out.iterdir()} == {p.name for p in one_process.path.iterdir()}
+    assert {p.name for p in (out / "figures").iterdir()} >= {"fig3_2_tsne.png", "curves.png"}
+    for step in (1, 2):
+        written = {p.name for p in (out / "checkpoints" / str(step) / "default").iterdir()}
+        assert {"ocdbt.process_0", "ocdbt.process_1"} <= written
+
+
+def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process, tmp_path):
+    """The two-process run as if killed after chunk 1, continued by one process."""
+    out = tmp_path / "moved"
+    shutil.copytree(two_processes[0], out)
+    shutil.rmtree(out / "checkpoints" / "2")
+    (out / "checkpoints" / "2.sha256").unlink()
+    for name in ("metrics.json", "embeddings.npz", "subgoals.json", "cells.npy"):
+        (out / name).unlink()
+    ran = []
+    resumed = run_study(TINY, out=str(out), resume=True, make_figures=False,
+                        after_chunk=lambda index, state: ran.append(index))
+    assert ran == [1]  # only chunk 2: chunk 1 came from the two processes' checkpoint
+    for got, want in zip(_results(resumed.path), _results(one_process.path)):
+        if isinstance(got, np.ndarray):
+            np.testing.assert_allclose(got, want, atol=1e-5)
+        else:
+            _assert_close(got, want)

@@ -49,10 +49,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture(scope="module")
-def two_processes(tmp_path_factory):
-    """``jaxthesis reachability`` as process 0 and 1 of 2, each with 2 CPU devices."""
-    out = tmp_path_factory.mktemp("two") / "run"
+def _launch(out: Path, *extra: str) -> tuple[int, list, list]:
+    """``jaxthesis reachability`` as process 0 and 1 of 2, each with 2 CPU devices: the
+    port, each process's (exit code, stdout, stderr), and their pids."""
     port = _free_port()
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT),
                XLA_FLAGS="--xla_force_host_platform_device_count=2",
@@ -60,14 +59,29 @@ def two_processes(tmp_path_factory):
                JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
     procs = [subprocess.Popen(
         [sys.executable, "-m", "jaxthesis.cli", "reachability", *_flags(TINY), "--out", str(out),
-         "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
+         *extra, "--coordinator", f"localhost:{port}", "--num-processes", "2",
+         "--process-id", str(i)],
         env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]
     outputs = []
-    for p in procs:
-        stdout, stderr = p.communicate(timeout=300)
-        assert p.returncode == 0, stderr[-3000:]
-        outputs.append((stdout, stderr))
-    return out, port, outputs, procs[0].pid
+    try:
+        for p in procs:
+            stdout, stderr = p.communicate(timeout=240)
+            outputs.append((p.returncode, stdout, stderr))
+    finally:
+        for p in procs:  # a hang fails the test and leaves no process behind
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    return port, outputs, [p.pid for p in procs]
+
+
+@pytest.fixture(scope="module")
+def two_processes(tmp_path_factory):
+    out = tmp_path_factory.mktemp("two") / "run"
+    port, outputs, pids = _launch(out)
+    for code, _, stderr in outputs:
+        assert code == 0, stderr[-3000:]
+    return out, port, [(stdout, stderr) for _, stdout, stderr in outputs], pids[0]
 
 
 @pytest.fixture(scope="module")
@@ -138,3 +152,21 @@ def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process
             np.testing.assert_allclose(got, want, atol=1e-5)
         else:
             _assert_close(got, want)
+
+
+def test_a_run_directory_refused_by_process_0_is_refused_by_every_process(two_processes):
+    """Process 0 checks the run directory alone; the others get its one line, not a hang."""
+    out = two_processes[0]
+
+    def written():  # but run.lock, which process 0 takes before its checks
+        return {p: p.stat().st_mtime_ns for p in out.rglob("*")
+                if p.is_file() and p.name != "run.lock"}
+
+    before = written()
+    _, outputs, _ = _launch(out)  # a finished run, without --resume
+    for code, _, stderr in outputs:
+        assert code == 2, stderr[-3000:]
+        assert stderr.splitlines()[-1] == (f"jaxthesis reachability: error: {out} already holds "
+                                           "a run: pass --resume to continue it, or choose "
+                                           "another --out")
+    assert written() == before

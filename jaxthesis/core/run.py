@@ -375,16 +375,22 @@ def _truncate_curves(path: Path, last_chunk: int) -> None:
 def non_finite_members(tree: Any, members: int | None) -> list[int]:
     """Indices of the members (the first ``members`` entries of the leading axis of ``tree``'s
     leaves; a sharded sweep pads that axis beyond them) with a non-finite float anywhere in
-    ``tree``; with ``members`` None (a single run), ``[0]`` if any float is non-finite."""
+    ``tree``; with ``members`` None (a single run), ``[0]`` if any float is non-finite. One
+    compiled program and one transfer, also when the members live on several processes."""
     floats = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
     if not floats:
         return []
+    bad = gather(_non_finite(floats, members))
+    return [int(i) for i in np.flatnonzero(bad)]
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _non_finite(floats: list[jax.Array], members: int | None) -> jax.Array:
+    """[members] bool, or [1] for a single run: which hold a NaN or inf."""
     if members is None:
-        bad = np.stack([gather(~jnp.all(jnp.isfinite(x))) for x in floats])
-        return [0] if bad.any() else []
-    bad = np.stack([gather(~jnp.isfinite(x).reshape(x.shape[0], -1).all(1))[:members]
-                    for x in floats])
-    return [int(i) for i in np.flatnonzero(bad.any(0))]
+        return jnp.stack([~jnp.all(jnp.isfinite(x)) for x in floats]).any(keepdims=True)
+    return jnp.stack([~jnp.isfinite(x).reshape(x.shape[0], -1).all(1)[:members]
+                      for x in floats]).any(0)
 
 
 def _non_finite_message(bad: list[int], members: Sequence[str] | None, done: int,

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 
 import jax
 import numpy as np
+from jax.experimental import multihost_utils
 
 ENV_COORDINATOR = "JAXTHESIS_COORDINATOR"
 ENV_NUM_PROCESSES = "JAXTHESIS_NUM_PROCESSES"
@@ -183,8 +184,6 @@ def broadcast_text(text: str) -> str:
     Longer than 4,096 UTF-8 bytes, it is cut there."""
     if jax.process_count() == 1:
         return text
-    from jax.experimental import multihost_utils
-
     data = text.encode()[:_TEXT_BYTES - 4]
     buffer = np.zeros(_TEXT_BYTES, np.uint8)
     buffer[:4] = np.frombuffer(np.uint32(len(data)).tobytes(), np.uint8)

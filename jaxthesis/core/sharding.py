@@ -16,7 +16,9 @@ the device count: padding would change the loss.
 
 Across processes (:mod:`jaxthesis.core.distributed`) the meshes hold every process's devices;
 each process holds the same host values and hands each of its devices its own piece
-(:func:`put`), and :func:`unshard_members` gathers the pieces back to every process.
+(:func:`put`), and :func:`unshard_members` gathers the pieces back to every process. A
+checkpoint holds :func:`real_members`, left on the mesh, so that each process saves only the
+members its devices hold.
 """
 
 from __future__ import annotations

@@ -144,11 +144,15 @@ class PromptInputs:
             row b for sequence b (G = B). Sequences of one group share the task and learned
             tokens, and those tokens read only each other (they come first, under the causal
             mask), so the model runs them once per group, not once per sequence.
+        per_group: static; n > 0 says that the sequences come group by group, n to a group
+            (``group`` is ``repeat(arange(G), n)``, as a training batch lays them out), so
+            that they read their group's tokens in place; 0: gathered by ``group``.
     """
 
     task: jax.Array
     trajectory: Segment | None = None
     group: jax.Array | None = None
+    per_group: int = struct.field(pytree_node=False, default=0)
 
 
 @struct.dataclass
@@ -221,19 +225,35 @@ class QKV(nn.Module):
                      for i in range(3))
 
 
+def with_group_rows(spec: str, a: jax.Array, rows: jax.Array, group: jax.Array | None,
+                    per_group: int) -> jax.Array:
+    """``einsum(spec, a, rows[group])`` ("b..,b..->b.."): each sequence's ``a`` [B, ...] with
+    its group's row of ``rows`` [G, ...]. With ``per_group`` n > 0 (``group`` is then
+    ``repeat(arange(G), n)``) the rows are read in place, without a gathered [B, ...] copy."""
+    if not per_group:
+        return jnp.einsum(spec, a, rows[group])
+    lhs, rest = spec.split(",")
+    rhs, out = rest.split("->")
+    grouped = jnp.einsum(f"gn{lhs[1:]},g{rhs[1:]}->gn{out[1:]}",
+                         a.reshape(rows.shape[0], per_group, *a.shape[1:]), rows)
+    return grouped.reshape(a.shape[0], *grouped.shape[2:])
+
+
 class CausalSelfAttention(nn.Module):
     """GPT-2 attention with a key mask on top of the causal mask, over a shared prefix.
 
     The sequences [B, L] read, before their own causal keys, every valid key of their group's
-    shared prefix [G, Ps] (``group`` [B] picks it); the prefix reads itself causally. Without a
-    prefix (``shared`` None) this is plain masked causal attention.
+    shared prefix [G, Ps] (``group`` [B] picks it, or ``per_group``: see
+    :class:`PromptInputs`); the prefix reads itself causally. Without a prefix (``shared``
+    None) this is plain masked causal attention.
     """
 
     config: ModelConfig
 
     @nn.compact
     def __call__(self, shared: jax.Array | None, shared_mask: jax.Array | None, x: jax.Array,
-                 key_mask: jax.Array, group: jax.Array, *, deterministic: bool,
+                 key_mask: jax.Array, group: jax.Array | None, per_group: int, *,
+                 deterministic: bool,
                  queries: slice | None = None) -> tuple[jax.Array | None, jax.Array]:
         cfg = self.config
         width = x.shape[-1]
@@ -246,12 +266,25 @@ class CausalSelfAttention(nn.Module):
             n, length, _ = t.shape
             return (y.reshape(n, length, nh, hs).transpose(0, 2, 1, 3) for y in c_attn(t))
 
-        def attend(q, k, v, allowed):  # allowed: (N, 1, Lq, Lk) bool
-            logits = (q @ k.transpose(0, 1, 3, 2)).astype(jnp.float32) / jnp.sqrt(hs)
+        def attend(q, k, v, allowed, prefix=None):
+            """allowed: (N, 1, Lq, Lk) bool; prefix: None or the group rows' keys and values
+            (G, nh, Ps, hs) and their (N, 1, Lq, Ps) mask, read before ``k`` and ``v``."""
+            logits = q @ k.transpose(0, 1, 3, 2)
+            if prefix is not None:
+                k_p, v_p, prefix_allowed = prefix
+                logits = jnp.concatenate(
+                    [with_group_rows("bhqd,bhkd->bhqk", q, k_p, group, per_group), logits], -1)
+                allowed = jnp.concatenate([prefix_allowed, allowed], axis=-1)
+            logits = logits.astype(jnp.float32) / jnp.sqrt(hs)
             weights = jax.nn.softmax(jnp.where(allowed, logits, _NEG), axis=-1).astype(cfg.dtype)
             weights = drop(weights, deterministic=deterministic)
+            ps = 0 if prefix is None else prefix[0].shape[2]
+            y = weights[..., ps:] @ v
+            if prefix is not None:
+                y = y + with_group_rows("bhqk,bhkd->bhqd", weights[..., :ps], v_p, group,
+                                        per_group)
             n, _, length, _ = q.shape
-            y = (weights @ v).transpose(0, 2, 1, 3).reshape(n, length, width)  # (N, Lq, width)
+            y = y.transpose(0, 2, 1, 3).reshape(n, length, width)  # (N, Lq, width)
             return drop(c_proj(y), deterministic=deterministic)
 
         def causal(length):
@@ -265,11 +298,11 @@ class CausalSelfAttention(nn.Module):
             return None, attend(q, k, v, allowed)
         q_p, k_p, v_p = heads(shared)  # (G, nh, Ps, hs)
         out_shared = attend(q_p, k_p, v_p, causal(shared.shape[1]) & shared_mask[:, None, None])
-        prefix = jnp.broadcast_to(shared_mask[group][:, None, None, :],
-                                  (*allowed.shape[:3], shared.shape[1]))
-        keys = jnp.concatenate([k_p[group], k], axis=2)  # (B, nh, Ps + L, hs)
-        values = jnp.concatenate([v_p[group], v], axis=2)
-        return out_shared, attend(q, keys, values, jnp.concatenate([prefix, allowed], axis=-1))
+        rows_mask = (jnp.repeat(shared_mask, per_group, axis=0) if per_group
+                     else shared_mask[group])  # (B, Ps)
+        prefix_allowed = jnp.broadcast_to(rows_mask[:, None, None, :],
+                                          (*allowed.shape[:3], shared.shape[1]))
+        return out_shared, attend(q, k, v, allowed, (k_p, v_p, prefix_allowed))
 
 
 class Block(nn.Module):
@@ -281,7 +314,8 @@ class Block(nn.Module):
 
     @nn.compact
     def __call__(self, shared: jax.Array | None, shared_mask: jax.Array | None, x: jax.Array,
-                 key_mask: jax.Array, group: jax.Array, *, deterministic: bool,
+                 key_mask: jax.Array, group: jax.Array | None, per_group: int, *,
+                 deterministic: bool,
                  queries: slice | None = None) -> tuple[jax.Array | None, jax.Array]:
         cfg = self.config
         ln_1, ln_2 = _layer_norm(cfg, "ln_1"), _layer_norm(cfg, "ln_2")
@@ -290,7 +324,7 @@ class Block(nn.Module):
         drop = nn.Dropout(cfg.dropout)
         a_shared, a = CausalSelfAttention(cfg, name="attn")(
             None if shared is None else ln_1(shared), shared_mask, ln_1(x), key_mask, group,
-            deterministic=deterministic, queries=queries)
+            per_group, deterministic=deterministic, queries=queries)
         if queries is not None:
             x = x[:, queries]
 
@@ -386,7 +420,11 @@ class DecisionTransformer(nn.Module):
         tokens = Prompt(cfg, name="prompt")(prompt, switch, b)
         x = jnp.concatenate([tokens.own, x], axis=1)  # (B, Pt + 3K, width)
         mask = jnp.concatenate([tokens.own_mask, jnp.repeat(segment.mask, 3, axis=1)], axis=1)
-        group = jnp.arange(b) if prompt.group is None else prompt.group
+        group, per_group = (None, 1) if prompt.group is None else (prompt.group,
+                                                                   prompt.per_group)
+        if per_group and prompt.task.shape[0] * per_group != b:
+            raise ValueError(f"PromptInputs: {prompt.task.shape[0]} task rows x per_group "
+                             f"{per_group} is not the batch of {b} sequences")
         drop = nn.Dropout(cfg.dropout)  # GPT-2's embedding dropout
         x = drop(x, deterministic=deterministic)
         shared, shared_mask = None, None
@@ -396,7 +434,7 @@ class DecisionTransformer(nn.Module):
         at_states = slice(tokens.own.shape[1] + 1, None, 3)  # the rows of s_0, s_1, ...
         for i in range(cfg.layers):  # the last block computes only the rows the head reads
             shared, x = Block(cfg, name=f"h_{i}")(
-                shared, shared_mask, x, mask, group, deterministic=deterministic,
+                shared, shared_mask, x, mask, group, per_group, deterministic=deterministic,
                 queries=at_states if i == cfg.layers - 1 else None)
         x = nn.LayerNorm(1e-5, name="ln_f")(x)  # (B, K, width), float32 from here
         return jnp.tanh(nn.Dense(cfg.act_dim, name="predict_action")(x))

@@ -138,7 +138,8 @@ def make_batch(config: ModelConfig, settings: TrainSettings, data: TrainData,
         trajectory = sample_prompts(data.prompts, key_prompts, task,
                                     episodes=settings.prompt_episodes,
                                     steps=settings.prompt_steps, crop=settings.prompt_crop)
-    return segments, PromptInputs(task=data.task, trajectory=trajectory, group=task)
+    return segments, PromptInputs(task=data.task, trajectory=trajectory, group=task,
+                                  per_group=settings.per_task)  # task-major: read in place
 
 
 def make_loss(config: ModelConfig, reduce: Callable = action_loss) -> Callable:
@@ -184,7 +185,7 @@ def make_loss_and_grad(config: ModelConfig, settings: TrainSettings) -> Callable
 
         def piece(total, xs):  # every piece reads all the task rows through its groups
             seg, trajectory, piece_group, key = xs
-            pr = prompt.replace(trajectory=trajectory, group=piece_group)
+            pr = prompt.replace(trajectory=trajectory, group=piece_group, per_group=0)
             value, grads = error_sum(params, *constrain(seg, pr), switch, key)
             return jax.tree.map(jnp.add, total, (value, grads)), None
 

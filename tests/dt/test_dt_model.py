@@ -260,7 +260,7 @@ class EveryRow(M.DecisionTransformer):
         shared = tokens.shared if tokens.shared.shape[1] else None
         for i in range(cfg.layers):
             shared, x = M.Block(cfg, name=f"h_{i}")(shared, tokens.shared_mask, x, mask,
-                                                    jnp.arange(b), deterministic=True)
+                                                    jnp.arange(b), 0, deterministic=True)
         x = M.nn.LayerNorm(1e-5, name="ln_f")(x)
         at_states = x[:, tokens.own.shape[1]:].reshape(b, k, 3, cfg.width)[:, :, 1]
         return jnp.tanh(M.nn.Dense(cfg.act_dim, name="predict_action")(at_states))
@@ -292,11 +292,12 @@ def test_a_block_is_gpt2_by_hand():
     key_mask = jnp.ones((2, 5), bool).at[0, :2].set(False)
     group = jnp.arange(2)
     block = M.Block(cfg)
-    params = block.init(jax.random.PRNGKey(1), None, None, x, key_mask, group,
+    params = block.init(jax.random.PRNGKey(1), None, None, x, key_mask, group, 0,
                         deterministic=True)["params"]
     params = jax.tree.map(lambda p: p + 0.1 * jax.random.normal(jax.random.PRNGKey(2), p.shape),
                           params)  # nonzero biases and LayerNorm offsets
-    got = block.apply({"params": params}, None, None, x, key_mask, group, deterministic=True)[1]
+    got = block.apply({"params": params}, None, None, x, key_mask, group, 0,
+                      deterministic=True)[1]
     p = jax.tree.map(lambda a: np.asarray(a, np.float64), params)
 
     def ln(v, q):
@@ -323,8 +324,8 @@ def test_a_block_is_gpt2_by_hand():
         mlp = dense(np.maximum(dense(ln(x1, p["ln_2"]), p["c_fc"]), 0), p["c_proj"])
         want[b] = x1 + mlp
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5)
-    rows = block.apply({"params": params}, None, None, x, key_mask, group, deterministic=True,
-                       queries=slice(1, None, 2))[1]
+    rows = block.apply({"params": params}, None, None, x, key_mask, group, 0,
+                       deterministic=True, queries=slice(1, None, 2))[1]
     np.testing.assert_allclose(rows, want[:, 1::2], rtol=1e-5, atol=1e-5)
 
 
@@ -335,3 +336,19 @@ def test_relu_and_its_gradient_are_jax_nn_relus():
     np.testing.assert_array_equal(grad, [0, 0, 0, 4, 5, 0])
     np.testing.assert_array_equal(grad, jax.grad(lambda v: jnp.sum(jax.nn.relu(v)
                                                                    * jnp.arange(1.0, 7.0)))(x))
+
+
+def test_sequences_laid_out_group_by_group_read_their_rows_in_place(union):
+    """``per_group``: the prefix read in place gives the gathered prefix's actions, for every
+    method; a ``per_group`` that does not tile the batch is refused."""
+    config, params = union
+    seg, prompt = inputs(config, jax.random.PRNGKey(7), batch=4)
+    laid_out = prompt.replace(task=prompt.task[:2], group=jnp.array([0, 0, 1, 1]))
+    for method in M.METHODS:
+        switch = M.switch_for(method, N_LEARNED)
+        gathered = apply(config)({"params": params}, seg, laid_out, switch)
+        in_place = apply(config)({"params": params}, seg, laid_out.replace(per_group=2), switch)
+        np.testing.assert_allclose(in_place, gathered, rtol=1e-5, atol=1e-6, err_msg=method)
+    with pytest.raises(ValueError, match="2 task rows x per_group 3 is not the batch of 4"):
+        apply(config)({"params": params}, seg, laid_out.replace(per_group=3),
+                      M.switch_for("task", N_LEARNED))

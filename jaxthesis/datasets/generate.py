@@ -219,15 +219,25 @@ def _summary(x: np.ndarray) -> dict[str, float]:
             "max": float(x.max())}
 
 
-def _write_task(task_dir: Path, task: int, tasks: TaskSuite, settings: dict[str, Any],
-                sizes: dict[str, int], rollouts: TaskRollouts, wall_seconds: float,
-                references: dict[str, Any] | None) -> dict[str, Any]:
-    n_main = settings["trajectories_per_task"]
-    prompt = _prompt_mask(n_main, settings["prompt_trajectories_per_task"])
+def _write_task_file(task_dir: Path, task: int, tasks: TaskSuite, settings: dict[str, Any],
+                     sizes: dict[str, int], rollouts: TaskRollouts) -> tuple[dict, float]:
+    """Writes the task's ``.npz`` (atomically) and reads it back; returns its file info and
+    the time it was done (``time.perf_counter``)."""
+    prompt = _prompt_mask(settings["trajectories_per_task"],
+                          settings["prompt_trajectories_per_task"])
     path = task_dir / f"{storage.task_stem(task)}.npz"
     file_info = storage.write_task_file(path, rollouts.episodes, prompt=prompt,
                                         task_param=tasks.params[task])
     storage.read_task_file(path, sizes=sizes)  # never leave behind a file the loader refuses
+    return file_info, time.perf_counter()
+
+
+def _write_record(task_dir: Path, task: int, tasks: TaskSuite, settings: dict[str, Any],
+                  file_info: dict, rollouts: TaskRollouts, wall_seconds: float,
+                  references: dict[str, Any] | None) -> dict[str, Any]:
+    """Writes the task's record, which marks it complete (after its ``.npz``)."""
+    prompt = _prompt_mask(settings["trajectories_per_task"],
+                          settings["prompt_trajectories_per_task"])
     returns = rollouts.episodes.returns
     if references is None:
         reference = {
@@ -289,17 +299,46 @@ def _collect(suite: registry.DatasetSuite, request: CollectRequest, tasks: TaskS
             raise
 
 
-def _with_wall_time(items: Iterator) -> Iterator[tuple[Any, float]]:
-    """Yields ``(item, seconds)``: the wall time since the previous item (or the start).
+WRITERS = 8  # threads compressing and checking task files while the next tasks collect
 
-    Summed over the items, the seconds are the loop's wall time, however many workers produced
-    the items in parallel (their own times add up to more).
+
+def _write_all(collected: Iterator[tuple[int, TaskRollouts]], write_file, write_record,
+               done) -> None:
+    """Writes each collected task's file in a pool of :data:`WRITERS` threads (zlib and
+    SHA-256 release the GIL), so that the next batch collects meanwhile, then its record in
+    this thread, file before record, calling ``done(task)`` after each.
+
+    A task's ``wall_seconds`` is the wall time from the previous task's completion (or the
+    start) to its own: summed over the tasks, the loop's wall time, however many workers and
+    writers ran at once (their own times add up to more). At most ``2 WRITERS`` collected
+    tasks wait in memory; an error or Ctrl-C stops after the writes in flight, each complete.
     """
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
     last = time.perf_counter()
-    for item in items:
-        now = time.perf_counter()
-        yield item, now - last
-        last = now
+    in_flight: dict = {}
+
+    def finish(futures) -> None:
+        nonlocal last
+        results = [(future.result(), in_flight.pop(future)) for future in futures]
+        for (file_info, finished), (task, rollouts) in sorted(results, key=lambda r: r[0][1]):
+            write_record(task, file_info, rollouts, max(finished - last, 0.0))
+            last = max(last, finished)
+            done(task)
+
+    with ThreadPoolExecutor(max_workers=WRITERS) as pool:
+        try:
+            for task, rollouts in collected:
+                in_flight[pool.submit(write_file, task, rollouts)] = (task, rollouts)
+                ready, _ = wait(in_flight, timeout=0, return_when=FIRST_COMPLETED)
+                if len(in_flight) >= 2 * WRITERS:
+                    ready, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+                finish([f for f in ready if f.done()])
+            finish(wait(in_flight).done)
+        except BaseException:
+            for future in in_flight:
+                future.cancel()
+            raise
 
 
 def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
@@ -373,12 +412,18 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
     bar = tqdm(total=tasks.num_tasks, initial=len(done), desc=f"{suite}/{quality}", unit="task",
                disable=not progress)
     generated = []
+
+    def mark_generated(task: int) -> None:
+        generated.append(task)
+        bar.update(1)
+
     with bar:
-        for (task, rollouts), wall in _with_wall_time(
-                _collect(spec, request, tasks, pending, workers)):
-            _write_task(task_dir, task, tasks, settings, sizes, rollouts, wall, donor)
-            generated.append(task)
-            bar.update(1)
+        _write_all(_collect(spec, request, tasks, pending, workers),
+                   lambda task, rollouts: _write_task_file(task_dir, task, tasks, settings,
+                                                           sizes, rollouts),
+                   lambda task, info, rollouts, wall: _write_record(
+                       task_dir, task, tasks, settings, info, rollouts, wall, donor),
+                   mark_generated)
     if remaining:
         return GenerationReport(path=root, generated=tuple(sorted(generated)),
                                 skipped=tuple(done), remaining=tuple(remaining))

@@ -3,9 +3,12 @@ the running bounds it carried (every step, reduced over envs, through resets), a
 ends where the run did, per-member env params, the reward variants as array indices, the
 evaluation scores, and bad configs failing before any work.
 
-One MJX training program and one evaluation program are compiled (about 55 s and 35 s on the
-2-core CPU without the compilation cache); the resumed run finds both in the cache that
-``conftest.py`` sets. The other cases are physics-free or compile resets only.
+One MJX training program and one evaluation program are compiled for the two-member run (about
+55 s and 35 s on the 2-core CPU without the compilation cache), a chunk for its resumed state
+(restored members sharded as on the mesh), and the one-member programs of the merged parts;
+each run starts from ``fresh_lowering`` (tests/conftest.py), so that every later run of the
+same size, here, in tests/core/test_faults.py or in a subprocess, finds them in the persistent
+cache. The other cases are physics-free or compile resets only.
 """
 
 from __future__ import annotations
@@ -52,8 +55,9 @@ TINY = ["--task", "friction", "--reward", "basic", "physics", "--seeds", "1",
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
+def tiny_run(tmp_path_factory, fresh_lowering):
     out = tmp_path_factory.mktemp("pushing") / "run"
+    fresh_lowering()
     assert cli.main(["pushing", *TINY, "--out", str(out)]) == 0
     return out
 
@@ -157,13 +161,14 @@ def test_running_bounds_span_every_training_step(tiny_run):
                       > np.array(bounds["energy_bounds.step"]["low"])))
 
 
-def test_resume_ends_where_the_run_did(tiny_run, tmp_path):
+def test_resume_ends_where_the_run_did(tiny_run, tmp_path, fresh_lowering):
     # A run killed after its first chunk: the second checkpoint never finished saving.
     killed = tmp_path / "killed"
     shutil.copytree(tiny_run, killed)
     shutil.rmtree(killed / "checkpoints" / "2")
     (killed / "checkpoints" / "2.sha256").unlink()
     (killed / "metrics.json").unlink()
+    fresh_lowering()
     assert cli.main(["pushing", *TINY, "--out", str(killed), "--resume"]) == 0
     assert _rows(killed) == _rows(tiny_run)
     assert (json.loads((killed / "metrics.json").read_text())
@@ -194,7 +199,7 @@ FOUR_DEVICES = textwrap.dedent("""
 """)
 
 
-def test_sharded_over_four_devices_resumes_on_one(tiny_run, tmp_path):
+def test_sharded_over_four_devices_resumes_on_one(tiny_run, tmp_path, fresh_lowering):
     """Members sharded over 4 devices train as on one, and the checkpoint they write (of the
     2 real members, not the padding) resumes on 1 device and finishes the run.
 
@@ -215,6 +220,7 @@ def test_sharded_over_four_devices_resumes_on_one(tiny_run, tmp_path):
     ref = _rows(tiny_run)
     assert first["env_steps"] == ref[0]["env_steps"] and first["episodes"] == ref[0]["episodes"]
     np.testing.assert_allclose(first["robot_energy_min"], ref[0]["robot_energy_min"], rtol=1e-3)
+    fresh_lowering()  # the resumed program of test_resume_ends_where_the_run_did
     assert cli.main(["pushing", *TINY, "--out", str(out), "--resume"]) == 0
     assert [r["env_steps"] for r in _rows(out)] == [r["env_steps"] for r in ref]
     metrics = json.loads((out / "metrics.json").read_text())
@@ -224,7 +230,7 @@ def test_sharded_over_four_devices_resumes_on_one(tiny_run, tmp_path):
     assert np.load(out / "box_paths.npy").shape == np.load(tiny_run / "box_paths.npy").shape
 
 
-def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
+def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys, fresh_lowering):
     """The basic and physics-aware agents trained as two runs, then merged, make the tiny run's
     directory: its config, member order, curves, arrays and figures; a bad merge is refused
     before anything is written; a merged run is a part of a larger merge. As across device
@@ -236,6 +242,7 @@ def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
         part = tmp_path / reward
         argv = [*TINY, "--out", str(part)]
         argv[argv.index("--reward") + 1:argv.index("--seeds")] = [reward]
+        fresh_lowering()  # one compiled one-member program for every part
         assert cli.main(["pushing", *argv]) == 0
         parts.append(str(part))
     merged = tmp_path / "merged"
@@ -313,6 +320,7 @@ def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys):
     energy = tmp_path / "robot-energy"
     argv = [*TINY, "--out", str(energy)]
     argv[argv.index("--reward") + 1:argv.index("--seeds")] = ["robot-energy"]
+    fresh_lowering()
     assert cli.main(["pushing", *argv]) == 0
     assert cli.main(["pushing-merge", str(energy), str(merged), "--out", str(tmp_path / "m3")]) == 0
     three = json.loads((tmp_path / "m3" / "metrics.json").read_text())

@@ -4,11 +4,11 @@ ends where the run did, per-member env params, the reward variants as array indi
 evaluation scores, and bad configs failing before any work.
 
 One MJX training program and one evaluation program are compiled for the two-member run (about
-55 s and 35 s on the 2-core CPU without the compilation cache), a chunk for its resumed state
-(restored members sharded as on the mesh), and the one-member programs of the merged parts;
-each run starts from ``fresh_lowering`` (tests/conftest.py), so that every later run of the
-same size, here, in tests/core/test_faults.py or in a subprocess, finds them in the persistent
-cache. The other cases are physics-free or compile resets only.
+55 s and 35 s on the 2-core CPU without the compilation cache), and a chunk for its resumed
+state (restored members sharded as on the mesh). Every other two-member run (the merged parts
+too) runs them: each starts from ``fresh_lowering`` (tests/conftest.py), so that it lowers to
+the same program text and finds them in the persistent cache, as tests/core/test_faults.py
+and the subprocesses do. The other cases are physics-free or compile resets only.
 """
 
 from __future__ import annotations
@@ -230,48 +230,68 @@ def test_sharded_over_four_devices_resumes_on_one(tiny_run, tmp_path, fresh_lowe
     assert np.load(out / "box_paths.npy").shape == np.load(tiny_run / "box_paths.npy").shape
 
 
+def _part(tmp_path, name, reward, seeds=("1", "4"), *, fresh_lowering) -> Path:
+    """A finished part of the merge test's sweep: TINY with ``reward`` and ``seeds``, two
+    members like TINY, so that it runs TINY's compiled programs."""
+    part = tmp_path / name
+    argv = [*TINY, "--out", str(part)]
+    argv[argv.index("--reward") + 1:argv.index("--seeds")] = [reward]
+    argv[argv.index("--seeds") + 1:argv.index("--num-envs")] = list(seeds)
+    fresh_lowering()
+    assert cli.main(["pushing", *argv]) == 0
+    return part
+
+
 def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys, fresh_lowering):
-    """The basic and physics-aware agents trained as two runs, then merged, make the tiny run's
-    directory: its config, member order, curves, arrays and figures; a bad merge is refused
-    before anything is written; a merged run is a part of a larger merge. As across device
-    counts, the one-member program starts a rounding error away from the two-member one and
-    contacts amplify it, so the scores are compared as counts and first-chunk figures, not whole
-    trajectories."""
-    parts = []
-    for reward in ("basic", "physics"):
-        part = tmp_path / reward
-        argv = [*TINY, "--out", str(part)]
-        argv[argv.index("--reward") + 1:argv.index("--seeds")] = [reward]
-        fresh_lowering()  # one compiled one-member program for every part
-        assert cli.main(["pushing", *argv]) == 0
-        parts.append(str(part))
+    """The basic and the physics-aware agents of seeds 1 and 4, trained as two runs, then
+    merged, make the run directory of the whole sweep: its config, its member order (reward
+    major, so the parts' members interleave), and each member's curves, arrays, scores and
+    bounds from its part; a bad merge is refused before anything is written; a merged run is a
+    part of a larger merge. The parts have TINY's two members each (TINY's compiled programs):
+    a member trains alone in the vmapped program, so seed 1's agents are TINY's own, to the
+    bit."""
+    parts = [str(_part(tmp_path, reward, reward, fresh_lowering=fresh_lowering))
+             for reward in ("basic", "physics")]
     merged = tmp_path / "merged"
     # the physics-aware part first: members still come in the whole sweep's order
     assert cli.main(["pushing-merge", parts[1], parts[0], "--out", str(merged)]) == 0
     assert (json.loads((merged / "config.json").read_text())
-            == json.loads((tiny_run / "config.json").read_text()))
+            == json.loads((tiny_run / "config.json").read_text()) | {"seeds": [1, 4]})
     metrics = json.loads((merged / "metrics.json").read_text())
-    whole = json.loads((tiny_run / "metrics.json").read_text())
-    assert metrics["member_order"] == whole["member_order"]
+    mine = [json.loads((Path(part) / "metrics.json").read_text()) for part in parts]
+    # member i of the merged run is member j of part p
+    where = [(0, 0), (0, 1), (1, 0), (1, 1)]
+    assert metrics["member_order"] == [mine[p]["member_order"][j] for p, j in where] == [
+        "basic,kl=0.3,clip=0.34,seed=1", "basic,kl=0.3,clip=0.35,seed=4",
+        "physics,kl=0.3,clip=0.34,seed=1", "physics,kl=0.3,clip=0.35,seed=4"]
     assert metrics["merged_from"] == [parts[1], parts[0]]
-    for i, part in enumerate(parts):  # member i of the merged run is part i's only member
-        mine = json.loads((Path(part) / "metrics.json").read_text())
-        assert (metrics["members"][whole["member_order"][i]]
-                == mine["members"][mine["member_order"][0]])
+    for i, (p, j) in enumerate(where):
+        label = metrics["member_order"][i]
+        assert metrics["members"][label] == mine[p]["members"][label]
         for name in ("box_paths", "eval_steps", "eval_success", "episode_poses"):
             np.testing.assert_array_equal(np.load(merged / f"{name}.npy")[i],
-                                          np.load(Path(part) / f"{name}.npy")[0])
-        for row, own in zip(_rows(merged), _rows(Path(part))):
-            assert row["chunk"] == own["chunk"] and row["kl"][i] == own["kl"][0]
+                                          np.load(Path(parts[p]) / f"{name}.npy")[j])
+        for row, own in zip(_rows(merged), _rows(Path(parts[p]))):
+            assert row["chunk"] == own["chunk"] and row["kl"][i] == own["kl"][j]
         assert (metrics["final_bounds"]["bounds.step"]["high"][i]
-                == mine["final_bounds"]["bounds.step"]["high"][0])
+                == mine[p]["final_bounds"]["bounds.step"]["high"][j])
+    # seed 1's agents, trained beside seed 4's, are those the tiny run trained side by side
+    whole = json.loads((tiny_run / "metrics.json").read_text())
     rows, ref = _rows(merged), _rows(tiny_run)
-    assert [r["env_steps"] for r in rows] == [r["env_steps"] for r in ref]
-    np.testing.assert_allclose(rows[0]["robot_energy_min"], ref[0]["robot_energy_min"],
-                               rtol=1e-3)
+    for i, k in ((0, 0), (2, 1)):  # merged member i is the tiny run's member k
+        label = whole["member_order"][k]
+        assert metrics["member_order"][i] == label
+        assert metrics["members"][label] == whole["members"][label]
+        np.testing.assert_array_equal(np.load(merged / "box_paths.npy")[i],
+                                      np.load(tiny_run / "box_paths.npy")[k])
+        for row, own in zip(rows, ref):
+            assert row["robot_energy_min"][i] == own["robot_energy_min"][k]
+            assert row["episode_return"][i] == own["episode_return"][k]
+    assert [r["env_steps"][0] for r in rows] == [r["env_steps"][0] for r in ref]
     assert set(metrics["aggregate"]) == {"basic", "physics"}
+    assert metrics["aggregate"]["basic"]["success_rate"]["members"] == 2
     successes = np.load(merged / "eval_success.npy")
-    assert sum(metrics["histograms"]["physics"]["alpha_success_counts"]) == successes[1].sum()
+    assert sum(metrics["histograms"]["physics"]["alpha_success_counts"]) == successes[2:].sum()
     for name in ("fig1_3_training_curves", "fig1_4_box_paths", "fig1_6_alpha",
                  "figA_1_member_curves", "episode_basic", "episode_physics"):
         assert (merged / "figures" / f"{name}.png").stat().st_size > 10_000
@@ -290,8 +310,8 @@ def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys, fresh_loweri
     config = json.loads((other / "config.json").read_text())
     (other / "config.json").write_text(json.dumps(config | {"num_envs": 3}))
     refused("num_envs is 3", parts[0], str(other))
-    (other / "config.json").write_text(json.dumps(config | {"seeds": [4]}))
-    refused("missing basic,kl=0.3,clip=0.35,seed=4", parts[0], str(other))
+    (other / "config.json").write_text(json.dumps(config | {"seeds": [1, 4, 7]}))
+    refused("missing basic,kl=0.3,clip=0.35,seed=7", parts[0], str(other))
     (other / "config.json").write_text(json.dumps(config))
     saved = other / "eval_steps.npy"
     saved.write_bytes(saved.read_bytes()[:-4])  # a truncated copy
@@ -315,21 +335,19 @@ def test_parts_merge_into_the_whole_run(tiny_run, tmp_path, capsys, fresh_loweri
     assert (json.loads((tmp_path / "m2" / "config.json").read_text())["checkpoint_every"]
             == first_saves)
     for row, own in zip(_rows(tmp_path / "m2"), _rows(Path(parts[0]))):
-        assert row["box_at_wall"] == [own["box_at_wall"][0], None]
+        assert row["box_at_wall"] == [*own["box_at_wall"], None, None]
     # a merged run is itself a part (benchmarks/paper_runs.sh merges mass and mass-ablations)
-    energy = tmp_path / "robot-energy"
-    argv = [*TINY, "--out", str(energy)]
-    argv[argv.index("--reward") + 1:argv.index("--seeds")] = ["robot-energy"]
-    fresh_lowering()
-    assert cli.main(["pushing", *argv]) == 0
+    energy = _part(tmp_path, "robot-energy", "robot-energy", fresh_lowering=fresh_lowering)
     assert cli.main(["pushing-merge", str(energy), str(merged), "--out", str(tmp_path / "m3")]) == 0
     three = json.loads((tmp_path / "m3" / "metrics.json").read_text())
-    assert three["member_order"] == [*whole["member_order"],
-                                     "robot-energy,kl=0.3,clip=0.34,seed=1"]
     own = json.loads((energy / "metrics.json").read_text())
-    assert three["members"][three["member_order"][2]] == own["members"][own["member_order"][0]]
-    basic = whole["member_order"][0]
-    assert three["members"][basic] == metrics["members"][basic]
+    assert three["member_order"] == [*metrics["member_order"], *own["member_order"]]
+    assert own["member_order"] == ["robot-energy,kl=0.3,clip=0.34,seed=1",
+                                   "robot-energy,kl=0.3,clip=0.35,seed=4"]
+    for label in own["member_order"]:
+        assert three["members"][label] == own["members"][label]
+    for label in metrics["member_order"]:
+        assert three["members"][label] == metrics["members"][label]
 
 
 def test_members_get_their_configuration_and_variant():

@@ -23,8 +23,9 @@ DATA = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, prog
 
 
 @pytest.fixture(scope="module")
-def data_dir(tmp_path_factory):
+def data_dir(tmp_path_factory, fresh_lowering):
     root = tmp_path_factory.mktemp("data")
+    fresh_lowering()  # tests/datasets/test_dataset_maze.py's compiled rollout
     generate("maze2d", "expert", 1, root, 3, **DATA)
     return root
 
@@ -39,7 +40,8 @@ def tiny(data_dir):
 
 
 @pytest.fixture(scope="module")
-def finished(tiny, tmp_path_factory):
+def finished(tiny, tmp_path_factory, fresh_lowering):
+    fresh_lowering()  # its evaluation is the data-parallel subprocess's too
     return run_study(tiny, out=str(tmp_path_factory.mktemp("dt") / "run"))
 
 
@@ -501,9 +503,9 @@ def test_dissertation_tables_agree_with_each_other_and_with_our_labels():
     assert len(paper_table("2.2")) == 10 and paper_table("fig2.2") == {}
 
 
-FOUR_DEVICES = """
+TWO_DEVICES = """
 import json, sys, jax
-assert len(jax.devices()) == 4, jax.devices()
+assert len(jax.devices()) == 2, jax.devices()
 from jaxthesis.core.config import from_dict
 from jaxthesis.dt.config import DTConfig
 from jaxthesis.dt.study import run_study
@@ -518,49 +520,46 @@ jax.lax.with_sharding_constraint = spy
 config = from_dict(DTConfig, json.loads(sys.argv[2]))
 run_study(config, out=sys.argv[1], make_figures=False)
 print("batch split over", sorted(set(constrained)), "devices")
-try:  # 21 tasks x 1 segment = 21 do not split over 4 devices
+try:  # 21 tasks x 1 segment = 21 do not split over 2 devices
     run_study(dataclasses.replace(config, batch_per_task=1), out=sys.argv[1] + "-bad")
 except ConfigError as err:
     print("refused:", err)
 """
 
 
-def test_data_parallel_on_four_devices_matches_one(data_dir, tmp_path):
-    """data_parallel (issue 6): each step's 84 segments (21 tasks x 4) split over 4 forced
-    devices train to the one-device run's losses; the device count is fixed when JAX starts,
-    hence the subprocess."""
+def test_data_parallel_on_two_devices_matches_one(tiny, finished, tmp_path):
+    """data_parallel (issue 6): each step's 42 segments (21 tasks x 2) split over 2 forced
+    devices train to the one-device tiny run's losses at every evaluation point; the device
+    count is fixed when JAX starts, hence the subprocess. (The tiny run itself is the
+    reference: the subprocess compiles only its data-parallel step, its evaluation comes from
+    the cache.)"""
     import os
     import subprocess
     import sys
 
     import jax
 
-    base = validate(DTConfig(
-        suite="maze2d", methods=("dt", "task"), seeds=(1,), data_dir=str(data_dir),
-        iterations=2, steps_per_iteration=3, eval_every=2, batch_per_task=4, context=4,
-        layers=1, width=16, learning_rate=1e-3, warmup_steps=1, eval_episodes=1,
-        eval_horizon=20, eval_train_tasks=False))
-    parallel = dataclasses.replace(base, data_parallel=True)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+    parallel = dataclasses.replace(tiny, data_parallel=True)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
                JAX_PLATFORMS="cpu", JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
                JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
-    done = subprocess.run([sys.executable, "-c", FOUR_DEVICES, str(tmp_path / "four"),
+    done = subprocess.run([sys.executable, "-c", TWO_DEVICES, str(tmp_path / "two"),
                            json.dumps(config_lib.to_dict(parallel))], env=env,
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert "batch split over [4] devices" in done.stdout  # the data-parallel step ran
-    one = run_study(base, out=str(tmp_path / "one"), make_figures=False)
+    assert "batch split over [2] devices" in done.stdout  # the data-parallel step ran
 
     def losses(path):
         return [json.loads(line)["loss"] for line in (path / "metrics.jsonl").read_text()
                 .splitlines()]
 
-    four, ref = losses(tmp_path / "four"), losses(one.path)
-    assert len(four) == len(ref) == 1
-    for label in ref[0]:
-        np.testing.assert_allclose(four[0][label], ref[0][label], rtol=1e-4)
+    two, ref = losses(tmp_path / "two"), losses(finished.path)
+    assert len(two) == len(ref) == 2 and len(ref[0]) == 6
+    for got, want in zip(two, ref):
+        for label in want:
+            np.testing.assert_allclose(got[label], want[label], rtol=1e-4)
     assert "refused: batch_per_task: 1 x 21 training tasks = 21 segments" in done.stdout
-    assert not (tmp_path / "four-bad").exists()
+    assert not (tmp_path / "two-bad").exists()
 
 
 def test_microbatched_run_trains_as_the_whole_batch(data_dir, tmp_path):

@@ -23,9 +23,8 @@ DATA = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, prog
 
 
 @pytest.fixture(scope="module")
-def data_dir(tmp_path_factory, fresh_lowering):
+def data_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("data")
-    fresh_lowering()  # tests/datasets/test_dataset_maze.py's compiled rollout
     generate("maze2d", "expert", 1, root, 3, **DATA)
     return root
 
@@ -40,8 +39,7 @@ def tiny(data_dir):
 
 
 @pytest.fixture(scope="module")
-def finished(tiny, tmp_path_factory, fresh_lowering):
-    fresh_lowering()  # its evaluation is the data-parallel subprocess's too
+def finished(tiny, tmp_path_factory):
     return run_study(tiny, out=str(tmp_path_factory.mktemp("dt") / "run"))
 
 
@@ -530,9 +528,9 @@ except ConfigError as err:
 def test_data_parallel_on_two_devices_matches_one(tiny, finished, tmp_path):
     """data_parallel (issue 6): each step's 42 segments (21 tasks x 2) split over 2 forced
     devices train to the one-device tiny run's losses at every evaluation point; the device
-    count is fixed when JAX starts, hence the subprocess. (The tiny run itself is the
-    reference: the subprocess compiles only its data-parallel step, its evaluation comes from
-    the cache.)"""
+    count is fixed when JAX starts, hence the subprocess. The tiny run itself is the reference,
+    so that no one-device run of other settings compiles its own programs for this test (the
+    subprocess compiles its own: a process's device count is part of every cache key)."""
     import os
     import subprocess
     import sys

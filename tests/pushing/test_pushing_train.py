@@ -5,10 +5,11 @@ evaluation scores, and bad configs failing before any work.
 
 One MJX training program and one evaluation program are compiled for the two-member run (about
 55 s and 35 s on the 2-core CPU without the compilation cache), and a chunk for its resumed
-state (restored members sharded as on the mesh). Every other two-member run (the merged parts
-too) runs them: each starts from ``fresh_lowering`` (tests/conftest.py), so that it lowers to
-the same program text and finds them in the persistent cache, as tests/core/test_faults.py
-and the subprocesses do. The other cases are physics-free or compile resets only.
+state (restored members sharded as on the mesh). Every other two-member run in this process
+(the merged parts too) runs them: each starts from ``fresh_lowering`` (tests/conftest.py), so
+that it lowers to the same program text and finds them in the persistent cache. (The 4-device
+subprocess compiles its own: a process's device count is part of every cache key.) The other
+cases are physics-free or compile resets only.
 """
 
 from __future__ import annotations

@@ -48,7 +48,12 @@ from jaxthesis.core.run import (
     stored_config,
     write_json,
 )
-from jaxthesis.core.sharding import member_mesh, shard_members, unshard_members
+from jaxthesis.core.sharding import (
+    member_mesh,
+    member_sharding,
+    shard_members,
+    unshard_members,
+)
 from jaxthesis.pushing import figures
 from jaxthesis.pushing.evaluate import Episodes, make_evaluate, score
 from jaxthesis.pushing.rewards import REWARD_VARIANTS
@@ -82,7 +87,9 @@ def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: Trai
     count = len(members)
     keys, hypers, env_params = shard_members(stack_members(config, env, members), mesh)
     trainer = make_train(config, env)
-    state = jax.jit(jax.vmap(trainer.init))(keys, hypers, env_params)
+    # laid out as a restored checkpoint is, so that a resumed run reuses the compiled chunk
+    state = jax.jit(jax.vmap(trainer.init), out_shardings=member_sharding(mesh))(
+        keys, hypers, env_params)
     layout = NonEmptyLeaves.of(state)
 
     @jax.jit

@@ -19,7 +19,9 @@ The study commands (reachability, pushing, expert, dt) also take ``--coordinator
 --num-processes N --process-id I`` (or ``JAXTHESIS_COORDINATOR``, ``JAXTHESIS_NUM_PROCESSES``,
 ``JAXTHESIS_PROCESS_ID``; under srun or mpirun none is needed): the command then runs as one
 process of many, on one mesh of every process's devices, and process 0 writes the run
-directory (:mod:`jaxthesis.core.distributed`).
+directory (:mod:`jaxthesis.core.distributed`). When one process fails or dies, the others stop
+within ``--fault-timeout S`` (default 20) with one line naming it; each such process runs under
+a supervisor that prints it (:mod:`jaxthesis.core.supervisor`).
 
 Every subcommand validates its whole config before any work and writes a run directory
 (DESIGN.md, "Runs"); ``--resume`` continues a killed run from its last checkpoint.
@@ -36,9 +38,10 @@ import argparse
 import importlib
 import os
 import sys
+import traceback
 
 from jaxthesis.core import config as config_lib
-from jaxthesis.core import distributed
+from jaxthesis.core import distributed, supervisor
 from jaxthesis.core import run as run_lib
 from jaxthesis.core.checkpoint import CheckpointError
 from jaxthesis.core.run import Interrupted, NonFiniteError, RunDirError, WriteError
@@ -66,6 +69,10 @@ def _add_cluster_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--process-id", metavar="I", default=None,
                         help=f"this process's index, 0 to N - 1; process 0 writes the run "
                              f"directory (also {distributed.ENV_PROCESS_ID}; with --coordinator)")
+    parser.add_argument("--fault-timeout", metavar="S", default=None,
+                        help="when a process stops answering, the others stop after this many "
+                             f"seconds with one line (also {distributed.ENV_FAULT_TIMEOUT}; "
+                             f"default {distributed.FAULT_TIMEOUT_S})")
 
 
 # The studies whose run directory and checkpoints are written right by several processes
@@ -75,17 +82,26 @@ MULTI_PROCESS_STUDIES = ("reachability",)
 
 def _join(name: str, args: argparse.Namespace) -> None:
     """Joins the cluster that the flags (or the environment) name, before any device is used,
-    and prints the line saying what it joined; alone, does nothing."""
+    and prints the line saying what it joined; alone, does nothing.
+
+    A process of several first becomes the supervisor of its worker, the same command, and
+    leaves with the worker's exit code (:mod:`jaxthesis.core.supervisor`); the worker joins."""
     cluster = distributed.cluster_from_args(args.coordinator, args.num_processes,
                                             args.process_id)
     if not distributed.joins(cluster):
         return
+    fault_timeout = distributed.fault_timeout_from_args(args.fault_timeout)
     if name not in MULTI_PROCESS_STUDIES and (cluster.num_processes or 2) > 1:
         raise distributed.ClusterError(
             f"--coordinator: `jaxthesis {name}` runs as one process for now (only "
             f"{', '.join(MULTI_PROCESS_STUDIES)} runs over several); leave out --coordinator, "
             "--num-processes and --process-id, and run one srun or mpirun task")
-    line = distributed.initialize(cluster)
+    if not supervisor.is_worker():
+        process = (f"process {cluster.process_id} of {cluster.num_processes}"
+                   if cluster.explicit else "this process")
+        raise SystemExit(supervisor.supervise(args.argv, prefix=f"jaxthesis {name}",
+                                              process=process, out=args.out or "DIR"))
+    line = distributed.initialize(cluster, fault_timeout_s=fault_timeout)
     if line is not None:
         print(line, file=sys.stderr, flush=True)
 
@@ -342,27 +358,40 @@ def _chosen_study(argv: list[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    supervisor.use_terminal_stderr()
     argv = list(sys.argv[1:] if argv is None else argv)
+    given = list(argv)  # a supervisor starts its worker with the same line
     debug = "--debug" in argv or os.environ.get("JAXTHESIS_DEBUG", "") not in ("", "0")
     argv = [a for a in argv if a != "--debug"]
     prefix = f"jaxthesis {_chosen_study(argv)}".rstrip()
     held = set(run_lib._LOCKS)
     try:
         if debug:
-            args = build_parser(argv).parse_args(argv)
-            args.handler(args)
+            try:
+                args = build_parser(argv).parse_args(argv)
+                args.argv = given
+                args.handler(args)
+            except Exception:
+                if distributed.joined():  # shown before leaving, not after a shutdown's wait
+                    traceback.print_exc()
+                    distributed.leave(1)
+                raise
             return 0
-        return _run(argv, prefix)
+        code = _run(argv, prefix, given)
+        if code:  # one process failing alone leaves now; the others stop within the timeout
+            distributed.leave(code)
+        return code
     finally:  # in-process callers (tests, notebooks) let go of the runs they finished with
         for path in set(run_lib._LOCKS) - held:
             run_lib._LOCKS.pop(path).close()
 
 
-def _run(argv: list[str], prefix: str) -> int:
+def _run(argv: list[str], prefix: str, given: list[str]) -> int:
     """Runs the command, turning every error into one line on stderr and an exit code."""
     args = None
     try:
         args = build_parser(argv).parse_args(argv)  # argparse's errors exit 2 on their own
+        args.argv = given
         args.handler(args)
     except KeyboardInterrupt as err:
         if args is None:
@@ -390,6 +419,7 @@ def _run(argv: list[str], prefix: str) -> int:
         print(f"{prefix}: error: {where}{err.strerror or _one_line(err)}{kept}", file=sys.stderr)
         return 1
     except Exception as err:  # a bug: still one line, the traceback on request
+        distributed.await_peer_fault(err)  # or a peer's death, which its supervisor names
         print(f"{prefix}: error: internal error ({type(err).__name__}: {_one_line(err)}); rerun "
               "with --debug for the traceback", file=sys.stderr)
         return 1

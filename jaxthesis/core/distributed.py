@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import socket
+import sys
 import time
 from collections.abc import Mapping
 
@@ -22,6 +24,11 @@ from jax.experimental import multihost_utils
 ENV_COORDINATOR = "JAXTHESIS_COORDINATOR"
 ENV_NUM_PROCESSES = "JAXTHESIS_NUM_PROCESSES"
 ENV_PROCESS_ID = "JAXTHESIS_PROCESS_ID"
+ENV_FAULT_TIMEOUT = "JAXTHESIS_FAULT_TIMEOUT"
+
+# Seconds without a heartbeat after which a process counts as dead and the others stop (JAX's
+# heartbeat_timeout_seconds; its own default, 100 s, left a run going on for minutes).
+FAULT_TIMEOUT_S = 20
 
 
 class ClusterError(RuntimeError):
@@ -95,6 +102,22 @@ def cluster_from_args(coordinator: str | None = None, num_processes: str | None 
     return Cluster(address, count, integer("process_id", 0, count))
 
 
+def fault_timeout_from_args(value: str | None = None, *,
+                            environ: Mapping[str, str] = os.environ) -> int:
+    """``--fault-timeout`` (or ``JAXTHESIS_FAULT_TIMEOUT``), :data:`FAULT_TIMEOUT_S` if neither.
+
+    Raises:
+        ClusterError: naming the flag or variable, for a value that is not an integer >= 2.
+    """
+    name, text = ("--fault-timeout", value) if value is not None else (
+        ENV_FAULT_TIMEOUT, environ.get(ENV_FAULT_TIMEOUT))
+    if not text:
+        return FAULT_TIMEOUT_S
+    if not text.isdigit() or int(text) < 2:
+        raise ClusterError(f"{name}: {text!r}; expected whole seconds, 2 or more")
+    return int(text)
+
+
 def cluster_from_env(environ: Mapping[str, str] = os.environ) -> Cluster:
     """The :class:`Cluster` that ``JAXTHESIS_*`` variables name.
 
@@ -141,11 +164,13 @@ def _wait_for_coordinator(address: str, timeout_s: float) -> None:
 
 
 def initialize(cluster: Cluster | None = None, *, timeout_s: int = 120,
+               fault_timeout_s: int = FAULT_TIMEOUT_S,
                environ: Mapping[str, str] = os.environ) -> str | None:
     """Joins the cluster before any device is used; returns the line to print, None alone.
 
-    ``timeout_s`` bounds both the wait for the coordinator and, once running, how long the
-    others go on after a process stops answering (JAX's heartbeat).
+    ``timeout_s`` bounds the wait for the coordinator; ``fault_timeout_s``, once running, how
+    long the others go on after a process stops answering (JAX's heartbeat: JAX then aborts
+    them, and :mod:`jaxthesis.core.supervisor` says why in one line).
 
     Raises:
         ClusterError: the coordinator can't be reached (naming its address) or the settings
@@ -161,14 +186,47 @@ def initialize(cluster: Cluster | None = None, *, timeout_s: int = 120,
     try:
         jax.distributed.initialize(cluster.coordinator, cluster.num_processes,
                                    cluster.process_id, initialization_timeout=timeout_s,
-                                   heartbeat_timeout_seconds=timeout_s)
+                                   heartbeat_timeout_seconds=fault_timeout_s)
     except (RuntimeError, ValueError) as error:
         first = (str(error).strip().splitlines() or [type(error).__name__])[0]
         raise ClusterError(f"cannot join the cluster at {where} within {timeout_s} s: "
                            f"{first}") from error
+    global _fault_timeout_s
+    _fault_timeout_s = fault_timeout_s
     return (f"process {jax.process_index()} of {jax.process_count()}: "
             f"{jax.local_device_count()} local of {jax.device_count()} devices "
             f"({jax.default_backend()}), coordinator {where}")
+
+
+_fault_timeout_s = FAULT_TIMEOUT_S
+
+# A collective or the coordination service failing: what a process sees of a peer that died.
+_PEER_FAULT = re.compile(r"Gloo|NCCL|Connection (closed|reset)|coordination service|[Bb]arrier|"
+                         r"UNAVAILABLE|DEADLINE_EXCEEDED|heartbeat")
+
+
+def joined() -> bool:
+    """Whether this process is one of several (it joined a cluster)."""
+    return jax.distributed.is_initialized() and jax.process_count() > 1
+
+
+def await_peer_fault(error: BaseException) -> None:
+    """Over several processes, an ``error`` that a peer's death explains (a collective or the
+    coordinator failing) waits for JAX to notice that death, within the fault timeout: JAX then
+    aborts this process and its supervisor names the peer. Any other error returns at once."""
+    if joined() and _PEER_FAULT.search(str(error)):
+        time.sleep(_fault_timeout_s + 5)
+
+
+def leave(code: int) -> None:
+    """Ends this process of several now with ``code``, its line printed: JAX's shutdown
+    would wait at a barrier for the others, which go on (or wait for this one) until the
+    fault timeout; alone, returns."""
+    if not joined():
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def is_main() -> bool:

@@ -1,6 +1,8 @@
 """One sweep over two processes of two CPU devices each (JAX's multi-controller runtime, gloo
 collectives), launched as the CLI is on a cluster: the same metrics as one process, one run
-directory written by process 0, and a checkpoint of the two processes resumed by one (issue 55).
+directory written by process 0, and a checkpoint of the two processes resumed by one (issue 55);
+and the faults: a process killed, or one failing alone, stops the other within the fault timeout
+with one line.
 
 On this CPU the two processes' results are bit-identical to one process with 4 devices (one
 member per device either way), and equal to one process with 1 device, the reference here, to
@@ -8,19 +10,25 @@ float tolerance: 4 members vmapped on one device round differently (about 2e-7 i
 embeddings, 3e-7 in a Spearman score).
 """
 
+import dataclasses
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
+from jaxthesis.core.checkpoint import Checkpointer
 from jaxthesis.core.config import to_dict, validate
+from jaxthesis.core.run import read_curves
 from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.study import run_study
 
@@ -49,30 +57,59 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _launch(out: Path, *extra: str) -> tuple[int, list, list]:
-    """``jaxthesis reachability`` as process 0 and 1 of 2, each with 2 CPU devices: the
-    port, each process's (exit code, stdout, stderr), and their pids."""
+def _start(out: Path, *extra: str, config=TINY) -> tuple[int, list]:
+    """``jaxthesis reachability`` as process 0 and 1 of 2, each with 2 CPU devices: the port
+    and the two processes (each the supervisor of its worker, :mod:`jaxthesis.core.supervisor`)."""
     port = _free_port()
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT),
                XLA_FLAGS="--xla_force_host_platform_device_count=2",
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
                JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
     procs = [subprocess.Popen(
-        [sys.executable, "-m", "jaxthesis.cli", "reachability", *_flags(TINY), "--out", str(out),
-         *extra, "--coordinator", f"localhost:{port}", "--num-processes", "2",
+        [sys.executable, "-m", "jaxthesis.cli", "reachability", *_flags(config), "--out",
+         str(out), *extra, "--coordinator", f"localhost:{port}", "--num-processes", "2",
          "--process-id", str(i)],
         env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]
+    return port, procs
+
+
+def _finish(procs: list, timeout: float = 240) -> list[tuple[int, str, str]]:
+    """Each process's (exit code, stdout, stderr); a hang fails the test and leaves no process
+    behind (each worker dies with its supervisor)."""
     outputs = []
     try:
         for p in procs:
-            stdout, stderr = p.communicate(timeout=240)
+            stdout, stderr = p.communicate(timeout=timeout)
             outputs.append((p.returncode, stdout, stderr))
     finally:
-        for p in procs:  # a hang fails the test and leaves no process behind
+        for p in procs:
             if p.poll() is None:
                 p.kill()
                 p.wait()
-    return port, outputs, [p.pid for p in procs]
+    return outputs
+
+
+def _worker(pid: int, timeout: float = 60) -> int:
+    """The pid of the worker that the supervisor ``pid`` started."""
+    deadline = time.monotonic() + timeout
+    children = Path(f"/proc/{pid}/task/{pid}/children")
+    while time.monotonic() < deadline:
+        found = children.read_text().split() if children.exists() else []
+        if found:
+            return int(found[0])
+        time.sleep(0.1)
+    raise AssertionError(f"{pid} started no worker within {timeout} s")
+
+
+def _launch(out: Path, *extra: str) -> tuple[int, list, list]:
+    """Both processes to their end: the port, each one's (exit code, stdout, stderr), and the
+    pids of their workers."""
+    port, procs = _start(out, *extra)
+    try:
+        workers = [_worker(p.pid) for p in procs]
+    finally:
+        outputs = _finish(procs)
+    return port, outputs, workers
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +162,7 @@ def test_two_processes_give_the_metrics_of_one(two_processes, one_process):
     np.testing.assert_allclose(psi, ref_psi, atol=1e-5)
     _assert_close(metrics, ref_metrics)
     _assert_close(curves, ref_curves)
-    # One run directory: process 0 took the lock and wrote the files (the figures too, as
+    # One run directory: process 0's worker took the lock and wrote the files (the figures too, as
     # the CLI draws them); each process wrote its own members' pieces of the checkpoints.
     assert (out / "run.lock").read_text() == f"{pid0}\n"
     assert {p.name for p in out.iterdir()} == {p.name for p in one_process.path.iterdir()}
@@ -170,3 +207,89 @@ def test_a_run_directory_refused_by_process_0_is_refused_by_every_process(two_pr
                                            "a run: pass --resume to continue it, or choose "
                                            "another --out")
     assert written() == before
+
+
+# Faults (issue 55, item 4): 6 chunks of TINY's, JAX's heartbeat shortened so that the test
+# sees the whole bound.
+LONGER = validate(dataclasses.replace(TINY, steps=600))
+FAULT_TIMEOUT = 5
+
+
+def _ends(procs: list, timeout: float = 90) -> list[tuple[int, str, str, float]]:
+    """Each process's (exit code, stdout, stderr, the time.monotonic() it ended at)."""
+    ended = [None, None]
+
+    def wait(i):
+        stdout, stderr = procs[i].communicate(timeout=timeout)
+        ended[i] = (procs[i].returncode, stdout, stderr, time.monotonic())
+
+    threads = [threading.Thread(target=wait, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    try:
+        for t in threads:
+            t.join(timeout + 5)
+    finally:
+        _finish(procs, timeout=1)
+    assert None not in ended
+    return ended
+
+
+def _kept(out: Path) -> str:
+    return ("the checkpoints already written are kept: continue with the same command and "
+            f"--resume --out {out}")
+
+
+def test_a_killed_process_stops_the_other_with_one_line_and_resume_finishes(tmp_path):
+    """Process 1's worker killed after chunk 2: process 0 stops within the fault timeout
+    (JAX's heartbeat; it would go on for 100 s by default), each with one line; one process
+    then resumes from the last checkpoint and finishes."""
+    out = tmp_path / "run"
+    _, procs = _start(out, "--fault-timeout", str(FAULT_TIMEOUT), config=LONGER)
+    victim = _worker(procs[1].pid)
+    deadline = time.monotonic() + 180
+    while len(read_curves(out / "metrics.jsonl")) < 2:
+        assert time.monotonic() < deadline and procs[0].poll() is None, "no chunk 2"
+        time.sleep(0.05)
+    os.kill(victim, signal.SIGKILL)
+    killed = time.monotonic()
+    (code0, _, err0, end0), (code1, _, err1, _) = _ends(procs)
+    assert (code0, code1) == (1, 1), err0[-3000:]
+    print(f"process 0 stopped {end0 - killed:.1f} s after the kill")
+    assert end0 - killed < FAULT_TIMEOUT + 10
+    assert err0.splitlines()[-1] == (
+        "jaxthesis reachability: error: process 1 of the run stopped answering (it failed, "
+        f"died or was killed: see its own output), so process 0 of 2 stopped too; {_kept(out)}")
+    assert err1.splitlines()[-1] == ("jaxthesis reachability: error: process 1 of 2 was "
+                                     f"killed by SIGKILL; {_kept(out)}")
+    for err in (err0, err1):  # no traceback, no C++ fatal or stack trace
+        assert "Traceback" not in err and "Check failure" not in err and "F1" not in err
+    latest = Checkpointer(out / "checkpoints").latest_step()
+    assert latest in (1, 2)  # chunk 2's row is written before its checkpoint is
+    ran = []
+    run_study(LONGER, out=str(out), resume=True, make_figures=False,
+              after_chunk=lambda index, state: ran.append(index))
+    assert ran == list(range(latest, 6))
+    assert [row["chunk"] for row in read_curves(out / "metrics.jsonl")] == list(range(1, 7))
+    assert (out / "metrics.json").exists()
+
+
+def test_an_error_on_one_process_stops_the_other_at_once(tmp_path):
+    """Process 0 alone fails to open the curves (metrics.jsonl is a directory): it leaves with
+    its own line instead of waiting at JAX's shutdown barrier (300 s), and process 1, whose
+    coordinator it was, stops with one line naming it."""
+    out = tmp_path / "run"
+    (out / "metrics.jsonl").mkdir(parents=True)
+    _, procs = _start(out, "--fault-timeout", str(FAULT_TIMEOUT), config=LONGER)
+    (code0, _, err0, end0), (code1, _, err1, end1) = _ends(procs)
+    assert (code0, code1) == (1, 1), err0[-3000:]
+    assert err0.splitlines()[-1] == (
+        f"jaxthesis reachability: error: {out}/metrics.jsonl: Is a directory; the checkpoints "
+        "already written are kept: free the space (or fix the permissions) and continue with "
+        f"the same command and --resume --out {out}")
+    assert err1.splitlines()[-1] == (
+        "jaxthesis reachability: error: process 0 (the coordinator) of the run stopped "
+        "answering (it failed, died or was killed: see its own output), so process 1 of 2 "
+        f"stopped too; {_kept(out)}")
+    print(f"process 1 stopped {end1 - end0:.1f} s after process 0")
+    assert abs(end1 - end0) < FAULT_TIMEOUT + 10

@@ -1,0 +1,135 @@
+"""One process of a multi-process run, watched: the one line that says why it stopped.
+
+JAX's distributed runtime stops a process whose peer died from C++: when the coordinator (process
+0) goes away the others abort at once, and when another process stops sending heartbeats the
+others abort once ``heartbeat_timeout_seconds`` have passed, each with a fatal log line and a
+C++ stack trace (exit 134). Neither reaches Python (jaxlib 0.10.2 cannot call a Python
+``missed_heartbeat_callback``: it aborts with ``std::bad_cast``), so the line has to come from
+outside. A command that joins several processes therefore runs as two: this supervisor, which
+starts nothing of JAX, and its worker, the same command line with :data:`ENV_WORKER` set. The
+worker's Python output (our lines, the progress bar) goes straight to the terminal; its C++
+output (file descriptor 2) comes through the supervisor, which forwards it but for the error
+and fatal blocks. When the worker ends:
+
+- by itself (exit 0, 1, 2, 130): its own line was the last word; the supervisor exits alike.
+- aborted by JAX, or killed by a signal: the supervisor prints the one line, naming the
+  process that stopped answering as JAX's fatal message names it, and that ``--resume``
+  continues from the last checkpoint; exit 1.
+
+The worker dies with its supervisor (``PR_SET_PDEATHSIG``), and a SIGTERM (``scancel``) is
+passed on to it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import re
+import signal
+import subprocess
+import sys
+from collections.abc import Sequence
+
+ENV_WORKER = "JAXTHESIS_WORKER"  # set in the worker: it joins the cluster itself
+ENV_PYTHON_STDERR = "JAXTHESIS_PYTHON_STDERR_FD"  # the worker's Python stderr, the terminal's
+
+# An abseil log line, ``E1225 10:43:23.582326   11637 file.cc:1549] ...``; the runtime's
+# account of a fault (from these files, or any fatal line) is held back with its next lines.
+_LOG = re.compile(r"^([IWEF])\d{4} \d\d:\d\d:\d\d\.\d+ +\d+ (\S+):\d+\] ")
+_FAULT_FILES = re.compile(r"^(coordination_service\w*|preemption\w*|client)\.(cc|h)$")
+_FATAL = "Terminating process because the JAX distributed service detected fatal errors"
+_UNHEALTHY = re.compile(r"unhealthy \(stopped sending heartbeats\):\s*([\d,\s]+)")
+_LEADER = ("leader task", "Failed to send RPC to coordination service")
+
+
+def is_worker() -> bool:
+    return os.environ.get(ENV_WORKER) == "1"
+
+
+def use_terminal_stderr() -> None:
+    """In a worker, points Python's ``sys.stderr`` at the terminal's (the supervisor passed
+    it), leaving file descriptor 2, where C++ logs, to the supervisor."""
+    fd = os.environ.get(ENV_PYTHON_STDERR)
+    if is_worker() and fd:
+        sys.stderr = os.fdopen(int(fd), "w", buffering=1, closefd=False)
+
+
+def _die_with_parent() -> None:  # in the worker, before it execs
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def who_stopped(log: str) -> str | None:
+    """The process that JAX's fatal message says stopped answering, in words; None if the log
+    holds no such message."""
+    if _FATAL not in log:
+        return None
+    found = _UNHEALTHY.search(log)
+    if found:
+        ids = [int(i) for i in re.findall(r"\d+", found.group(1))]
+        return ("process " if len(ids) == 1 else "processes ") + ", ".join(map(str, ids))
+    if any(text in log for text in _LEADER):
+        return "process 0 (the coordinator)"
+    return "another process"
+
+
+def stop_line(prefix: str, log: str, returncode: int, process: str, out: str) -> str:
+    """The one line for a worker that ended by JAX's abort or a signal."""
+    again = f"continue with the same command and --resume --out {out}"
+    who = who_stopped(log)
+    if who is not None:
+        return (f"{prefix}: error: {who} of the run stopped answering (it failed, died or was "
+                f"killed: see its own output), so {process} stopped too; the checkpoints "
+                f"already written are kept: {again}")
+    how = (f"was killed by {signal.Signals(-returncode).name}" if returncode < 0
+           else f"ended with exit code {returncode}")
+    return (f"{prefix}: error: {process} {how}; the checkpoints already written are kept: "
+            f"{again}")
+
+
+def supervise(argv: Sequence[str], *, prefix: str, process: str, out: str) -> int:
+    """Runs ``python -m jaxthesis.cli argv`` as this process's worker and returns the exit
+    code to leave with, having printed the one line if the worker did not.
+
+    Args:
+        argv: the command line, as this process got it.
+        prefix: ``jaxthesis STUDY``, the line's start.
+        process: this process in words (``process 1 of 2``).
+        out: the run directory, for the line's ``--resume --out``.
+    """
+    terminal = os.dup(2)
+    env = dict(os.environ, **{ENV_WORKER: "1", ENV_PYTHON_STDERR: str(terminal)})
+    worker = subprocess.Popen([sys.executable, "-m", "jaxthesis.cli", *argv], env=env,
+                              stderr=subprocess.PIPE, pass_fds=(terminal,),
+                              preexec_fn=_die_with_parent)
+    # Ctrl-C reaches the worker too (one process group) and it reports it; scancel's SIGTERM
+    # is passed on.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda *_: worker.send_signal(signal.SIGTERM))
+    held: list[bytes] = []  # the runtime's fault blocks: shown only if the worker ends well
+    holding = False
+    assert worker.stderr is not None
+    for raw in iter(worker.stderr.readline, b""):
+        found = _LOG.match(raw.decode(errors="replace"))
+        if found:
+            holding = found[1] == "F" or bool(_FAULT_FILES.match(found[2].rsplit("/", 1)[-1]))
+        if holding:
+            held.append(raw)  # a fault's log line or its next lines (a status, a stack trace)
+        else:
+            _forward([raw])
+    code = worker.wait()
+    text = b"".join(held).decode(errors="replace")
+    if code in (0, 1, 2, 130) and _FATAL not in text:
+        if code == 0:
+            _forward(held)
+        return code
+    print(stop_line(prefix, text, code, process, out), file=sys.stderr, flush=True)
+    return 1
+
+
+def _forward(lines: list[bytes]) -> None:
+    for raw in lines:
+        sys.stderr.buffer.write(raw)
+    sys.stderr.flush()

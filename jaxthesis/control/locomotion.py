@@ -99,8 +99,11 @@ class LocomotionEnv(Env):
             self.xml, timestep=config.timestep, solver_iterations=config.solver_iterations,
             ls_iterations=config.ls_iterations, integrator=getattr(config, "integrator", None),
             cone=getattr(config, "cone", None))
-        self._mjx_model = mjx.put_model(self._mj_model)
-        self._data0 = mjx.make_data(self._mjx_model)
+        # this process's own device: mjx's default, jax.devices()[0], is process 0's when the
+        # run spans several processes (jaxthesis.core.distributed); alone, the same device
+        device = jax.local_devices()[0]
+        self._mjx_model = mjx.put_model(self._mj_model, device=device)
+        self._data0 = mjx.make_data(self._mjx_model, device=device)
         self._torso_id = mujoco.mj_name2id(self._mj_model, mujoco.mjtObj.mjOBJ_BODY, self.torso)
         # qpos addresses of free-joint quaternions, renormalised after the reset noise
         free = [self._mj_model.jnt_qposadr[j] for j in range(self._mj_model.njnt)

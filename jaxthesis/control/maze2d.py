@@ -201,8 +201,11 @@ class Maze2D(Env):
         self._layout = tuple(layout)
         self._free = free_cells(self._layout)
         self._mj_model = mujoco.MjModel.from_xml_string(maze_xml(self._layout, self._config))
-        self._mjx_model = mjx.put_model(self._mj_model)
-        self._data0 = mjx.make_data(self._mjx_model)
+        # this process's own device: mjx's default, jax.devices()[0], is process 0's when the
+        # run spans several processes (jaxthesis.core.distributed); alone, the same device
+        device = jax.local_devices()[0]
+        self._mjx_model = mjx.put_model(self._mj_model, device=device)
+        self._data0 = mjx.make_data(self._mjx_model, device=device)
         marked = [(r, c) for r, row in enumerate(self._layout) for c, ch in enumerate(row)
                   if ch == "G"]
         self._default_goal = np.asarray(marked[0] if marked else self._free[-1], np.float32)

@@ -27,6 +27,7 @@ from jax.sharding import NamedSharding, PartitionSpec
 
 from jaxthesis.core import run as core_run
 from jaxthesis.core.config import ConfigError
+from jaxthesis.core.distributed import is_main
 from jaxthesis.core.run import (
     RunDir,
     already_finished,
@@ -39,7 +40,9 @@ from jaxthesis.core.run import (
 from jaxthesis.core.sharding import (
     BATCH_AXIS,
     batch_mesh,
+    gather,
     member_mesh,
+    real_members,
     replicate,
     shard_members,
     unshard_members,
@@ -357,6 +360,10 @@ def load_checked_data(config: DTConfig) -> SuiteData:
         raise ConfigError(f"microbatches: {config.microbatches} does not divide the batch of "
                           f"{config.batch_per_task} x {len(data.train_tasks)} training tasks = "
                           f"{batch} segments")
+    if config.data_parallel and jax.process_count() > 1:
+        raise ConfigError("data_parallel: runs on one process for now; over several processes "
+                          "leave it off, and the members are sharded over every process's "
+                          "devices")
     if config.data_parallel and (batch // config.microbatches) % jax.device_count():
         raise ConfigError(f"batch_per_task: {config.batch_per_task} x {len(data.train_tasks)} "
                           f"training tasks = {batch} segments in {config.microbatches} "
@@ -365,16 +372,22 @@ def load_checked_data(config: DTConfig) -> SuiteData:
     return data
 
 
-def placement(config: DTConfig, settings: TrainSettings) -> tuple[TrainSettings, Callable]:
-    """The settings and ``place(state)`` of the run's layout: with ``data_parallel`` one batch
-    split over the devices and every member on each, otherwise the members sharded."""
+def placement(config: DTConfig, settings: TrainSettings
+              ) -> tuple[TrainSettings, Callable, Callable]:
+    """The settings, ``place(state)`` and ``to_saved(state)`` (what a checkpoint holds) of the
+    run's layout: with ``data_parallel`` one batch split over the devices and every member on
+    each, otherwise the members sharded, over every process's devices, each process saving
+    its own members' pieces (:func:`jaxthesis.core.sharding.real_members`)."""
+    count = len(members_of(config))
     if config.data_parallel:
         mesh = batch_mesh()
         settings = dataclasses.replace(
             settings, batch_sharding=NamedSharding(mesh, PartitionSpec(BATCH_AXIS)))
-        return settings, lambda state: replicate(state, mesh)
+        return (settings, lambda state: replicate(state, mesh),
+                lambda state: unshard_members(state, count))
     mesh = member_mesh()
-    return settings, lambda state: shard_members(state, mesh)
+    return (settings, lambda state: shard_members(state, mesh),
+            lambda state: real_members(state, count, mesh))
 
 
 def final_metrics(config: DTConfig, data: SuiteData, members: list[Member], last: dict) -> dict:
@@ -407,11 +420,13 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
         run = prepare_run_dir(out, "dt", config, resume=False)
     members = members_of(config)
     mcfg = model_config(config, data)
-    settings, place = placement(config, train_settings(config))
+    settings, place, to_saved = placement(config, train_settings(config))
     train = np.asarray(data.train_tasks)
-    device_data = jax.device_put(TrainData(
-        episodes=data.train, task=jnp.asarray(data.params[train]),
-        prompts=data.prompts.take(train)))
+    device_data = TrainData(episodes=data.train, task=jnp.asarray(data.params[train]),
+                            prompts=data.prompts.take(train))
+    # every process holds the whole dataset; over several, a copy on each of their devices
+    device_data = (replicate(device_data, member_mesh()) if jax.process_count() > 1
+                   else jax.device_put(device_data))
     keys, hypers = stack_members(config, members)
     count = len(members)
     init, train_chunk = training_programs(mcfg, settings)
@@ -422,10 +437,10 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
     def chunk(state):
         start = time.perf_counter()
         state, metrics = train_chunk(state, device_data)
-        losses = np.asarray(metrics["loss"])[:count].mean(axis=1)
+        losses = gather(metrics["loss"])[:count].mean(axis=1)
         trained = time.perf_counter()
         real = unshard_members((state.params, state.hypers.switch), count)
-        iteration = int(np.asarray(state.step)[0]) // config.steps_per_iteration
+        iteration = int(gather(state.step)[0]) // config.steps_per_iteration
         scores = evaluator(*real, evaluator.splits_at(iteration))
         seconds = {"train_seconds": trained - start,
                    "eval_seconds": time.perf_counter() - trained, "iteration": iteration}
@@ -435,11 +450,13 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
     try:
         run_chunks(state=state, chunk=chunk, num_chunks=settings.num_chunks, run=run,
                    resume=resume, summarize=lambda row: row, desc=desc,
-                   after_chunk=after_chunk, to_saved=lambda s: unshard_members(s, count),
-                   from_saved=place, finite=lambda s: s.params,
+                   after_chunk=after_chunk, to_saved=to_saved, from_saved=place,
+                   finite=lambda s: s.params,
                    members=[m.label for m in members])
     finally:
         evaluator.close()
+    if not is_main():  # every process evaluated every member; process 0 writes the results
+        return run
     curves = read_curves(run)
     if make_figures:
         from jaxthesis.dt import figures

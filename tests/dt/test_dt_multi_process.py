@@ -1,0 +1,127 @@
+"""A tiny ``jaxthesis dt`` run over two processes of two CPU devices each (issue 55): its 4
+members sharded one per device over both processes, process 0 writing the run directory, the
+same metrics as one process to float tolerance, and its checkpoint resumed by one process.
+The dataset is tests/dt/test_dt_study.py's."""
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from jaxthesis.core.config import to_dict, validate
+from jaxthesis.core.run import RunDir
+from jaxthesis.datasets.generate import generate
+from jaxthesis.dt.config import DTConfig
+from jaxthesis.dt.study import read_curves, run_study
+
+ROOT = Path(__file__).resolve().parents[2]
+DATA = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, progress=False)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    generate("maze2d", "expert", 1, root, 3, **DATA)
+    return validate(DTConfig(  # 2 methods x 2 seeds: 4 members, one per device of the 2 x 2
+        suite="maze2d", methods=("dt", "task-learned"), prompt_length=2, seeds=(1, 2),
+        data_dir=str(root), iterations=4, steps_per_iteration=5, eval_every=2,
+        batch_per_task=2, context=4, layers=1, width=16, learning_rate=1e-3, warmup_steps=1,
+        eval_episodes=1, eval_horizon=60))
+
+
+def _flags(config) -> list[str]:
+    argv = []
+    for key, value in to_dict(config).items():
+        if value is None or value is False:
+            continue
+        flag = "--" + key.replace("_", "-")
+        argv += [flag] if value is True else [flag, *map(str, np.atleast_1d(value))]
+    return argv
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def two_processes(tiny, tmp_path_factory):
+    out = tmp_path_factory.mktemp("two") / "run"
+    port = _free_port()
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT),
+               XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
+               JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
+    procs = [subprocess.Popen(
+        [sys.executable, "-m", "jaxthesis.cli", "dt", *_flags(tiny), "--out", str(out),
+         "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
+        env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]
+    outputs = []
+    try:
+        for p in procs:
+            stdout, stderr = p.communicate(timeout=300)
+            outputs.append((p.returncode, stdout, stderr))
+    finally:
+        for p in procs:  # a hang fails the test and leaves no process behind
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    assert [code for code, _, _ in outputs] == [0, 0], "\n".join(e[-3000:] for *_, e in outputs)
+    return out, outputs
+
+
+@pytest.fixture(scope="module")
+def one_process(tiny, tmp_path_factory):
+    return run_study(tiny, out=str(tmp_path_factory.mktemp("one") / "run"), make_figures=False)
+
+
+def _close(a, b, path=""):
+    """Equal structure and strings; numbers to float tolerance; timings left out."""
+    if isinstance(a, dict):
+        keys = sorted(k for k in a if not k.endswith("_seconds"))
+        assert keys == sorted(k for k in b if not k.endswith("_seconds")), path
+        for key in keys:
+            _close(a[key], b[key], f"{path}.{key}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _close(x, y, f"{path}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == pytest.approx(b, rel=1e-4, abs=1e-5), path
+    else:
+        assert a == b, path
+
+
+def test_two_processes_give_the_metrics_of_one(two_processes, one_process):
+    out, outputs = two_processes
+    for i, (_, stdout, stderr) in enumerate(outputs):
+        assert f"process {i} of 2: 2 local of 4 devices (cpu)" in stderr
+        assert ("run directory:" in stdout) == (i == 0)
+    _close(json.loads((out / "metrics.json").read_text()),
+           json.loads(one_process.metrics.read_text()))
+    _close(read_curves(RunDir(out)), read_curves(one_process))
+    for step in (1, 2):  # each process wrote its own members' pieces
+        written = {p.name for p in (out / "checkpoints" / str(step) / "default").iterdir()}
+        assert {"ocdbt.process_0", "ocdbt.process_1"} <= written
+
+
+def test_a_checkpoint_of_two_processes_resumes_as_one(tiny, two_processes, one_process,
+                                                      tmp_path):
+    out = tmp_path / "moved"
+    shutil.copytree(two_processes[0], out)
+    shutil.rmtree(out / "checkpoints" / "2")
+    (out / "checkpoints" / "2.sha256").unlink()
+    (out / "metrics.json").unlink()
+    ran = []
+    resumed = run_study(tiny, out=str(out), resume=True, make_figures=False,
+                        after_chunk=lambda index, state: ran.append(index))
+    assert ran == [1]
+    _close(json.loads(resumed.metrics.read_text()), json.loads(one_process.metrics.read_text()))

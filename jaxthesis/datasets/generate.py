@@ -34,6 +34,7 @@ valid draws, not the same numbers as an uninterrupted run's (Maze2D's and Meta-W
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import datetime
 import multiprocessing
@@ -306,37 +307,39 @@ def _write_all(collected: Iterator[tuple[int, TaskRollouts]], write_file, write_
                done) -> None:
     """Writes each collected task's file in a pool of :data:`WRITERS` threads (zlib and
     SHA-256 release the GIL), so that the next batch collects meanwhile, then its record in
-    this thread, file before record, calling ``done(task)`` after each.
+    this thread, in the order collected (a task's file, then its record; a task's record only
+    after every earlier one's), calling ``done(task)`` after each.
 
-    A task's ``wall_seconds`` is the wall time from the previous task's completion (or the
-    start) to its own: summed over the tasks, the loop's wall time, however many workers and
-    writers ran at once (their own times add up to more). At most ``2 WRITERS`` collected
-    tasks wait in memory; an error or Ctrl-C stops after the writes in flight, each complete.
+    A task's ``wall_seconds`` is the wall time from the previous record to its own: summed over
+    the tasks, the loop's wall time, however many workers and writers ran at once (their own
+    times add up to more). At most ``2 WRITERS`` collected tasks wait in memory; an error or
+    Ctrl-C stops after the writes in flight, each complete.
     """
-    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+    from concurrent.futures import ThreadPoolExecutor
 
     last = time.perf_counter()
-    in_flight: dict = {}
+    queue: collections.deque = collections.deque()  # (future, task, rollouts), in order
 
-    def finish(futures) -> None:
+    def record_ready(block: bool) -> None:
         nonlocal last
-        results = [(future.result(), in_flight.pop(future)) for future in futures]
-        for (file_info, finished), (task, rollouts) in sorted(results, key=lambda r: r[0][1]):
-            write_record(task, file_info, rollouts, max(finished - last, 0.0))
-            last = max(last, finished)
+        while queue and (block or queue[0][0].done()):
+            future, task, rollouts = queue.popleft()
+            file_info, finished = future.result()
+            finished = max(finished, last)
+            write_record(task, file_info, rollouts, finished - last)
+            last = finished
             done(task)
+            block = block and len(queue) >= 2 * WRITERS
 
     with ThreadPoolExecutor(max_workers=WRITERS) as pool:
         try:
             for task, rollouts in collected:
-                in_flight[pool.submit(write_file, task, rollouts)] = (task, rollouts)
-                ready, _ = wait(in_flight, timeout=0, return_when=FIRST_COMPLETED)
-                if len(in_flight) >= 2 * WRITERS:
-                    ready, _ = wait(in_flight, return_when=FIRST_COMPLETED)
-                finish([f for f in ready if f.done()])
-            finish(wait(in_flight).done)
+                queue.append((pool.submit(write_file, task, rollouts), task, rollouts))
+                record_ready(block=len(queue) >= 2 * WRITERS)
+            while queue:
+                record_ready(block=True)
         except BaseException:
-            for future in in_flight:
+            for future, _, _ in queue:
                 future.cancel()
             raise
 

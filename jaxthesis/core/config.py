@@ -179,6 +179,23 @@ def add_arguments(parser: argparse.ArgumentParser, config_cls: type) -> None:
         parser.add_argument(flag, **kwargs)
 
 
+def to_args(config: Any) -> list[str]:
+    """The command-line options that give ``config`` (:func:`add_arguments`' parser and
+    :func:`from_args` read them back): one per field that differs from its default."""
+    argv = []
+    for field in dataclasses.fields(config):
+        value, flag = getattr(config, field.name), "--" + field.name.replace("_", "-")
+        if value == field.default:
+            continue
+        if isinstance(value, bool):
+            argv.append(flag if value else "--no-" + flag[2:])
+        elif value is None:
+            argv += [flag, _UNSET]
+        else:
+            argv += [flag, *map(str, value if isinstance(value, tuple) else (value,))]
+    return argv
+
+
 def _format_default(value: Any) -> str:
     if isinstance(value, tuple):
         return " ".join(str(v) for v in value)

@@ -58,6 +58,16 @@ def test_command_line_round_trip():
     assert "a rate (default: 0.5; > 0 and <= 1)" in " ".join(help_text.split())
 
 
+@pytest.mark.parametrize("config", [
+    Toy(), Toy(name="b", rate=0.125, sizes=(3,), flag=True, pair=(4, 5), clip=None),
+    dataclasses.replace(Toy(flag=True), flag=False)])
+def test_to_args_gives_the_options_that_read_back_as_the_config(config):
+    parser = argparse.ArgumentParser()
+    config_lib.add_arguments(parser, Toy)
+    assert config_lib.from_args(Toy, parser.parse_args(config_lib.to_args(config))) == config
+    assert config_lib.to_args(Toy(clip=None, flag=True)) == ["--flag", "--clip", "none"]
+
+
 def test_an_optional_option_with_a_set_default_can_be_turned_off():
     parser = argparse.ArgumentParser()
     config_lib.add_arguments(parser, Toy)

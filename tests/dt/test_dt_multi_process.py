@@ -12,10 +12,9 @@ import sys
 from pathlib import Path
 
 import jax
-import numpy as np
 import pytest
 
-from jaxthesis.core.config import to_dict, validate
+from jaxthesis.core.config import to_args, validate
 from jaxthesis.core.run import RunDir
 from jaxthesis.datasets.generate import generate
 from jaxthesis.dt.config import DTConfig
@@ -36,16 +35,6 @@ def tiny(tmp_path_factory):
         eval_episodes=1, eval_horizon=60))
 
 
-def _flags(config) -> list[str]:
-    argv = []
-    for key, value in to_dict(config).items():
-        if value is None or value is False:
-            continue
-        flag = "--" + key.replace("_", "-")
-        argv += [flag] if value is True else [flag, *map(str, np.atleast_1d(value))]
-    return argv
-
-
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("localhost", 0))
@@ -61,7 +50,7 @@ def two_processes(tiny, tmp_path_factory):
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
                JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
     procs = [subprocess.Popen(
-        [sys.executable, "-m", "jaxthesis.cli", "dt", *_flags(tiny), "--out", str(out),
+        [sys.executable, "-m", "jaxthesis.cli", "dt", *to_args(tiny), "--out", str(out),
          "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
         env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]
     outputs = []

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from jaxthesis.core.checkpoint import Checkpointer
-from jaxthesis.core.config import to_dict, validate
+from jaxthesis.core.config import to_args, validate
 from jaxthesis.core.run import read_curves
 from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.study import run_study
@@ -39,16 +39,6 @@ TINY = validate(ReachabilityConfig(
     layout="one_way", T=1000, C=(8,), negatives=("px",), temperature=(1.0, 0.5), seeds=(0, 1),
     steps=200, steps_per_chunk=100, batch_size=64, hidden=16, features=16, references=2,
     plan_goals=2))
-
-
-def _flags(config) -> list[str]:
-    argv = []
-    for key, value in to_dict(config).items():
-        if value is None or value is False:
-            continue
-        flag = "--" + key.replace("_", "-")
-        argv += [flag] if value is True else [flag, *map(str, np.atleast_1d(value))]
-    return argv
 
 
 def _free_port() -> int:
@@ -66,7 +56,7 @@ def _start(out: Path, *extra: str, config=TINY) -> tuple[int, list]:
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
                JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
     procs = [subprocess.Popen(
-        [sys.executable, "-m", "jaxthesis.cli", "reachability", *_flags(config), "--out",
+        [sys.executable, "-m", "jaxthesis.cli", "reachability", *to_args(config), "--out",
          str(out), *extra, "--coordinator", f"localhost:{port}", "--num-processes", "2",
          "--process-id", str(i)],
         env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]

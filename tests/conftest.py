@@ -24,3 +24,27 @@ def fresh_lowering():
     ``jax.clear_caches()`` empties those caches: the next run lowers as in a fresh process.
     """
     return jax.clear_caches
+
+
+def _assert_trees_close(a, b, *, rel: float, abs: float, path: str = "") -> None:
+    """Equal structure (dicts, lists) and strings; floats to ``rel`` / ``abs``; keys ending in
+    ``_seconds`` (timings) left out."""
+    if isinstance(a, dict):
+        keys = sorted(k for k in a if not k.endswith("_seconds"))
+        assert keys == sorted(k for k in b if not k.endswith("_seconds")), path
+        for key in keys:
+            _assert_trees_close(a[key], b[key], rel=rel, abs=abs, path=f"{path}.{key}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_trees_close(x, y, rel=rel, abs=abs, path=f"{path}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert a == pytest.approx(b, rel=rel, abs=abs), path
+    else:
+        assert a == b, path
+
+
+@pytest.fixture(scope="session")
+def assert_trees_close():
+    """Compares two runs' metrics: ``assert_trees_close(a, b, rel=..., abs=...)``."""
+    return _assert_trees_close

@@ -72,38 +72,23 @@ def one_process(tiny, tmp_path_factory):
     return run_study(tiny, out=str(tmp_path_factory.mktemp("one") / "run"), make_figures=False)
 
 
-def _close(a, b, path=""):
-    """Equal structure and strings; numbers to float tolerance; timings left out."""
-    if isinstance(a, dict):
-        keys = sorted(k for k in a if not k.endswith("_seconds"))
-        assert keys == sorted(k for k in b if not k.endswith("_seconds")), path
-        for key in keys:
-            _close(a[key], b[key], f"{path}.{key}")
-    elif isinstance(a, list):
-        assert len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b)):
-            _close(x, y, f"{path}[{i}]")
-    elif isinstance(a, float) and isinstance(b, float):
-        assert a == pytest.approx(b, rel=1e-4, abs=1e-5), path
-    else:
-        assert a == b, path
-
-
-def test_two_processes_give_the_metrics_of_one(two_processes, one_process):
+def test_two_processes_give_the_metrics_of_one(two_processes, one_process,
+                                                assert_trees_close):
     out, outputs = two_processes
     for i, (_, stdout, stderr) in enumerate(outputs):
         assert f"process {i} of 2: 2 local of 4 devices (cpu)" in stderr
         assert ("run directory:" in stdout) == (i == 0)
-    _close(json.loads((out / "metrics.json").read_text()),
-           json.loads(one_process.metrics.read_text()))
-    _close(read_curves(RunDir(out)), read_curves(one_process))
+    assert_trees_close(json.loads((out / "metrics.json").read_text()),
+                       json.loads(one_process.metrics.read_text()), rel=1e-4, abs=1e-5)
+    assert_trees_close(read_curves(RunDir(out)), read_curves(one_process), rel=1e-4,
+                       abs=1e-5)
     for step in (1, 2):  # each process wrote its own members' pieces
         written = {p.name for p in (out / "checkpoints" / str(step) / "default").iterdir()}
         assert {"ocdbt.process_0", "ocdbt.process_1"} <= written
 
 
 def test_a_checkpoint_of_two_processes_resumes_as_one(tiny, two_processes, one_process,
-                                                      tmp_path):
+                                                      tmp_path, assert_trees_close):
     out = tmp_path / "moved"
     shutil.copytree(two_processes[0], out)
     shutil.rmtree(out / "checkpoints" / "2")
@@ -113,4 +98,5 @@ def test_a_checkpoint_of_two_processes_resumes_as_one(tiny, two_processes, one_p
     resumed = run_study(tiny, out=str(out), resume=True, make_figures=False,
                         after_chunk=lambda index, state: ran.append(index))
     assert ran == [1]
-    _close(json.loads(resumed.metrics.read_text()), json.loads(one_process.metrics.read_text()))
+    assert_trees_close(json.loads(resumed.metrics.read_text()),
+                       json.loads(one_process.metrics.read_text()), rel=1e-4, abs=1e-5)

@@ -123,23 +123,8 @@ def _results(path: Path) -> tuple[dict, np.ndarray, np.ndarray, list[dict]]:
             embeddings["psi"], curves)
 
 
-def _assert_close(a, b, path=""):
-    """Equal structure and strings; numbers to float tolerance."""
-    if isinstance(a, dict):
-        assert sorted(a) == sorted(b), path
-        for key in a:
-            _assert_close(a[key], b[key], f"{path}.{key}")
-    elif isinstance(a, list):
-        assert len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b)):
-            _assert_close(x, y, f"{path}[{i}]")
-    elif isinstance(a, float) and isinstance(b, float):
-        assert a == pytest.approx(b, rel=1e-5, abs=1e-6), path
-    else:
-        assert a == b, path
-
-
-def test_two_processes_give_the_metrics_of_one(two_processes, one_process):
+def test_two_processes_give_the_metrics_of_one(two_processes, one_process,
+                                                assert_trees_close):
     out, port, outputs, pid0 = two_processes
     for i, (stdout, stderr) in enumerate(outputs):
         assert (f"process {i} of 2: 2 local of 4 devices (cpu), coordinator localhost:{port}"
@@ -150,8 +135,8 @@ def test_two_processes_give_the_metrics_of_one(two_processes, one_process):
     assert phi.shape == (4, 62, 16)
     np.testing.assert_allclose(phi, ref_phi, atol=1e-5)
     np.testing.assert_allclose(psi, ref_psi, atol=1e-5)
-    _assert_close(metrics, ref_metrics)
-    _assert_close(curves, ref_curves)
+    assert_trees_close(metrics, ref_metrics, rel=1e-5, abs=1e-6)
+    assert_trees_close(curves, ref_curves, rel=1e-5, abs=1e-6)
     # One run directory: process 0's worker took the lock and wrote the files (the figures too, as
     # the CLI draws them); each process wrote its own members' pieces of the checkpoints.
     assert (out / "run.lock").read_text() == f"{pid0}\n"
@@ -162,7 +147,8 @@ def test_two_processes_give_the_metrics_of_one(two_processes, one_process):
         assert {"ocdbt.process_0", "ocdbt.process_1"} <= written
 
 
-def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process, tmp_path):
+def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process, tmp_path,
+                                                      assert_trees_close):
     """The two-process run as if killed after chunk 1, continued by one process."""
     out = tmp_path / "moved"
     shutil.copytree(two_processes[0], out)
@@ -178,7 +164,7 @@ def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process
         if isinstance(got, np.ndarray):
             np.testing.assert_allclose(got, want, atol=1e-5)
         else:
-            _assert_close(got, want)
+            assert_trees_close(got, want, rel=1e-5, abs=1e-6)
 
 
 def test_a_run_directory_refused_by_process_0_is_refused_by_every_process(two_processes):

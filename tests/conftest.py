@@ -1,6 +1,11 @@
 """Test-wide settings: CPU only, and a persistent compilation cache outside the clone."""
 
 import os
+import socket
+import subprocess
+import sys
+import types
+from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
@@ -48,3 +53,43 @@ def _assert_trees_close(a, b, *, rel: float, abs: float, path: str = "") -> None
 def assert_trees_close():
     """Compares two runs' metrics: ``assert_trees_close(a, b, rel=..., abs=...)``."""
     return _assert_trees_close
+
+
+def _start_two_processes(argv: list[str]) -> tuple[int, list[subprocess.Popen]]:
+    """``jaxthesis *argv`` as processes 0 and 1 of 2 on localhost, 2 CPU devices each, sharing
+    the tests' compilation cache: the coordinator's port and the two processes (each the
+    supervisor of its worker, :mod:`jaxthesis.core.supervisor`)."""
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(Path(__file__).parents[1]),
+               XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
+               JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
+    return port, [subprocess.Popen(
+        [sys.executable, "-m", "jaxthesis.cli", *argv, "--coordinator", f"localhost:{port}",
+         "--num-processes", "2", "--process-id", str(i)],
+        env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]
+
+
+def _finish_processes(procs: list, timeout: float = 240) -> list[tuple[int, str, str]]:
+    """Each process's (exit code, stdout, stderr); a hang fails the test and leaves no process
+    behind (each worker dies with its supervisor)."""
+    outputs = []
+    try:
+        for p in procs:
+            stdout, stderr = p.communicate(timeout=timeout)
+            outputs.append((p.returncode, stdout, stderr))
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    return outputs
+
+
+@pytest.fixture(scope="session")
+def two_local_processes():
+    """``start(argv) -> (port, procs)`` and ``finish(procs, timeout) -> outputs``: a command
+    run as two processes on localhost (issue 55's tests)."""
+    return types.SimpleNamespace(start=_start_two_processes, finish=_finish_processes)

@@ -344,6 +344,53 @@ def _write_all(collected: Iterator[tuple[int, TaskRollouts]], write_file, write_
             raise
 
 
+def _checked_sizes(spec: registry.DatasetSuite, quality: str, trajectories_per_task: int | None,
+                   prompt_trajectories: int | None, reference_episodes: int,
+                   episode_length: int | None) -> tuple[int, int, int]:
+    """Trajectories, prompt trajectories and episode length, table B.7's where None;
+    ``ConfigError`` for an unknown quality or a size out of range."""
+    if quality not in spec.qualities:
+        raise ConfigError(f"quality: {quality!r} is not available for {spec.name!r}; expected "
+                          f"one of {', '.join(repr(q) for q in spec.qualities)}")
+    n_main = spec.trajectories_per_task if trajectories_per_task is None else trajectories_per_task
+    n_prompt = spec.prompt_trajectories if prompt_trajectories is None else prompt_trajectories
+    horizon = spec.episode_length if episode_length is None else episode_length
+    for name, value, low in (("trajectories_per_task", n_main, 1),
+                             ("prompt_trajectories", n_prompt, 0),
+                             ("reference_episodes", reference_episodes, 1),
+                             ("episode_length", horizon, 1)):
+        if value < low:
+            raise ConfigError(f"{name}: {value} is out of range; expected >= {low}")
+    return n_main, n_prompt, horizon
+
+
+def _write_manifest(manifest_path: Path, spec: registry.DatasetSuite, tasks: TaskSuite,
+                    settings: dict[str, Any], generated: list[int]) -> None:
+    """``dataset.json`` from every task's record, once all are complete."""
+    task_dir = manifest_path.parent / storage.TASK_DIR
+    records = [storage.read_json(task_dir / f"{storage.task_stem(t)}.json", "task record")
+               for t in range(tasks.num_tasks)]
+    manifest = {
+        "format": storage.FORMAT,
+        "format_version": storage.FORMAT_VERSION,
+        **settings,
+        "jaxthesis_version": _package_version(),
+        "observation_size": spec.observation_size,
+        "action_size": spec.action_size,
+        "param_names": list(tasks.param_names),
+        "num_tasks": tasks.num_tasks,
+        "train": list(tasks.train),
+        "test": list(tasks.test),
+        "created": _created(manifest_path, generated),
+        # wall time over every run that generated a task (resumed runs add up); the workers'
+        # own times sum to more when several ran at once
+        "generation_seconds": float(sum(r["wall_seconds"] for r in records)),
+        "worker_seconds": float(sum(r["seconds"] for r in records)),
+        "tasks": [{k: v for k, v in r.items() if k != "settings"} for r in records],
+    }
+    storage.write_record(manifest_path, manifest)
+
+
 def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
              data_dir: str | Path = "data", seed: int = 0, *,
              prompt_trajectories: int | None = None, reference_episodes: int = 100,
@@ -376,18 +423,9 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
             ``references`` manifest is missing or truncated.
     """
     spec = registry.get_suite(suite)
-    if quality not in spec.qualities:
-        raise ConfigError(f"quality: {quality!r} is not available for {suite!r}; expected one "
-                          f"of {', '.join(repr(q) for q in spec.qualities)}")
-    n_main = spec.trajectories_per_task if trajectories_per_task is None else trajectories_per_task
-    n_prompt = spec.prompt_trajectories if prompt_trajectories is None else prompt_trajectories
-    horizon = spec.episode_length if episode_length is None else episode_length
-    for name, value, low in (("trajectories_per_task", n_main, 1),
-                             ("prompt_trajectories", n_prompt, 0),
-                             ("reference_episodes", reference_episodes, 1),
-                             ("episode_length", horizon, 1)):
-        if value < low:
-            raise ConfigError(f"{name}: {value} is out of range; expected >= {low}")
+    n_main, n_prompt, horizon = _checked_sizes(spec, quality, trajectories_per_task,
+                                               prompt_trajectories, reference_episodes,
+                                               episode_length)
     workers = available_cores() if workers is None else workers
     tasks = spec.task_suite()
     outside = [t for t in (only_tasks or ()) if not 0 <= t < tasks.num_tasks]
@@ -430,25 +468,5 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
     if remaining:
         return GenerationReport(path=root, generated=tuple(sorted(generated)),
                                 skipped=tuple(done), remaining=tuple(remaining))
-    records = [storage.read_json(task_dir / f"{storage.task_stem(t)}.json", "task record")
-               for t in range(tasks.num_tasks)]
-    manifest = {
-        "format": storage.FORMAT,
-        "format_version": storage.FORMAT_VERSION,
-        **settings,
-        "jaxthesis_version": _package_version(),
-        "observation_size": spec.observation_size,
-        "action_size": spec.action_size,
-        "param_names": list(tasks.param_names),
-        "num_tasks": tasks.num_tasks,
-        "train": list(tasks.train),
-        "test": list(tasks.test),
-        "created": _created(manifest_path, generated),
-        # wall time over every run that generated a task (resumed runs add up); the workers'
-        # own times sum to more when several ran at once
-        "generation_seconds": float(sum(r["wall_seconds"] for r in records)),
-        "worker_seconds": float(sum(r["seconds"] for r in records)),
-        "tasks": [{k: v for k, v in r.items() if k != "settings"} for r in records],
-    }
-    storage.write_record(manifest_path, manifest)
+    _write_manifest(manifest_path, spec, tasks, settings, generated)
     return GenerationReport(path=root, generated=tuple(sorted(generated)), skipped=tuple(done))

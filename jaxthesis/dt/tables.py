@@ -252,6 +252,48 @@ def _write(path: Path, title: str, rows: list[str], columns: list[str],
         csv.writer(f).writerows([header, *body])
 
 
+def _cell_values(table: str, table_cells: list[Cell], rows: list[str],
+                 scores: dict[Cell, dict]) -> tuple[list[str], dict[tuple[str, str], str]]:
+    """The table's columns and its cells' text by (row, column): mean ± std, or for table 2.2
+    the differences of the methods' means."""
+    if table != "2.2":
+        columns = list(dict.fromkeys(c.column for c in table_cells))
+        return columns, {(c.row, c.column): f"{s['mean']:.2f} ± {s['std']:.2f}"
+                         for c, s in scores.items() if s}
+    columns = ["max(Task-DT, Task-Learned-DT) - Trajectory-DT", "Task-Learned-DT - Task-DT"]
+    mean = {(c.row, c.method): s["mean"] for c, s in scores.items() if s}
+    values = {}
+    for r in rows:
+        got = {m: mean.get((r, m)) for m in ("task", "task-learned", "trajectory")}
+        if all(v is not None for v in got.values()):
+            best = max(got["task"], got["task-learned"])
+            values[(r, columns[0])] = f"{best - got['trajectory']:.2f}"
+            values[(r, columns[1])] = f"{got['task-learned'] - got['task']:.2f}"
+    return columns, values
+
+
+def _figure_2_2(out: Path, configs: dict[tuple, DTConfig]) -> list[Path]:
+    """Figure 2.2, one PNG per suite: the finished runs' curves and, dashed, the unfinished
+    ones' so far."""
+    from jaxthesis.dt import figures
+
+    drawn = {}  # key -> (run, its curves), every run with at least one point
+    for key in configs:
+        run = RunDir(out / run_name(key))
+        if run.curves.exists() and (curves := read_curves(run)):
+            drawn[key] = (run, curves)
+    written = []
+    for suite in dict.fromkeys(key[0] for key in drawn):
+        path = out / f"fig2_2_{suite}.png"
+        of_suite = [drawn[key] for key in drawn if key[0] == suite]
+        figures.curves(path, [(curves, members_of(stored_config(run)))
+                              for run, curves in of_suite],
+                       title=f"{suite}: zero-shot score through training",
+                       unfinished=[not run.metrics.exists() for run, _ in of_suite])
+        written.append(path)
+    return written
+
+
 def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
               overrides: dict[str, Any] | None = None, progress_only: bool = False,
               score_reference: str = "expert-mean", suites: Sequence[str] | None = None,
@@ -305,41 +347,12 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
             runs[key] = run
     stem = out / (f"table_{table.replace('.', '_')}"
                   + ("_dataset_max" if score_reference == "dataset-max" else ""))
-    if table == "fig2.2":  # the finished runs and, dashed, the unfinished ones so far
-        from jaxthesis.dt import figures
-
-        drawn = {}  # key -> (run, its curves), every run with at least one point
-        for key in configs:
-            run = RunDir(out / run_name(key))
-            if run.curves.exists() and (curves := read_curves(run)):
-                drawn[key] = (run, curves)
-        written = []
-        for suite in dict.fromkeys(key[0] for key in drawn):
-            path = out / f"fig2_2_{suite}.png"
-            of_suite = [drawn[key] for key in drawn if key[0] == suite]
-            figures.curves(path, [(curves, members_of(stored_config(run)))
-                                  for run, curves in of_suite],
-                           title=f"{suite}: zero-shot score through training",
-                           unfinished=[not run.metrics.exists() for run, _ in of_suite])
-            written.append(path)
-        return written
+    if table == "fig2.2":
+        return _figure_2_2(out, configs)
     scores = {cell: _score(runs[cell.run_key], cell, score_reference) for cell in table_cells
               if cell.run_key in runs}
     rows = list(dict.fromkeys(c.row for c in table_cells))
-    if table == "2.2":
-        columns = ["max(Task-DT, Task-Learned-DT) - Trajectory-DT", "Task-Learned-DT - Task-DT"]
-        mean = {(c.row, c.method): s["mean"] for c, s in scores.items() if s}
-        values = {}
-        for r in rows:
-            got = {m: mean.get((r, m)) for m in ("task", "task-learned", "trajectory")}
-            if all(v is not None for v in got.values()):
-                best = max(got["task"], got["task-learned"])
-                values[(r, columns[0])] = f"{best - got['trajectory']:.2f}"
-                values[(r, columns[1])] = f"{got['task-learned'] - got['task']:.2f}"
-    else:
-        columns = list(dict.fromkeys(c.column for c in table_cells))
-        values = {(c.row, c.column): f"{s['mean']:.2f} ± {s['std']:.2f}"
-                  for c, s in scores.items() if s}
+    columns, values = _cell_values(table, table_cells, rows, scores)
     _write(stem, table, rows, columns, values, training_scale(list(runs.values())),
            score_reference)
     return [stem.with_suffix(".md"), stem.with_suffix(".csv")]

@@ -4,14 +4,9 @@ same metrics as one process to float tolerance, and its checkpoint resumed by on
 The dataset is tests/dt/test_dt_study.py's."""
 
 import json
-import os
 import shutil
-import socket
-import subprocess
-import sys
 from pathlib import Path
 
-import jax
 import pytest
 
 from jaxthesis.core.config import to_args, validate
@@ -35,34 +30,11 @@ def tiny(tmp_path_factory):
         eval_episodes=1, eval_horizon=60))
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("localhost", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
-def two_processes(tiny, tmp_path_factory):
+def two_processes(tiny, tmp_path_factory, two_local_processes):
     out = tmp_path_factory.mktemp("two") / "run"
-    port = _free_port()
-    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT),
-               XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
-               JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
-    procs = [subprocess.Popen(
-        [sys.executable, "-m", "jaxthesis.cli", "dt", *to_args(tiny), "--out", str(out),
-         "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
-        env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]
-    outputs = []
-    try:
-        for p in procs:
-            stdout, stderr = p.communicate(timeout=300)
-            outputs.append((p.returncode, stdout, stderr))
-    finally:
-        for p in procs:  # a hang fails the test and leaves no process behind
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+    _, procs = two_local_processes.start(["dt", *to_args(tiny), "--out", str(out)])
+    outputs = two_local_processes.finish(procs, timeout=300)
     assert [code for code, _, _ in outputs] == [0, 0], "\n".join(e[-3000:] for *_, e in outputs)
     return out, outputs
 

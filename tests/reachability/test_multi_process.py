@@ -15,14 +15,10 @@ import json
 import os
 import shutil
 import signal
-import socket
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 import pytest
 
@@ -41,42 +37,9 @@ TINY = validate(ReachabilityConfig(
     plan_goals=2))
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("localhost", 0))
-        return s.getsockname()[1]
-
-
-def _start(out: Path, *extra: str, config=TINY) -> tuple[int, list]:
-    """``jaxthesis reachability`` as process 0 and 1 of 2, each with 2 CPU devices: the port
-    and the two processes (each the supervisor of its worker, :mod:`jaxthesis.core.supervisor`)."""
-    port = _free_port()
-    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT),
-               XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
-               JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
-    procs = [subprocess.Popen(
-        [sys.executable, "-m", "jaxthesis.cli", "reachability", *to_args(config), "--out",
-         str(out), *extra, "--coordinator", f"localhost:{port}", "--num-processes", "2",
-         "--process-id", str(i)],
-        env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(2)]
-    return port, procs
-
-
-def _finish(procs: list, timeout: float = 240) -> list[tuple[int, str, str]]:
-    """Each process's (exit code, stdout, stderr); a hang fails the test and leaves no process
-    behind (each worker dies with its supervisor)."""
-    outputs = []
-    try:
-        for p in procs:
-            stdout, stderr = p.communicate(timeout=timeout)
-            outputs.append((p.returncode, stdout, stderr))
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-    return outputs
+def _start(cluster, out: Path, *extra: str, config=TINY) -> tuple[int, list]:
+    """``jaxthesis reachability`` of ``config`` as process 0 and 1 of 2 (conftest)."""
+    return cluster.start(["reachability", *to_args(config), "--out", str(out), *extra])
 
 
 def _worker(pid: int, timeout: float = 60) -> int:
@@ -91,21 +54,21 @@ def _worker(pid: int, timeout: float = 60) -> int:
     raise AssertionError(f"{pid} started no worker within {timeout} s")
 
 
-def _launch(out: Path, *extra: str) -> tuple[int, list, list]:
+def _launch(cluster, out: Path, *extra: str) -> tuple[int, list, list]:
     """Both processes to their end: the port, each one's (exit code, stdout, stderr), and the
     pids of their workers."""
-    port, procs = _start(out, *extra)
+    port, procs = _start(cluster, out, *extra)
     try:
         workers = [_worker(p.pid) for p in procs]
     finally:
-        outputs = _finish(procs)
+        outputs = cluster.finish(procs)
     return port, outputs, workers
 
 
 @pytest.fixture(scope="module")
-def two_processes(tmp_path_factory):
+def two_processes(tmp_path_factory, two_local_processes):
     out = tmp_path_factory.mktemp("two") / "run"
-    port, outputs, pids = _launch(out)
+    port, outputs, pids = _launch(two_local_processes, out)
     for code, _, stderr in outputs:
         assert code == 0, stderr[-3000:]
     return out, port, [(stdout, stderr) for _, stdout, stderr in outputs], pids[0]
@@ -167,7 +130,8 @@ def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process
             assert_trees_close(got, want, rel=1e-5, abs=1e-6)
 
 
-def test_a_run_directory_refused_by_process_0_is_refused_by_every_process(two_processes):
+def test_a_run_directory_refused_by_process_0_is_refused_by_every_process(two_processes,
+                                                                         two_local_processes):
     """Process 0 checks the run directory alone; the others get its one line, not a hang."""
     out = two_processes[0]
 
@@ -176,7 +140,7 @@ def test_a_run_directory_refused_by_process_0_is_refused_by_every_process(two_pr
                 if p.is_file() and p.name != "run.lock"}
 
     before = written()
-    _, outputs, _ = _launch(out)  # a finished run, without --resume
+    _, outputs, _ = _launch(two_local_processes, out)  # a finished run, without --resume
     for code, _, stderr in outputs:
         assert code == 2, stderr[-3000:]
         assert stderr.splitlines()[-1] == (f"jaxthesis reachability: error: {out} already holds "
@@ -191,7 +155,7 @@ LONGER = validate(dataclasses.replace(TINY, steps=600))
 FAULT_TIMEOUT = 5
 
 
-def _ends(procs: list, timeout: float = 90) -> list[tuple[int, str, str, float]]:
+def _ends(cluster, procs: list, timeout: float = 90) -> list[tuple[int, str, str, float]]:
     """Each process's (exit code, stdout, stderr, the time.monotonic() it ended at)."""
     ended = [None, None]
 
@@ -206,7 +170,7 @@ def _ends(procs: list, timeout: float = 90) -> list[tuple[int, str, str, float]]
         for t in threads:
             t.join(timeout + 5)
     finally:
-        _finish(procs, timeout=1)
+        cluster.finish(procs, timeout=1)
     assert None not in ended
     return ended
 
@@ -216,12 +180,14 @@ def _kept(out: Path) -> str:
             f"--resume --out {out}")
 
 
-def test_a_killed_process_stops_the_other_with_one_line_and_resume_finishes(tmp_path):
+def test_a_killed_process_stops_the_other_with_one_line_and_resume_finishes(
+        tmp_path, two_local_processes):
     """Process 1's worker killed after chunk 2: process 0 stops within the fault timeout
     (JAX's heartbeat; it would go on for 100 s by default), each with one line; one process
     then resumes from the last checkpoint and finishes."""
     out = tmp_path / "run"
-    _, procs = _start(out, "--fault-timeout", str(FAULT_TIMEOUT), config=LONGER)
+    _, procs = _start(two_local_processes, out, "--fault-timeout", str(FAULT_TIMEOUT),
+                      config=LONGER)
     victim = _worker(procs[1].pid)
     deadline = time.monotonic() + 180
     while len(read_curves(out / "metrics.jsonl")) < 2:
@@ -229,7 +195,7 @@ def test_a_killed_process_stops_the_other_with_one_line_and_resume_finishes(tmp_
         time.sleep(0.05)
     os.kill(victim, signal.SIGKILL)
     killed = time.monotonic()
-    (code0, _, err0, end0), (code1, _, err1, _) = _ends(procs)
+    (code0, _, err0, end0), (code1, _, err1, _) = _ends(two_local_processes, procs)
     assert (code0, code1) == (1, 1), err0[-3000:]
     print(f"process 0 stopped {end0 - killed:.1f} s after the kill")
     assert end0 - killed < FAULT_TIMEOUT + 10
@@ -250,14 +216,15 @@ def test_a_killed_process_stops_the_other_with_one_line_and_resume_finishes(tmp_
     assert (out / "metrics.json").exists()
 
 
-def test_an_error_on_one_process_stops_the_other_at_once(tmp_path):
+def test_an_error_on_one_process_stops_the_other_at_once(tmp_path, two_local_processes):
     """Process 0 alone fails to open the curves (metrics.jsonl is a directory): it leaves with
     its own line instead of waiting at JAX's shutdown barrier (300 s), and process 1, whose
     coordinator it was, stops with one line naming it."""
     out = tmp_path / "run"
     (out / "metrics.jsonl").mkdir(parents=True)
-    _, procs = _start(out, "--fault-timeout", str(FAULT_TIMEOUT), config=LONGER)
-    (code0, _, err0, end0), (code1, _, err1, end1) = _ends(procs)
+    _, procs = _start(two_local_processes, out, "--fault-timeout", str(FAULT_TIMEOUT),
+                      config=LONGER)
+    (code0, _, err0, end0), (code1, _, err1, end1) = _ends(two_local_processes, procs)
     assert (code0, code1) == (1, 1), err0[-3000:]
     assert err0.splitlines()[-1] == (
         f"jaxthesis reachability: error: {out}/metrics.jsonl: Is a directory; the checkpoints "

@@ -1,10 +1,12 @@
 """What bounds the decision-transformer training step: variants of one step, and its kernels.
 
     python benchmarks/dt_profile.py                       # GPU: Cheetah-Velocity's plain DT
+    python benchmarks/dt_profile.py --method trajectory --compute-dtype bfloat16 --variants default
     python benchmarks/dt_profile.py --tiny --chunk 5      # CPU smoke run
 
-Times ``--chunk`` scanned steps of plain DT (table B.9, the paper's batch: 16 x 35 = 560,
-K = 20, synthetic data on the device, as ``dt_train_step.py``) under each ``--variants``:
+Times ``--chunk`` scanned steps of plain DT, or ``--method`` with the suite's prompt sizes
+(table B.9, the paper's batch: 16 x 35 = 560, K = 20, synthetic data on the device, as
+``dt_train_step.py``) under each ``--variants``:
 
 - ``default``: the training step as ``jaxthesis dt`` runs it (compiled with
   :data:`~jaxthesis.dt.train.CHUNK_COMPILER_OPTIONS`: cuBLAS's gemms);
@@ -63,6 +65,7 @@ from dt_train_step import SUITE_SIZES, model_config, sizes_and_data
 
 from jaxthesis.dt import model as M
 from jaxthesis.dt import train
+from jaxthesis.dt.config import DEFAULT_TRAJECTORY_PROMPT, LEARNED_TOKENS, TRAJECTORY_PROMPT
 from jaxthesis.dt.train import Hypers, TrainData, TrainSettings, make_batch, make_chunk, make_init
 
 VARIANTS = ("default", "Triton gemm", "dropout 0", "matmul highest", "matmul bfloat16",
@@ -94,8 +97,8 @@ def variant_options(variant: str) -> dict:
 
 
 def variant_config(args, variant: str, dims) -> M.ModelConfig:
-    args.compute_dtype = "bfloat16" if variant == "bfloat16 activations" else "float32"
-    config = model_config(args, "dt", *dims)
+    args.compute_dtype = "bfloat16" if variant == "bfloat16 activations" else args.dtype
+    config = model_config(args, args.method, *dims)
     return dataclasses.replace(config, dropout=0.0) if variant == "dropout 0" else config
 
 
@@ -112,7 +115,7 @@ def build(args, variant: str, data, dims):
             return jax.lax.scan(one, np.float32(0), jax.random.split(key, args.chunk))[0]
         sample = jax.jit(sample)
         return lambda: sample(jax.random.PRNGKey(1))
-    hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
+    hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for(args.method, args.learned))
     state = [jax.jit(make_init(config, settings))(jax.random.PRNGKey(0), hypers)]
     chunk = jax.jit(make_chunk(config, settings), compiler_options=variant_options(variant))
 
@@ -127,7 +130,7 @@ def compiled_chunk(args, variant: str, data, dims, steps: int):
     the train state it starts from."""
     config = variant_config(args, variant, dims)
     settings = TrainSettings(steps_per_chunk=steps, num_chunks=1, per_task=args.per_task)
-    hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
+    hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for(args.method, args.learned))
     with variant_context(variant):
         state = jax.jit(make_init(config, settings))(jax.random.PRNGKey(0), hypers)
         chunk = jax.jit(make_chunk(config, settings), compiler_options=variant_options(variant))
@@ -293,9 +296,17 @@ def main() -> None:
     parser.add_argument("--trace", action=argparse.BooleanOptionalAction, default=True,
                         help="profile the default step and print its heaviest kernels")
     parser.add_argument("--top", type=int, default=25, help="kernels to print")
+    parser.add_argument("--method", default="dt", choices=M.METHODS,
+                        help="the method whose step is profiled, with the suite's prompt sizes")
+    parser.add_argument("--compute-dtype", dest="dtype", default="float32",
+                        choices=M.COMPUTE_DTYPES, help="every variant's activations but "
+                        "'bfloat16 activations', and the traced step's")
     args = parser.parse_args()
     data, dims, batch = sizes_and_data(args)
-    args.learned, args.trajectory_steps = 0, 0
+    args.learned = LEARNED_TOKENS[args.suite] if "learned" in args.method else 0
+    args.trajectory_steps = (math.prod(TRAJECTORY_PROMPT.get(args.suite,
+                                                             DEFAULT_TRAJECTORY_PROMPT))
+                             if args.method == "trajectory" else 0)
     if args.tiny:
         args.repeats = 1
     device = jax.devices()[0].device_kind
@@ -328,8 +339,8 @@ def main() -> None:
     if out:
         with open(os.path.join(out, "dt_profile.json"), "w") as fh:
             json.dump(results, fh, indent=2)
-    print(f"\n### {device}, jax {jax.__version__}: plain DT on {args.suite}, batch "
-          f"{results['batch']} x K = {args.context}, {args.chunk} steps per call\n")
+    print(f"\n### {device}, jax {jax.__version__}: {args.method} ({args.dtype}) on {args.suite}, "
+          f"batch {results['batch']} x K = {args.context}, {args.chunk} steps per call\n")
     print("| variant | batch | ms/step | compile + first call s | GFLOP/step (XLA) | "
           "GB/step (XLA) |")
     print("| --- | --- | --- | --- | --- | --- |")

@@ -63,7 +63,7 @@ from dt_train_step import SUITE_SIZES, model_config, sizes_and_data
 
 from jaxthesis.dt import model as M
 from jaxthesis.dt import train
-from jaxthesis.dt.train import Hypers, TrainData, TrainSettings, make_batch, make_chunk, make_init
+from jaxthesis.dt.train import Hyper, TrainData, TrainSettings, make_batch, make_chunk, make_init
 
 VARIANTS = ("default", "Triton gemm", "dropout 0", "matmul highest", "matmul bfloat16",
             "bfloat16 activations", "sampling only", "flat optimizer", "batch a multiple of 64",
@@ -112,7 +112,7 @@ def build(args, variant: str, data, dims):
             return jax.lax.scan(one, np.float32(0), jax.random.split(key, args.chunk))[0]
         sample = jax.jit(sample)
         return lambda: sample(jax.random.PRNGKey(1))
-    hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
+    hypers = Hyper(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
     state = [jax.jit(make_init(config, settings))(jax.random.PRNGKey(0), hypers)]
     chunk = jax.jit(make_chunk(config, settings), compiler_options=variant_options(variant))
 
@@ -127,7 +127,7 @@ def compiled_chunk(args, variant: str, data, dims, steps: int):
     the train state it starts from."""
     config = variant_config(args, variant, dims)
     settings = TrainSettings(steps_per_chunk=steps, num_chunks=1, per_task=args.per_task)
-    hypers = Hypers(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
+    hypers = Hyper(learning_rate=np.float32(1e-4), switch=M.switch_for("dt", 0))
     with variant_context(variant):
         state = jax.jit(make_init(config, settings))(jax.random.PRNGKey(0), hypers)
         chunk = jax.jit(make_chunk(config, settings), compiler_options=variant_options(variant))

@@ -63,7 +63,7 @@ from jaxthesis.dt.evaluate import (
 )
 from jaxthesis.dt.train import (
     CHUNK_COMPILER_OPTIONS,
-    Hypers,
+    Hyper,
     TrainData,
     TrainSettings,
     make_chunk,
@@ -125,7 +125,7 @@ def time_jax(args, method, seeds, data, dims) -> dict:
     config = model_config(args, tuple(dict.fromkeys(methods)), *dims)
     settings = TrainSettings(steps_per_chunk=args.chunk, num_chunks=1, per_task=args.per_task,
                              microbatches=args.microbatches)
-    hypers = [Hypers(learning_rate=jnp.float32(1e-4), switch=M.switch_for(m, args.learned))
+    hypers = [Hyper(learning_rate=jnp.float32(1e-4), switch=M.switch_for(m, args.learned))
               for m in methods]
     hypers = jax.tree.map(lambda *x: jnp.stack(x), *hypers)
     keys = jax.random.split(jax.random.PRNGKey(0), members)
@@ -340,7 +340,7 @@ def time_full_training(args, data, dims) -> dict:
     steps = args.full_steps
     settings = TrainSettings(steps_per_chunk=args.chunk, num_chunks=steps // args.chunk,
                              per_task=args.per_task)
-    hypers = Hypers(learning_rate=jnp.float32(1e-4), switch=M.switch_for("task-learned",
+    hypers = Hyper(learning_rate=jnp.float32(1e-4), switch=M.switch_for("task-learned",
                                                                           args.learned))
     hypers = jax.tree.map(lambda x: jnp.broadcast_to(x, (3, *x.shape)), hypers)
     start = time.perf_counter()

@@ -93,6 +93,37 @@ def number(value: Any, spec: str) -> str:
     return "n/a" if value is None else format(value, spec)
 
 
+def mean_std_over_seeds(groups: Sequence[str], scores: Sequence[dict],
+                        names: Sequence[str] | None = None, *,
+                        finite_only: bool = False) -> dict[str, dict[str, dict]]:
+    """Per group (first-seen order) and score name: the mean and std of its members' scores.
+
+    Args:
+        groups: member i's group, the setting its seeds share.
+        scores: member i's flat dict of scores.
+        names: the scores to aggregate, where a group's first member has them; default all
+            of the first member's.
+        finite_only: over the finite values only (pushing: a member with no successful
+            episode has no cost), counting ``members`` and ``finite``; else ``seeds``.
+    """
+    out: dict[str, dict[str, dict]] = {}
+    for group in dict.fromkeys(groups):
+        rows = [s for g, s in zip(groups, scores) if g == group]
+        out[group] = {name: _mean_std(np.array([r[name] for r in rows], np.float64),
+                                      finite_only)
+                      for name in (rows[0] if names is None else names) if name in rows[0]}
+    return out
+
+
+def _mean_std(values: np.ndarray, finite_only: bool) -> dict:
+    if not finite_only:
+        return {"mean": float(values.mean()), "std": float(values.std()), "seeds": len(values)}
+    finite = values[np.isfinite(values)]
+    return {"mean": float(finite.mean()) if finite.size else None,
+            "std": float(finite.std()) if finite.size else None,
+            "members": len(values), "finite": int(finite.size)}
+
+
 def _to_jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): _to_jsonable(v) for k, v in obj.items()}
@@ -137,14 +168,14 @@ def read_json(path: str | Path, fix: str = "restore it or start the run afresh i
     return data
 
 
-def read_curves(path: str | Path) -> list[dict]:
-    """The rows of a ``metrics.jsonl``, in order. A last line cut short (a kill mid-write; its
-    chunk was never saved, so a resume recomputes it) is left out.
+def read_curves(path: str | Path | RunDir) -> list[dict]:
+    """The rows of a ``metrics.jsonl`` (or a run's), in order. A last line cut short (a kill
+    mid-write; its chunk was never saved, so a resume recomputes it) is left out.
 
     Raises:
         RunDirError: naming the file and line, if an earlier line is garbled.
     """
-    path = Path(path)
+    path = path.curves if isinstance(path, RunDir) else Path(path)
     if not path.exists():
         return []
     try:

@@ -38,6 +38,20 @@ class Trainer:
         return jax.lax.scan(lambda s, _: self.chunk(s), state, None, length=self.num_chunks)
 
 
+class SweepMember:
+    """Base of a study's frozen ``Member`` dataclass: named in the run's files by its
+    ``setting`` (a str property) and its ``seed`` field."""
+
+    @property
+    def label(self) -> str:
+        return f"{self.setting},seed={self.seed}"
+
+
+def seed_keys(members: list[SweepMember]) -> jax.Array:
+    """[M, 2] the members' PRNG keys, ``PRNGKey(seed)`` each."""
+    return jnp.stack([jax.random.PRNGKey(m.seed) for m in members])
+
+
 def stack(trees: list[Any]) -> Any:
     """Members' pytrees stacked into one with a leading [M] axis, for ``jax.vmap``."""
     return jax.tree.map(lambda *leaves: jnp.stack(leaves), *trees)

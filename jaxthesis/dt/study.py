@@ -31,8 +31,10 @@ from jaxthesis.core.distributed import is_main
 from jaxthesis.core.run import (
     RunDir,
     already_finished,
+    mean_std_over_seeds,
     number,
     prepare_run_dir,
+    read_curves,
     releases_run_locks,
     run_chunks,
     write_json,
@@ -47,7 +49,7 @@ from jaxthesis.core.sharding import (
     shard_members,
     unshard_members,
 )
-from jaxthesis.core.trainer import stack
+from jaxthesis.core.trainer import SweepMember, seed_keys, stack
 from jaxthesis.datasets import storage
 from jaxthesis.datasets.dataset import load_dataset, normalized_score, read_manifest, verify
 from jaxthesis.datasets.storage import DatasetError
@@ -64,7 +66,7 @@ from jaxthesis.dt.evaluate import (
 from jaxthesis.dt.model import ModelConfig, config_for, switch_for
 from jaxthesis.dt.train import (
     CHUNK_COMPILER_OPTIONS,
-    Hypers,
+    Hyper,
     TrainData,
     TrainSettings,
     make_chunk,
@@ -79,15 +81,15 @@ MAX_EVAL_ENVS = 1000
 
 
 @dataclasses.dataclass(frozen=True)
-class Member:
+class Member(SweepMember):
     """One trained model: a method and a seed."""
 
     method: str
     seed: int
 
     @property
-    def label(self) -> str:
-        return f"{self.method},seed={self.seed}"
+    def setting(self) -> str:
+        return self.method
 
 
 def members_of(config: DTConfig) -> list[Member]:
@@ -182,10 +184,10 @@ def eval_tasks(data: SuiteData, tasks: tuple[int, ...]) -> EvalTasks:
                      state_std=jnp.asarray(data.state_std))
 
 
-def stack_members(config: DTConfig, members: list[Member]) -> tuple[jax.Array, Hypers]:
-    """Stacked PRNG keys [M, 2] and ``Hypers`` [M] for ``members``."""
-    keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in members])
-    return keys, stack([Hypers(learning_rate=jnp.float32(config.learning_rate_of(m.method)),
+def stack_members(config: DTConfig, members: list[Member]) -> tuple[jax.Array, Hyper]:
+    """Stacked PRNG keys [M, 2] and ``Hyper`` [M] for ``members``."""
+    keys = seed_keys(members)
+    return keys, stack([Hyper(learning_rate=jnp.float32(config.learning_rate_of(m.method)),
                                switch=switch_for(m.method, config.learned_tokens))
                         for m in members])
 
@@ -325,21 +327,10 @@ def _row(members: list[Member], losses: np.ndarray, scores: dict, seconds: dict)
 
 def aggregate(members: list[Member], row: dict) -> dict:
     """Per method: mean and std over seeds of the test and train scores."""
-    out: dict[str, dict] = {}
-    for method in dict.fromkeys(m.method for m in members):
-        labels = [m.label for m in members if m.method == method]
-        out[method] = {}
-        for split in ("test", "train"):
-            key = f"{split}_score"
-            if key in row:
-                values = np.array([row[key][label] for label in labels], np.float64)
-                out[method][split] = {"mean": float(values.mean()), "std": float(values.std()),
-                                      "seeds": len(values)}
-    return out
-
-
-def read_curves(run: RunDir) -> list[dict]:
-    return core_run.read_curves(run.curves)
+    splits = [split for split in ("test", "train") if f"{split}_score" in row]
+    return mean_std_over_seeds([m.method for m in members],
+                               [{split: row[f"{split}_score"][m.label] for split in splits}
+                                for m in members])
 
 
 @releases_run_locks

@@ -37,13 +37,14 @@ from jaxthesis.core.run import (
     RunDirError,
     config_difference,
     make_dir,
+    read_curves,
     read_json,
 )
 from jaxthesis.datasets.dataset import normalized_score
 from jaxthesis.dt import paper_numbers
 from jaxthesis.dt.config import LEARNED_TOKENS, DTConfig
 from jaxthesis.dt.data import resolve_target
-from jaxthesis.dt.study import aggregate, members_of, read_curves, run_study
+from jaxthesis.dt.study import aggregate, members_of, run_study
 
 FIVE = ("ml1-pick-place", "ml1-reach", "ml1-push", "ant-direction", "cheetah-velocity")
 METHOD_ORDER = ("task-learned", "task", "trajectory", "pure-learned", "dt")

@@ -83,7 +83,7 @@ class TrainData:
 
 
 @struct.dataclass
-class Hypers:
+class Hyper:
     """Per-member settings that vary within one program.
 
     Attributes:
@@ -104,14 +104,14 @@ class TrainState:
         opt_state: Adam moments.
         step: gradient steps taken.
         key: the member's PRNG key; step i's batch and dropout come from ``fold_in(key, i)``.
-        hypers: the member's :class:`Hypers`.
+        hypers: the member's :class:`Hyper`.
     """
 
     params: Any
     opt_state: Any
     step: jax.Array
     key: jax.Array
-    hypers: Hypers
+    hypers: Hyper
 
 
 def optimizer(settings: TrainSettings) -> optax.GradientTransformation:
@@ -121,7 +121,7 @@ def optimizer(settings: TrainSettings) -> optax.GradientTransformation:
                        optax.add_decayed_weights(settings.weight_decay))
 
 
-def learning_rate(hypers: Hypers, step: jax.Array, warmup: int) -> jax.Array:
+def learning_rate(hypers: Hyper, step: jax.Array, warmup: int) -> jax.Array:
     """Linear warmup to the member's peak: ``lr * min((step + 1) / warmup, 1)``."""
     return hypers.learning_rate * jnp.minimum((step + 1.0) / max(warmup, 1), 1.0)
 
@@ -228,7 +228,7 @@ def make_init(config: ModelConfig, settings: TrainSettings) -> Callable:
     """``init(key, hypers) -> TrainState``: fresh parameters from ``key``."""
     tx = optimizer(settings)
 
-    def init(key: jax.Array, hypers: Hypers) -> TrainState:
+    def init(key: jax.Array, hypers: Hyper) -> TrainState:
         key_params, key_train = jax.random.split(key)
         params = init_model_params(config, key_params)
         return TrainState(params=params, opt_state=tx.init(params), step=jnp.int32(0),

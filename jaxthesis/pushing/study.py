@@ -39,6 +39,7 @@ from jaxthesis.core.run import (
     RunDir,
     RunDirError,
     already_finished,
+    mean_std_over_seeds,
     number,
     prepare_run_dir,
     read_curves,
@@ -145,19 +146,8 @@ def final_bounds(state) -> dict:
 
 def aggregate(members: list[Member], scores: list[dict]) -> dict:
     """Mean and std over seeds (and configurations) of the headline scores, per group."""
-    out = {}
-    for group in dict.fromkeys(m.group for m in members):
-        rows = [s for m, s in zip(members, scores) if m.group == group]
-        out[group] = {}
-        for name in _AGGREGATED:
-            if name not in rows[0]:
-                continue
-            values = np.array([r[name] for r in rows], np.float64)
-            finite = values[np.isfinite(values)]
-            out[group][name] = {"mean": float(finite.mean()) if finite.size else None,
-                                "std": float(finite.std()) if finite.size else None,
-                                "members": len(values), "finite": int(finite.size)}
-    return out
+    return mean_std_over_seeds([m.group for m in members], scores, _AGGREGATED,
+                               finite_only=True)
 
 
 # The evaluation episodes as the run directory holds them (module docstring), [M, ...] each.

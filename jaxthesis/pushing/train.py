@@ -21,13 +21,11 @@ from __future__ import annotations
 import dataclasses
 import itertools
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxthesis.core import physics
 from jaxthesis.core.config import ConfigError, param, validate
-from jaxthesis.core.trainer import Trainer, stack
+from jaxthesis.core.trainer import SweepMember, Trainer, seed_keys, stack
 from jaxthesis.pushing import mass as mass_lib
 from jaxthesis.pushing import registry
 from jaxthesis.pushing import scene as scene_lib
@@ -183,7 +181,7 @@ class PushingConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class Member:
+class Member(SweepMember):
     """One trained agent of a run."""
 
     reward: str
@@ -202,10 +200,9 @@ class Member:
         return ",".join([self.reward] + [f"{names[n]}={getattr(self, n):g}" for n in self.swept])
 
     @property
-    def label(self) -> str:
+    def setting(self) -> str:
         config = f",config={self.configuration}" if self.task == "mass" else ""
-        return (f"{self.reward},kl={self.kl_coeff:g},clip={self.clip_param:g}{config},"
-                f"seed={self.seed}")
+        return f"{self.reward},kl={self.kl_coeff:g},clip={self.clip_param:g}{config}"
 
 
 def tuned_hyper(task: str, reward: str, seed: int) -> tuple[float, float]:
@@ -246,7 +243,7 @@ def stack_members(config: PushingConfig, env: TrainingEnv, members: list[Member]
     """Stacked PRNG keys [M, 2], :class:`~jaxthesis.rl.ppo.Hyper` [M] and
     :class:`EnvParams` [M] for ``jax.vmap(trainer.init)``."""
     ppo_config = config.ppo_config()
-    keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in members])
+    keys = seed_keys(members)
     hypers = stack([ppo.Hyper.from_config(ppo_config, kl_coeff=m.kl_coeff,
                                           clip_param=m.clip_param) for m in members])
     env_params = stack([env.params(m.reward, configuration=m.configuration) for m in members])

@@ -7,7 +7,6 @@ in the order used everywhere), ``embeddings.npz`` (phi and psi of every cell for
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax
@@ -18,8 +17,10 @@ from jaxthesis.core.distributed import is_main
 from jaxthesis.core.run import (
     RunDir,
     already_finished,
+    mean_std_over_seeds,
     number,
     prepare_run_dir,
+    read_curves,
     read_json,
     releases_run_locks,
     run_chunks,
@@ -97,18 +98,7 @@ def _flat(scores: dict) -> dict:
 
 def aggregate(members: list[Member], scores: list[dict]) -> dict:
     """Mean and std over seeds of every score, per setting (C, negative, K, tau)."""
-    groups: dict[str, list[dict]] = {}
-    for member, score in zip(members, scores):
-        key = member.label.rsplit(",seed=", 1)[0]
-        groups.setdefault(key, []).append(_flat(score))
-    out = {}
-    for key, rows in groups.items():
-        out[key] = {}
-        for name in rows[0]:
-            values = np.array([r[name] for r in rows], np.float64)
-            out[key][name] = {"mean": float(np.mean(values)), "std": float(np.std(values)),
-                              "seeds": len(values)}
-    return out
+    return mean_std_over_seeds([m.setting for m in members], [_flat(s) for s in scores])
 
 
 def _figures(config, layout, members, evaluations, run: RunDir, chain_cache, sim) -> None:
@@ -156,7 +146,7 @@ def _figures(config, layout, members, evaluations, run: RunDir, chain_cache, sim
                   "title": f"P_n = {members[i].negative}"} for i in by_neg],
                 title=f"{layout.name}: negative distributions, C = {C}, T = {config.T}",
                 columns=len(by_neg))
-    curves = [json.loads(line) for line in run.curves.read_text().splitlines() if line.strip()]
+    curves = read_curves(run)
     figures.training_curves(run.figures / "curves.png", curves, [m.label for m in members])
     chain = chain_cache[first.C]
     target = exact.optimal_score(chain, exact.negative_distribution(chain, first.negative),

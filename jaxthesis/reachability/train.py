@@ -22,7 +22,7 @@ import numpy as np
 import optax
 from flax import struct
 
-from jaxthesis.core.trainer import Trainer, scan_steps, stack
+from jaxthesis.core.trainer import SweepMember, Trainer, scan_steps, seed_keys, stack
 from jaxthesis.reachability import gridworld
 from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.losses import binary_nce_loss, classifier_accuracy
@@ -124,7 +124,7 @@ def config_task(config: ReachabilityConfig, layout: gridworld.Layout, *,
 
 
 @dataclasses.dataclass(frozen=True)
-class Member:
+class Member(SweepMember):
     """One sweep member's settings, for labels and analysis."""
 
     seed: int
@@ -134,9 +134,8 @@ class Member:
     temperature: float
 
     @property
-    def label(self) -> str:
-        return (f"C={self.C},neg={self.negative},K={self.K:g},tau={self.temperature:g},"
-                f"seed={self.seed}")
+    def setting(self) -> str:
+        return f"C={self.C},neg={self.negative},K={self.K:g},tau={self.temperature:g}"
 
 
 def sweep_members(config: ReachabilityConfig) -> list[Member]:
@@ -147,7 +146,7 @@ def sweep_members(config: ReachabilityConfig) -> list[Member]:
 
 def stack_members(members: list[Member]) -> tuple[jax.Array, Hyper]:
     """Stacked PRNG keys [M, 2] and ``Hyper`` arrays [M] for ``members``."""
-    keys = jnp.stack([jax.random.PRNGKey(m.seed) for m in members])
+    keys = seed_keys(members)
     return keys, stack([Hyper(C=jnp.int32(m.C), negative=jnp.int32(NEGATIVE_INDEX[m.negative]),
                               K=jnp.float32(m.K), temperature=jnp.float32(m.temperature))
                         for m in members])

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 
 from jaxthesis.core.config import to_args, validate
-from jaxthesis.core.run import RunDir
+from jaxthesis.core.run import RunDir, read_curves
 from jaxthesis.datasets.generate import generate
 from jaxthesis.dt.config import DTConfig
-from jaxthesis.dt.study import read_curves, run_study
+from jaxthesis.dt.study import run_study
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, progress=False)

@@ -12,11 +12,11 @@ import pytest
 
 from jaxthesis.core import config as config_lib
 from jaxthesis.core.config import ConfigError, validate
-from jaxthesis.core.run import RunDir
+from jaxthesis.core.run import RunDir, read_curves
 from jaxthesis.datasets.generate import generate
 from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.dt.config import DTConfig
-from jaxthesis.dt.study import eval_waves, read_curves, run_study, summary_lines
+from jaxthesis.dt.study import eval_waves, run_study, summary_lines
 
 # The generation of tests/datasets/test_dataset_maze.py (shared compiled rollout).
 DATA = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, progress=False)

@@ -122,7 +122,7 @@ def fit_sign_task(method: str, context: int, compute_dtype: str = "float32"):
                           inner=64, dropout=0.0, compute_dtype=compute_dtype)
     settings = T.TrainSettings(steps_per_chunk=150, num_chunks=2, per_task=8, warmup_steps=10)
     trainer = T.make_train(config, settings, data)
-    hypers = T.Hypers(learning_rate=jnp.float32(3e-3), switch=M.switch_for(method, 0))
+    hypers = T.Hyper(learning_rate=jnp.float32(3e-3), switch=M.switch_for(method, 0))
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hypers)
     chunk = jax.jit(trainer.chunk, compiler_options=T.CHUNK_COMPILER_OPTIONS)  # as the study's
     state, first = chunk(state)
@@ -221,7 +221,7 @@ def test_the_study_compiles_its_chunks_with_the_chunk_compiler_options(tmp_path)
                           task_dim=1, max_timestep=8, context=2, layers=1, width=8, inner=16)
     settings = T.TrainSettings(steps_per_chunk=1, num_chunks=1, per_task=2)
     init, chunk = training_programs(config, settings)
-    hypers = T.Hypers(learning_rate=jnp.float32([1e-4]), switch=jax.tree.map(
+    hypers = T.Hyper(learning_rate=jnp.float32([1e-4]), switch=jax.tree.map(
         lambda x: jnp.asarray(x)[None], M.switch_for("dt", 0)))
     state = init(jax.random.PRNGKey(0)[None], hypers)
     # XLA dumps only what it compiles, and the persistent cache's key ignores the dump folder:
@@ -252,7 +252,7 @@ def test_new_hyperparameters_seeds_and_chunks_reuse_the_compiled_chunk():
     init, chunk = training_programs(config, settings)
 
     def members(rates, methods):
-        return T.Hypers(learning_rate=jnp.float32(rates), switch=jax.tree.map(
+        return T.Hyper(learning_rate=jnp.float32(rates), switch=jax.tree.map(
             lambda *x: jnp.stack(x), *[M.switch_for(m, 0) for m in methods]))
 
     state = init(jax.random.split(jax.random.PRNGKey(0), 2), members([1e-4, 1e-3], ["dt"] * 2))

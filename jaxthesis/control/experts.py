@@ -294,36 +294,16 @@ def _block(tree):
     return jax.block_until_ready(tree)
 
 
-@releases_run_locks
-def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = False,
-              after_chunk=None) -> RunDir:
-    """Trains the expert, snapshots it, evaluates expert / medium / random, writes the run.
-
-    ``after_chunk(index, state)``, if given, is called after each chunk (tests: a run stopped
-    part-way)."""
-    validate(config)
-    devices = jax.device_count()
-    if config.data_parallel and config.num_envs % devices:
-        raise ConfigError(f"num_envs: {config.num_envs} does not split over the {devices} "
-                          f"devices of --data-parallel; use a multiple of {devices}")
-    run = prepare_run_dir(out, f"expert-{config.suite}", config, resume=resume)
-    if already_finished(run, resume=resume):
-        return run
-    env = make_env(config)
-    suite = registry.task_suite(config.suite)
-    goals = suite.params
-    train_env = GoalConditioned(env, training_tasks(config))
-    trainer = ppo.make_train(config.ppo_config(), train_env)
-    state = jax.jit(trainer.init)(jax.random.PRNGKey(config.seed))
-    layout = NonEmptyLeaves.of(state)
+def _make_chunk(config: ExpertConfig, run: RunDir, trainer, layout: NonEmptyLeaves,
+                evaluate, eval_key: jax.Array):
+    """``kept -> (kept, metrics)``: a timed training chunk and, on evaluation chunks, the
+    evaluation and its snapshot in ``snapshots/``."""
 
     @jax.jit
     def train_chunk(kept: list) -> tuple[list, dict]:
         state, metrics = trainer.chunk(layout.unpack(kept))
         return layout.pack(state), metrics
 
-    evaluate = jax.jit(make_evaluate(env, config.suite, goals, episodes=config.eval_episodes))
-    eval_key = jax.random.fold_in(jax.random.PRNGKey(config.seed), EVAL_KEY)
     batch = config.ppo_config().train_batch_size * config.iterations_per_chunk
 
     def chunk(kept: list) -> tuple[list, dict]:
@@ -347,21 +327,50 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
                  "eval_episodes": config.eval_episodes})
         return kept, metrics
 
+    return chunk
+
+
+def _placement(config: ExpertConfig, layout: NonEmptyLeaves):
+    """``kept -> kept`` on the devices: the envs sharded (``data_parallel``), else committed to
+    the device, as a restored checkpoint is, so that a resumed run reuses the compiled chunk
+    instead of lowering a second one for differently committed inputs."""
+    if config.data_parallel:
+        mesh = batch_mesh()
+        return lambda kept: layout.pack(ppo.shard_envs(layout.unpack(kept), mesh))
+    return lambda kept: jax.device_put(kept, jax.devices()[0])
+
+
+@releases_run_locks
+def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = False,
+              after_chunk=None) -> RunDir:
+    """Trains the expert, snapshots it, evaluates expert / medium / random, writes the run.
+
+    ``after_chunk(index, state)``, if given, is called after each chunk (tests: a run stopped
+    part-way)."""
+    validate(config)
+    devices = jax.device_count()
+    if config.data_parallel and config.num_envs % devices:
+        raise ConfigError(f"num_envs: {config.num_envs} does not split over the {devices} "
+                          f"devices of --data-parallel; use a multiple of {devices}")
+    run = prepare_run_dir(out, f"expert-{config.suite}", config, resume=resume)
+    if already_finished(run, resume=resume):
+        return run
+    env = make_env(config)
+    suite = registry.task_suite(config.suite)
+    goals = suite.params
+    train_env = GoalConditioned(env, training_tasks(config))
+    trainer = ppo.make_train(config.ppo_config(), train_env)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(config.seed))
+    layout = NonEmptyLeaves.of(state)
+    evaluate = jax.jit(make_evaluate(env, config.suite, goals, episodes=config.eval_episodes))
+    eval_key = jax.random.fold_in(jax.random.PRNGKey(config.seed), EVAL_KEY)
+    chunk = _make_chunk(config, run, trainer, layout, evaluate, eval_key)
+
     def hook(index: int, kept: list) -> None:
         if after_chunk is not None:
             after_chunk(index, layout.unpack(kept))
 
-    if config.data_parallel:
-        mesh = batch_mesh()
-
-        def place(kept: list) -> list:
-            return layout.pack(ppo.shard_envs(layout.unpack(kept), mesh))
-    else:
-        # Committed to the device, as a restored checkpoint is: a resumed run then reuses the
-        # compiled chunk instead of lowering a second one for differently committed inputs.
-        def place(kept: list) -> list:
-            return jax.device_put(kept, jax.devices()[0])
-
+    place = _placement(config, layout)
     kept = run_chunks(state=place(layout.pack(state)), chunk=chunk,
                       num_chunks=config.num_chunks, run=run,
                       checkpoint_every=config.checkpoint_every, resume=resume,

@@ -442,64 +442,38 @@ def _non_finite_message(bad: list[int], members: Sequence[str] | None, done: int
             "--out: resuming would diverge again")
 
 
-def run_chunks(
-    *,
-    state: Any,
-    chunk: Callable[[Any], tuple[Any, Any]],
-    num_chunks: int,
-    run: RunDir,
-    checkpoint_every: int = 1,
-    resume: bool = False,
-    summarize: Callable[[Any], dict] | None = None,
-    desc: str = "train",
-    after_chunk: Callable[[int, Any], None] | None = None,
-    to_saved: Callable[[Any], Any] = lambda state: state,
-    from_saved: Callable[[Any], Any] = lambda state: state,
-    finite: Callable[[Any], Any] | None = None,
-    members: Sequence[str] | None = None,
-) -> Any:
-    """Runs ``chunk`` ``num_chunks`` times from ``state``, with progress, curves and checkpoints.
+def run_chunks(*, state: Any, chunk: Callable[[Any], tuple[Any, Any]], num_chunks: int,
+               run: RunDir, checkpoint_every: int = 1, resume: bool = False,
+               summarize: Callable[[Any], dict] | None = None, desc: str = "train",
+               after_chunk: Callable[[int, Any], None] | None = None,
+               to_saved: Callable[[Any], Any] = lambda state: state,
+               from_saved: Callable[[Any], Any] = lambda state: state,
+               finite: Callable[[Any], Any] | None = None,
+               members: Sequence[str] | None = None) -> Any:
+    """Runs the jitted ``chunk: state -> (state, metrics)`` ``num_chunks`` times from ``state``
+    with progress, curves and checkpoints; returns the final state.
 
     Args:
-        state: the initial train state (used as the restore template when resuming).
-        chunk: jitted ``state -> (state, metrics)``; one chunk of training steps.
-        num_chunks: how many chunks make the whole run.
-        run: the run directory.
-        checkpoint_every: save the state every this many chunks (and always after the last).
-        resume: restore the newest complete checkpoint in ``run`` first.
-        summarize: turns a chunk's metrics into a flat dict for ``metrics.jsonl``.
-        desc: the progress bar's label.
-        after_chunk: called as ``after_chunk(chunk_index, state)`` after each chunk (hooks).
-        to_saved, from_saved: map the running state to what a checkpoint holds and back, e.g.
-            to drop the padding of a sharded sweep so that checkpoints restore on any number
-            of devices (:mod:`jaxthesis.core.sharding`).
-        finite: maps the running state to the part that must stay finite (the parameters);
-            checked after every chunk, before it is logged or saved. A non-finite loss makes
-            the parameters non-finite in the same update, so this stops at the first one.
-        members: the labels of the members along ``finite``'s leading axis (a vmapped sweep),
-            to name the ones that went bad; None for a single run.
+        state: the initial state, also the restore template when ``resume`` is set.
+        checkpoint_every: save every this many chunks, and after the last.
+        summarize: a chunk's metrics -> the flat dict of its ``metrics.jsonl`` row.
+        after_chunk: called as ``after_chunk(chunk_index, state)`` after each chunk.
+        to_saved, from_saved: the running state -> what a checkpoint holds, and back (e.g. a
+            sharded sweep without its padding, :mod:`jaxthesis.core.sharding`).
+        finite: the running state -> the part that must stay finite (the parameters), checked
+            after every chunk before it is logged or saved.
+        members: the labels along ``finite``'s leading axis (a sweep); None for a single run.
 
-    Over several processes every process calls this alike (each chunk, gathering the metrics
-    and saving a checkpoint are collectives); process 0 alone shows progress and writes
-    ``metrics.jsonl``.
-
-    Returns:
-        The final state.
+    Every process calls this alike (chunks, gathers and saves are collectives); process 0
+    alone shows progress and writes ``metrics.jsonl``.
 
     Raises:
-        NonFiniteError: when ``finite`` finds a NaN or inf, naming the chunk and the members;
-            the checkpoints hold only the chunks before it.
+        NonFiniteError: naming the chunk and members; the checkpoints hold the chunks before.
         Interrupted: on Ctrl-C, naming the checkpoint kept.
-        WriteError: if the run's files cannot be written (full disk, permissions); the
-            checkpoints before are kept.
+        WriteError: if the run's files cannot be written; the checkpoints before are kept.
     """
     checkpointer = Checkpointer(run.checkpoints)
-    start = 0
-    if resume:
-        latest = checkpointer.latest_step()
-        if latest is not None:
-            state = from_saved(checkpointer.restore(latest, to_saved(state)))
-            start = latest
+    state, start = _restored(checkpointer, state, resume, to_saved, from_saved)
     main = distributed.is_main()
     if main:
         _truncate_curves(run.curves, start)
@@ -512,17 +486,8 @@ def run_chunks(
                 state, metrics = chunk(state)
                 done = index + 1
                 if finite is not None:
-                    bad = non_finite_members(finite(state),
-                                             None if members is None else len(members))
-                    if bad:
-                        raise NonFiniteError(_non_finite_message(
-                            bad, members, done, num_chunks, checkpointer.latest_step(), run))
-                row = {"chunk": done}
-                if summarize is not None:
-                    row.update(_to_jsonable(summarize(jax.tree.map(gather, metrics))))
-                if main:
-                    curves.write(json.dumps(row) + "\n")
-                    curves.flush()
+                    _check_finite(finite(state), members, done, num_chunks, checkpointer, run)
+                _log_row(curves, done, metrics, summarize)
                 if done % checkpoint_every == 0 or done == num_chunks:
                     checkpointer.save(done, to_saved(state))
                 bar.update(1)
@@ -531,12 +496,44 @@ def run_chunks(
     except KeyboardInterrupt:
         raise Interrupted(run.path, index + 1, num_chunks, checkpointer.latest_step()) from None
     except OSError as err:
-        raise WriteError(f"chunk {index + 1} of {num_chunks}: cannot write "
-                         f"{err.filename or run.path}: {err.strerror or err}; "
-                         f"{_kept(checkpointer.latest_step(), run.checkpoints)}: free the space "
-                         "(or fix the permissions) and continue with the same command and "
-                         f"--resume --out {run.path}") from None
+        raise _write_error(err, index + 1, num_chunks, run, checkpointer.latest_step()) from None
     finally:
         bar.close()
         checkpointer.close()
     return state
+
+
+def _restored(checkpointer: Checkpointer, state: Any, resume: bool, to_saved: Callable,
+              from_saved: Callable) -> tuple[Any, int]:
+    """(the state to start from, the chunks it has done): the newest checkpoint's, if any."""
+    latest = checkpointer.latest_step() if resume else None
+    if latest is None:
+        return state, 0
+    return from_saved(checkpointer.restore(latest, to_saved(state))), latest
+
+
+def _check_finite(tree: Any, members: Sequence[str] | None, done: int, num_chunks: int,
+                  checkpointer: Checkpointer, run: RunDir) -> None:
+    bad = non_finite_members(tree, None if members is None else len(members))
+    if bad:
+        raise NonFiniteError(_non_finite_message(bad, members, done, num_chunks,
+                                                 checkpointer.latest_step(), run))
+
+
+def _log_row(curves: Any, done: int, metrics: Any, summarize: Callable | None) -> None:
+    """Gathers a chunk's metrics on every process; process 0 (``curves`` open) writes them."""
+    row = {"chunk": done}
+    if summarize is not None:
+        row.update(_to_jsonable(summarize(jax.tree.map(gather, metrics))))
+    if curves is not None:
+        curves.write(json.dumps(row) + "\n")
+        curves.flush()
+
+
+def _write_error(err: OSError, chunk: int, num_chunks: int, run: RunDir,
+                 latest: int | None) -> WriteError:
+    return WriteError(f"chunk {chunk} of {num_chunks}: cannot write "
+                      f"{err.filename or run.path}: {err.strerror or err}; "
+                      f"{_kept(latest, run.checkpoints)}: free the space (or fix the "
+                      "permissions) and continue with the same command and "
+                      f"--resume --out {run.path}")

@@ -391,6 +391,46 @@ def _write_manifest(manifest_path: Path, spec: registry.DatasetSuite, tasks: Tas
     storage.write_record(manifest_path, manifest)
 
 
+def _check_task_indices(only_tasks: Sequence[int] | None, suite: str, num_tasks: int) -> None:
+    outside = [t for t in (only_tasks or ()) if not 0 <= t < num_tasks]
+    if outside:
+        raise ConfigError(f"tasks: {outside[0]} is out of range; {suite} has tasks "
+                          f"0..{num_tasks - 1}")
+
+
+def _task_plan(task_dir: Path, settings: dict, num_tasks: int,
+               only_tasks: Sequence[int] | None) -> tuple[list[int], list[int], list[int]]:
+    """(the tasks already complete, those this call generates, those left for later)."""
+    done = [t for t in range(num_tasks) if _task_complete(task_dir, t, settings)]
+    wanted = range(num_tasks) if only_tasks is None else list(dict.fromkeys(only_tasks))
+    pending = [t for t in wanted if t not in done]
+    remaining = [t for t in range(num_tasks) if t not in done and t not in pending]
+    return done, pending, remaining
+
+
+def _generate_tasks(spec: registry.DatasetSuite, request: CollectRequest, tasks, pending: list[int],
+                   workers: int, *, task_dir: Path, settings: dict, donor,
+                   bar: tqdm) -> list[int]:
+    """Collects and writes the ``pending`` tasks' files and records; returns the tasks in the
+    order written."""
+    sizes = {"N": request.episodes, "T": request.episode_length, "obs": spec.observation_size,
+             "act": spec.action_size, "d": len(tasks.param_names)}
+    generated = []
+
+    def mark_generated(task: int) -> None:
+        generated.append(task)
+        bar.update(1)
+
+    with bar:
+        _write_all(_collect(spec, request, tasks, pending, workers),
+                   lambda task, rollouts: _write_task_file(task_dir, task, tasks, settings,
+                                                           sizes, rollouts),
+                   lambda task, info, rollouts, wall: _write_record(
+                       task_dir, task, tasks, settings, info, rollouts, wall, donor),
+                   mark_generated)
+    return generated
+
+
 def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
              data_dir: str | Path = "data", seed: int = 0, *,
              prompt_trajectories: int | None = None, reference_episodes: int = 100,
@@ -410,8 +450,7 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
         episode_length: the time limit (default: the suite's).
         workers: process suites: worker processes (default: all available cores).
         tasks_per_batch: batched suites: tasks per jitted batch.
-        only_tasks: generate only these task indices in this call, in this order (default:
-            every task).
+        only_tasks: only these task indices in this call, in this order (default: all).
         references: CPU suites: an earlier generation's ``dataset.json`` to take the
             reference returns from (default: collect the reference episodes).
         progress: show a tqdm bar.
@@ -428,43 +467,24 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
                                                episode_length)
     workers = available_cores() if workers is None else workers
     tasks = spec.task_suite()
-    outside = [t for t in (only_tasks or ()) if not 0 <= t < tasks.num_tasks]
-    if outside:
-        raise ConfigError(f"tasks: {outside[0]} is out of range; {suite} has tasks "
-                          f"0..{tasks.num_tasks - 1}")
+    _check_task_indices(only_tasks, suite, tasks.num_tasks)
     settings = _settings(spec, quality, n_main, n_prompt, reference_episodes, horizon, seed)
     donor = None if references is None else _load_references(references, spec, settings, tasks)
     root = storage.dataset_dir(data_dir, suite, quality)
     task_dir = root / storage.TASK_DIR
     make_dir(task_dir, "--data-dir")
     manifest_path = root / storage.MANIFEST
-    done = [t for t in range(tasks.num_tasks) if _task_complete(task_dir, t, settings)]
-    wanted = range(tasks.num_tasks) if only_tasks is None else list(dict.fromkeys(only_tasks))
-    pending = [t for t in wanted if t not in done]
-    remaining = [t for t in range(tasks.num_tasks) if t not in done and t not in pending]
+    done, pending, remaining = _task_plan(task_dir, settings, tasks.num_tasks, only_tasks)
     if (pending or remaining) and manifest_path.exists():
         manifest_path.unlink()  # stale until every task is complete again
-    sizes = {"N": n_main + n_prompt, "T": horizon, "obs": spec.observation_size,
-             "act": spec.action_size, "d": len(tasks.param_names)}
     request = CollectRequest(quality=quality, episodes=n_main + n_prompt,
                              reference_episodes=reference_episodes, episode_length=horizon,
                              seed=seed, tasks_per_batch=tasks_per_batch,
                              collect_references=donor is None)
     bar = tqdm(total=tasks.num_tasks, initial=len(done), desc=f"{suite}/{quality}", unit="task",
                disable=not progress)
-    generated = []
-
-    def mark_generated(task: int) -> None:
-        generated.append(task)
-        bar.update(1)
-
-    with bar:
-        _write_all(_collect(spec, request, tasks, pending, workers),
-                   lambda task, rollouts: _write_task_file(task_dir, task, tasks, settings,
-                                                           sizes, rollouts),
-                   lambda task, info, rollouts, wall: _write_record(
-                       task_dir, task, tasks, settings, info, rollouts, wall, donor),
-                   mark_generated)
+    generated = _generate_tasks(spec, request, tasks, pending, workers, task_dir=task_dir,
+                                settings=settings, donor=donor, bar=bar)
     if remaining:
         return GenerationReport(path=root, generated=tuple(sorted(generated)),
                                 skipped=tuple(done), remaining=tuple(remaining))

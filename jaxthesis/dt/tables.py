@@ -295,6 +295,16 @@ def _figure_2_2(out: Path, configs: dict[tuple, DTConfig]) -> list[Path]:
     return written
 
 
+def _check_chosen(table: str, table_cells: list, **chosen: Sequence[str] | None) -> None:
+    """Refuses a chosen suite or method that has no cell in ``table``."""
+    for field, names in chosen.items():
+        held = list(dict.fromkeys(getattr(cell, field[:-1]) for cell in table_cells))
+        for name in names or ():
+            if name not in held:
+                raise ConfigError(f"{field}: {name!r} is not in table {table}; its {field} "
+                                  f"are {', '.join(held)}")
+
+
 def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
               overrides: dict[str, Any] | None = None, progress_only: bool = False,
               score_reference: str = "expert-mean", suites: Sequence[str] | None = None,
@@ -325,12 +335,7 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
             table's (and ``overrides``).
     """
     table_cells = cells(table)
-    for field, chosen in (("suites", suites), ("methods", methods)):
-        held = list(dict.fromkeys(getattr(cell, field[:-1]) for cell in table_cells))
-        for name in chosen or ():
-            if name not in held:
-                raise ConfigError(f"{field}: {name!r} is not in table {table}; its {field} "
-                                  f"are {', '.join(held)}")
+    _check_chosen(table, table_cells, suites=suites, methods=methods)
     configs = run_configs(table_cells, data_dir=data_dir, overrides=overrides)
     check_score_reference(score_reference, table, configs)
     out = Path(out)

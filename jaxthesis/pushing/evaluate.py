@@ -23,6 +23,7 @@ from flax import struct
 from jaxthesis.pushing import friction as friction_lib
 from jaxthesis.pushing import metrics as metrics_lib
 from jaxthesis.pushing.training_env import EnvParams, TrainingEnv
+from jaxthesis.rl.env import State
 from jaxthesis.rl.networks import PPONetworks
 
 NUM_DIRECTIONS = 4
@@ -70,14 +71,23 @@ def planar_poses(env: TrainingEnv, obs: jax.Array) -> jax.Array:
     return jnp.concatenate([bodies[..., :2], bodies[..., 5:6]], axis=-1)
 
 
-def make_evaluate(
-    env: TrainingEnv,
-    networks: PPONetworks,
-    *,
-    episodes: int,
-    episode_length: int,
-    deterministic: bool = False,
-) -> Callable[[dict, EnvParams, jax.Array], Episodes]:
+def _reset_episodes(env: TrainingEnv, env_params: EnvParams, key: jax.Array,
+                    episodes: int) -> tuple[State, jax.Array]:
+    """The E episodes' first states and their directions (mass: in turn; friction: 0)."""
+    keys = jax.random.split(key, episodes)
+    axis = env.batch_axis
+    if env.is_mass:
+        directions = jnp.arange(episodes, dtype=jnp.int32) % NUM_DIRECTIONS
+        state = jax.vmap(lambda k, d: env.reset_in_direction(k, d, params=env_params),
+                         axis_name=axis)(keys, directions)
+        return state, directions
+    state = jax.vmap(lambda k: env.reset(k, params=env_params), axis_name=axis)(keys)
+    return state, jnp.zeros(episodes, jnp.int32)
+
+
+def make_evaluate(env: TrainingEnv, networks: PPONetworks, *, episodes: int,
+                  episode_length: int, deterministic: bool = False,
+                  ) -> Callable[[dict, EnvParams, jax.Array], Episodes]:
     """``evaluate(policy_params, env_params, key) -> Episodes`` for one member; pure.
 
     Args:
@@ -92,14 +102,7 @@ def make_evaluate(
 
     def evaluate(policy_params: dict, env_params: EnvParams, key: jax.Array) -> Episodes:
         key_reset, key_policy = jax.random.split(key)
-        keys = jax.random.split(key_reset, episodes)
-        if env.is_mass:
-            directions = jnp.arange(episodes, dtype=jnp.int32) % NUM_DIRECTIONS
-            state = jax.vmap(lambda k, d: env.reset_in_direction(k, d, params=env_params),
-                             axis_name=axis)(keys, directions)
-        else:
-            directions = jnp.zeros(episodes, jnp.int32)
-            state = jax.vmap(lambda k: env.reset(k, params=env_params), axis_name=axis)(keys)
+        state, directions = _reset_episodes(env, env_params, key_reset, episodes)
         start = planar_poses(env, state.obs)
 
         def body(carry: _Carry, key: jax.Array) -> tuple[_Carry, dict]:

@@ -190,6 +190,78 @@ def _robot_xml(pos: tuple[float, float]) -> str:
     </body>"""
 
 
+def _room_geoms() -> list[str]:
+    """The robot's floor and the four walls."""
+    x0, x1 = ROOM_X
+    y0, y1 = ROOM_Y
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    hx, hy, hz = (x1 - x0) / 2, (y1 - y0) / 2, ROOM_HEIGHT / 2
+    wall = (
+        f'type="plane" contype="0" conaffinity="{_BIT_BOX | _BIT_CHASSIS}" '
+        f'friction="{WALL_FRICTION:.6g} 0.005 0.0001" rgba="0.9 0.9 0.85 0.15"'
+    )
+    return [
+        f'<geom name="robot_floor" type="plane" pos="{cx:.6g} {cy:.6g} 0" '
+        f'size="{hx:.6g} {hy:.6g} 0.1" contype="0" conaffinity="{_BIT_ROBOT_FLOOR}" '
+        'rgba="0 0 0 0"/>',
+        f'<geom name="wall_x_low" pos="{x0:.6g} {cy:.6g} {hz:.6g}" zaxis="1 0 0" '
+        f'size="{hz:.6g} {hy:.6g} 0.1" {wall}/>',
+        f'<geom name="wall_x_high" pos="{x1:.6g} {cy:.6g} {hz:.6g}" zaxis="-1 0 0" '
+        f'size="{hz:.6g} {hy:.6g} 0.1" {wall}/>',
+        f'<geom name="wall_y_low" pos="{cx:.6g} {y0:.6g} {hz:.6g}" zaxis="0 1 0" '
+        f'size="{hx:.6g} {hz:.6g} 0.1" {wall}/>',
+        f'<geom name="wall_y_high" pos="{cx:.6g} {y1:.6g} {hz:.6g}" zaxis="0 -1 0" '
+        f'size="{hx:.6g} {hz:.6g} 0.1" {wall}/>',
+    ]
+
+
+def _band_geoms(bands: Sequence[Band]) -> list[str]:
+    """The box floor: one plane for one band (cheapest collision), else a box tile per band."""
+    x0, x1 = ROOM_X
+    y0, y1 = ROOM_Y
+    cx, cy, hx, hy = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2
+    floor = f'contype="0" conaffinity="{_BIT_BOX}" priority="1"'
+    if len(bands) == 1:
+        b = bands[0]
+        return [f'<geom name="band_0" type="plane" pos="{cx:.6g} {cy:.6g} 0" '
+                f'size="{hx:.6g} {hy:.6g} 0.1" friction="{b.mu:.6g} 0.005 0.0001" {floor} '
+                f'rgba="{_fmt(b.rgba)}"/>']
+    return [f'<geom name="band_{i}" type="box" pos="{cx:.6g} {(b.y_low + b.y_high) / 2:.6g} '
+            f'-0.05" size="{hx:.6g} {(b.y_high - b.y_low) / 2:.6g} 0.05" '
+            f'friction="{b.mu:.6g} 0.005 0.0001" {floor} rgba="{_fmt(b.rgba)}"/>'
+            for i, b in enumerate(bands)]
+
+
+def _goal_geoms(goal_rect: tuple[float, float, float, float] | None,
+               goal_circle: float | None) -> list[str]:
+    """The goal regions, drawn only."""
+    parts = []
+    decor = 'contype="0" conaffinity="0"'
+    if goal_rect is not None:
+        gx0, gx1, gy0, gy1 = goal_rect
+        parts.append(
+            f'<geom name="goal" type="box" pos="{(gx0 + gx1) / 2:.6g} {(gy0 + gy1) / 2:.6g} '
+            f'0.001" size="{(gx1 - gx0) / 2:.6g} {(gy1 - gy0) / 2:.6g} 0.001" {decor} '
+            'rgba="0.2 0.8 0.3 0.5"/>'
+        )
+    if goal_circle is not None:
+        parts.append(
+            f'<geom name="goal" type="cylinder" pos="0 0 0.001" size="{goal_circle:.6g} 0.001" '
+            f'{decor} rgba="0.2 0.8 0.3 0.3"/>'
+        )
+    return parts
+
+
+def _box_bodies(boxes: Sequence[BoxSpec]) -> list[str]:
+    return [f"""
+    <body name="{box.name}" pos="{1.0 + i:.6g} 0 {box.size[2] / 2:.6g}">
+      <freejoint name="{box.name}_root"/>
+      <geom name="{box.name}" type="box" size="{_fmt([x / 2 for x in box.size])}"
+            mass="{box.mass:.6g}" contype="{_BIT_BOX}" conaffinity="{_BIT_BOX | _BIT_CHASSIS}"
+            friction="{BOX_FRICTION:.6g} 0.005 0.0001" rgba="{_fmt(box.rgba)}"/>
+    </body>""" for i, box in enumerate(boxes)]
+
+
 def scene_xml(
     *,
     boxes: Sequence[BoxSpec],
@@ -215,68 +287,8 @@ def scene_xml(
         tolerance: the solver's early-stopping tolerance (0: every iteration runs).
         max_contact_points: contacts kept per step, deepest first (0: all candidates).
     """
-    x0, x1 = ROOM_X
-    y0, y1 = ROOM_Y
-    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-    hx, hy, hz = (x1 - x0) / 2, (y1 - y0) / 2, ROOM_HEIGHT / 2
-    wall = (
-        f'type="plane" contype="0" conaffinity="{_BIT_BOX | _BIT_CHASSIS}" '
-        f'friction="{WALL_FRICTION:.6g} 0.005 0.0001" rgba="0.9 0.9 0.85 0.15"'
-    )
-    parts = [
-        f'<geom name="robot_floor" type="plane" pos="{cx:.6g} {cy:.6g} 0" '
-        f'size="{hx:.6g} {hy:.6g} 0.1" contype="0" conaffinity="{_BIT_ROBOT_FLOOR}" '
-        'rgba="0 0 0 0"/>',
-        f'<geom name="wall_x_low" pos="{x0:.6g} {cy:.6g} {hz:.6g}" zaxis="1 0 0" '
-        f'size="{hz:.6g} {hy:.6g} 0.1" {wall}/>',
-        f'<geom name="wall_x_high" pos="{x1:.6g} {cy:.6g} {hz:.6g}" zaxis="-1 0 0" '
-        f'size="{hz:.6g} {hy:.6g} 0.1" {wall}/>',
-        f'<geom name="wall_y_low" pos="{cx:.6g} {y0:.6g} {hz:.6g}" zaxis="0 1 0" '
-        f'size="{hx:.6g} {hz:.6g} 0.1" {wall}/>',
-        f'<geom name="wall_y_high" pos="{cx:.6g} {y1:.6g} {hz:.6g}" zaxis="0 -1 0" '
-        f'size="{hx:.6g} {hz:.6g} 0.1" {wall}/>',
-    ]
-    floor = f'contype="0" conaffinity="{_BIT_BOX}" priority="1"'
-    if len(bands) == 1:
-        b = bands[0]
-        parts.append(
-            f'<geom name="band_0" type="plane" pos="{cx:.6g} {cy:.6g} 0" '
-            f'size="{hx:.6g} {hy:.6g} 0.1" friction="{b.mu:.6g} 0.005 0.0001" {floor} '
-            f'rgba="{_fmt(b.rgba)}"/>'
-        )
-    else:
-        for i, b in enumerate(bands):
-            by, bh = (b.y_low + b.y_high) / 2, (b.y_high - b.y_low) / 2
-            parts.append(
-                f'<geom name="band_{i}" type="box" pos="{cx:.6g} {by:.6g} -0.05" '
-                f'size="{hx:.6g} {bh:.6g} 0.05" friction="{b.mu:.6g} 0.005 0.0001" {floor} '
-                f'rgba="{_fmt(b.rgba)}"/>'
-            )
-    decor = 'contype="0" conaffinity="0"'
-    if goal_rect is not None:
-        gx0, gx1, gy0, gy1 = goal_rect
-        parts.append(
-            f'<geom name="goal" type="box" pos="{(gx0 + gx1) / 2:.6g} {(gy0 + gy1) / 2:.6g} '
-            f'0.001" size="{(gx1 - gx0) / 2:.6g} {(gy1 - gy0) / 2:.6g} 0.001" {decor} '
-            'rgba="0.2 0.8 0.3 0.5"/>'
-        )
-    if goal_circle is not None:
-        parts.append(
-            f'<geom name="goal" type="cylinder" pos="0 0 0.001" size="{goal_circle:.6g} 0.001" '
-            f'{decor} rgba="0.2 0.8 0.3 0.3"/>'
-        )
-    parts.append(_robot_xml((0.0, 0.0)))
-    for i, box in enumerate(boxes):
-        sx, sy, sz = box.size
-        parts.append(
-            f"""
-    <body name="{box.name}" pos="{1.0 + i:.6g} 0 {sz / 2:.6g}">
-      <freejoint name="{box.name}_root"/>
-      <geom name="{box.name}" type="box" size="{sx / 2:.6g} {sy / 2:.6g} {sz / 2:.6g}"
-            mass="{box.mass:.6g}" contype="{_BIT_BOX}" conaffinity="{_BIT_BOX | _BIT_CHASSIS}"
-            friction="{BOX_FRICTION:.6g} 0.005 0.0001" rgba="{_fmt(box.rgba)}"/>
-    </body>"""
-        )
+    parts = [*_room_geoms(), *_band_geoms(bands), *_goal_geoms(goal_rect, goal_circle),
+             _robot_xml((0.0, 0.0)), *_box_bodies(boxes)]
     world = "\n    ".join(parts)
     kv, effort, vmax = WHEEL_KV, WHEEL_EFFORT, MAX_WHEEL_SPEED
     servo = (

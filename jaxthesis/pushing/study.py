@@ -306,6 +306,55 @@ def _finished_part(path: str) -> tuple[PushingConfig, RunDir, dict, dict]:
     return config, run, metrics, arrays
 
 
+def _whole_config(loaded: list) -> PushingConfig:
+    """The config of the sweep the parts make up; refuses parts that differ in a field but
+    :data:`PART_FIELDS` and :data:`SAVE_FIELDS`."""
+    first = config_lib.to_dict(loaded[0][0])
+    for config, run, _, _ in loaded[1:]:
+        mine = config_lib.to_dict(config)
+        for key in first:
+            if key not in PART_FIELDS + SAVE_FIELDS and mine[key] != first[key]:
+                raise RunDirError(f"merge: {key} is {mine[key]!r} in {run.path} but "
+                                  f"{first[key]!r} in {loaded[0][1].path}; only "
+                                  f"{', '.join(PART_FIELDS + SAVE_FIELDS)} may differ between "
+                                  "parts")
+    configs = [config for config, *_ in loaded]
+    return config_lib.validate(dataclasses.replace(
+        configs[0], reward=_union((c.reward for c in configs), REWARD_VARIANTS),
+        seeds=_union(c.seed_list for c in configs),
+        configurations=(_union(c.configuration_list for c in configs)
+                        if configs[0].task == "mass" else None)))
+
+
+def _member_order(loaded: list, wanted: list[str]) -> list[tuple[int, int]]:
+    """(part index, index in the part) of each member ``wanted``, refusing a member in two
+    parts or missing from all."""
+    where = {}
+    for p, (_, run, metrics, _) in enumerate(loaded):
+        for i, label in enumerate(metrics["member_order"]):
+            if label in where:
+                other = loaded[where[label][0]][1].path
+                raise RunDirError(f"merge: member {label} is in both {other} and {run.path}")
+            where[label] = (p, i)
+    if set(where) != set(wanted):
+        missing = sorted(set(wanted) - set(where))
+        raise RunDirError("merge: the parts do not make up one sweep of reward variants x "
+                          f"seeds x configurations; missing {', '.join(missing)}")
+    return [where[label] for label in wanted]
+
+
+def _write_merged_curves(run: RunDir, curves: list[list[dict]], sizes: list[int],
+                         pick) -> None:
+    """The parts' ``metrics.jsonl`` rows joined chunk by chunk, members in ``pick``'s order."""
+    with run.curves.open("w") as f:
+        for rows in zip(*curves):
+            row = {}
+            for key in dict.fromkeys(k for r in rows for k in r):  # a curve a part predates:
+                values = [r.get(key, [None] * n) for r, n in zip(rows, sizes)]  # None there
+                row[key] = pick(values) if isinstance(values[0], list) else values[0]
+            f.write(json.dumps(row) + "\n")
+
+
 @releases_run_locks
 def merge_runs(parts: list[str], out: str) -> RunDir:
     """Joins finished runs of one sweep's disjoint parts into ``out``, as the whole sweep's run.
@@ -326,35 +375,9 @@ def merge_runs(parts: list[str], out: str) -> RunDir:
     if len(parts) < 2:
         raise RunDirError(f"merge: give two or more runs to merge, got {len(parts)}")
     loaded = [_finished_part(path) for path in parts]
-    first = config_lib.to_dict(loaded[0][0])
-    for config, run, _, _ in loaded[1:]:
-        mine = config_lib.to_dict(config)
-        for key in first:
-            if key not in PART_FIELDS + SAVE_FIELDS and mine[key] != first[key]:
-                raise RunDirError(f"merge: {key} is {mine[key]!r} in {run.path} but "
-                                  f"{first[key]!r} in {loaded[0][1].path}; only "
-                                  f"{', '.join(PART_FIELDS + SAVE_FIELDS)} may differ between "
-                                  "parts")
-    configs = [config for config, *_ in loaded]
-    whole = config_lib.validate(dataclasses.replace(
-        configs[0], reward=_union((c.reward for c in configs), REWARD_VARIANTS),
-        seeds=_union(c.seed_list for c in configs),
-        configurations=(_union(c.configuration_list for c in configs)
-                        if configs[0].task == "mass" else None)))
+    whole = _whole_config(loaded)
     members = sweep_members(whole)
-    where = {}  # member label -> (part index, its index in the part)
-    for p, (_, run, metrics, _) in enumerate(loaded):
-        for i, label in enumerate(metrics["member_order"]):
-            if label in where:
-                other = loaded[where[label][0]][1].path
-                raise RunDirError(f"merge: member {label} is in both {other} and {run.path}")
-            where[label] = (p, i)
-    wanted = [m.label for m in members]
-    if set(where) != set(wanted):
-        missing = sorted(set(wanted) - set(where))
-        raise RunDirError("merge: the parts do not make up one sweep of reward variants x "
-                          f"seeds x configurations; missing {', '.join(missing)}")
-    order = [where[label] for label in wanted]
+    order = _member_order(loaded, [m.label for m in members])
     curves = [read_curves(run.curves) for _, run, _, _ in loaded]
     chunks = {len(rows) for rows in curves}
     steps = {metrics["env_steps_per_member"] for _, _, metrics, _ in loaded}
@@ -367,13 +390,7 @@ def merge_runs(parts: list[str], out: str) -> RunDir:
 
     sizes = [len(metrics["member_order"]) for _, _, metrics, _ in loaded]
     run = prepare_run_dir(out, "pushing", whole, resume=False)
-    with run.curves.open("w") as f:
-        for rows in zip(*curves):
-            row = {}
-            for key in dict.fromkeys(k for r in rows for k in r):  # a curve a part predates:
-                values = [r.get(key, [None] * n) for r, n in zip(rows, sizes)]  # None there
-                row[key] = pick(values) if isinstance(values[0], list) else values[0]
-            f.write(json.dumps(row) + "\n")
+    _write_merged_curves(run, curves, sizes, pick)
     arrays = {name: np.stack(pick([part[name] for *_, part in loaded]))
               for name in EPISODE_ARRAYS}
     part_metrics = [metrics for _, _, metrics, _ in loaded]

@@ -2,15 +2,11 @@
 
 MACAW's and Prompt-DT's ``AntDirEnv`` (rlkit/oyster ``ant_dir.py`` on ``ant.xml``) with gym's
 ``ant.xml`` (:mod:`jaxthesis.control.locomotion`: timestep 0.01, frame skip 5, dt = 0.05 s).
-One departure: gym's XML integrates with RK4, which costs four forward passes per substep; on
-this project's CPU an MJX ant step ran ~6x slower with it (300 vs 1,900 env steps/s at a batch
-of 64) and compiled in 75 s instead of 42 s, so the default is MuJoCo's (semi-implicit) Euler,
-as Brax's MJX ant uses; ``integrator="RK4"`` restores gym's. A second one: MuJoCo's default
-pyramidal friction cone approximates friction with edges along the contact frame's tangents,
-and MJX's capsule-plane contact frame differs from CPU MuJoCo's, so with it the two disagreed by
-~1 m/s in joint velocity at the first foot contact (frictionless contacts agreed to 4e-5); with
-elliptic cones (exact, frame-invariant Coulomb friction) MJX follows ``mj_step`` to ~5e-3 over
-0.6 s (``tests/control/test_locomotion.py``), so the ant uses ``cone="elliptic"``.
+Two departures (docs/chapter2.md): MuJoCo's semi-implicit Euler, as Brax's MJX ant,
+where gym's XML asks for RK4 (four forward passes a substep, ~6x slower in MJX;
+``integrator="RK4"`` restores it); and elliptic friction cones, since with pyramidal ones MJX's
+capsule-plane contact frame put it ~1 m/s off ``mj_step`` at the first foot contact (elliptic:
+~5e-3 over 0.6 s, ``tests/control/test_locomotion.py``).
 
 - **Reward**: ``v . (cos g, sin g) - 0.5 ||a||^2 - contact cost + 1``, with v the torso's planar
   velocity over the action (oyster: the displacement of ``get_body_com("torso")`` over dt) and

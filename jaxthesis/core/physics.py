@@ -1,29 +1,15 @@
 """One MJX physics step at full float32 matmul precision, for every MJX scene of the project.
 
-On NVIDIA GPUs from Ampere on (the H100 included), JAX's default precision lets XLA run float32
-matrix products in TF32 (10 mantissa bits). MJX's constraint solver is built from such products,
-and MuJoCo Playground reports training failing on Ampere cards until they are done in full
-float32 (google-deepmind/mujoco_playground#86). Our pushing runs on an H100 tipped boxes in up
-to 3 % of training steps where CPU runs of the same scene (always full float32) tipped none, so
-:func:`step` traces ``mjx.step`` under ``jax.default_matmul_precision("highest")`` (MJX's
-box-box collision asks for ``Precision.HIGH`` itself, which this leaves alone). Networks and
-the rest of a program keep the default. On the H100 it helps but is not the whole cause:
-random pushes tip 20 of 2,048 boxes at full precision against 50 at the default (none of 512
-on the CPU), and emulating TF32 on the CPU, in the default-precision products or in the
-box-box ``Precision.HIGH`` ones, tipped none (benchmarks/RESULTS.md). The rest was the solver's
-line search: with 8 line-search iterations instead of 4 (the pushing scenes' default since)
-none of 2,048 tips on an H200 (``jaxthesis.pushing.scene``). The pushing config's
-``matmul_precision`` field ("default") brings XLA's choice back for the comparison. Full
-precision costs 4 % of the friction scene's stepping on an H100 and 6-10 % on the CPU, where
-the results are bit-identical.
+On Ampere and later GPUs, JAX's default precision runs float32 products in TF32, and MJX's
+solver is built from them: MuJoCo Playground's training failed until they were full float32
+(google-deepmind/mujoco_playground#86), and our H100 pushing runs tipped boxes that CPU runs did
+not (docs/chapter1.md, "Departures"). So :func:`step` traces ``mjx.step`` under
+``jax.default_matmul_precision("highest")``; networks keep the default, and the pushing config's
+``matmul_precision="default"`` brings XLA's choice back.
 
-MJX's box-box collision writes ``jp.finfo(float).max``, a float64, into a float32 array, which
-NumPy reports while tracing as "overflow encountered in cast" (it becomes float32's inf, the
-"no contact" distance it stands for); :func:`step` silences that one warning while it traces.
-
-MJX also prints "Failed to import warp" on import when NVIDIA Warp (its optional second
-backend, which the project does not use) is missing; this module imports it without that notice,
-and every module of the project takes ``mjx`` from here.
+:func:`step` also silences NumPy's "overflow encountered in cast" while it traces (MJX's box-box
+collision writes float64's max, its "no contact" distance, into float32), and this module
+imports ``mjx`` without its "Failed to import warp" notice: every module takes ``mjx`` from here.
 """
 
 from __future__ import annotations

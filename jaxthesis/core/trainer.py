@@ -1,11 +1,8 @@
-"""The trainer convention shared by every study: ``make_train(config) -> train``.
+"""The trainer convention shared by every study: ``make_train(config) -> Trainer``.
 
-A :class:`Trainer` bundles a pure ``init(*inputs) -> state`` and a pure ``chunk(state) ->
-(state, metrics)`` that runs a fixed number of training steps as a ``lax.scan``. Calling the
-trainer runs the whole training as one pure function, so ``jax.jit(jax.vmap(train))`` trains a
-batch of seeds and sweep members in one compiled program; the host-side driver
-(:func:`jaxthesis.core.run.run_chunks`) runs the same two functions chunk by chunk instead, to
-show progress and write checkpoints between chunks.
+``trainer(*inputs)`` is the whole run as one pure function, so ``jax.jit(jax.vmap(trainer))``
+trains seeds and sweep members as one program; :func:`jaxthesis.core.run.run_chunks` runs its
+``chunk`` one call at a time instead, for progress and checkpoints.
 """
 
 from __future__ import annotations
@@ -20,13 +17,8 @@ import jax.numpy as jnp
 
 @dataclasses.dataclass(frozen=True)
 class Trainer:
-    """``init``, ``chunk`` and how many chunks make a run.
-
-    Attributes:
-        init: ``(*inputs) -> state``, pure.
-        chunk: ``state -> (state, metrics)``, pure; metrics carry a leading [steps] axis.
-        num_chunks: chunks in a whole run.
-    """
+    """Pure ``init(*inputs) -> state`` and ``chunk(state) -> (state, metrics)`` (a ``lax.scan``
+    of steps; metrics lead with [steps]), and the chunks in a run."""
 
     init: Callable[..., Any]
     chunk: Callable[[Any], tuple[Any, Any]]

@@ -8,25 +8,7 @@ Qualities: ``expert`` (:class:`~jaxthesis.control.maze_expert.WaypointExpert`) a
 Each task's record carries three success rates: the fraction of its dataset, expert-reference
 and random-reference episodes whose final position lies within the goal radius (0.5).
 
-Measured (``benchmarks/maze2d_dataset.py``, one H100, jax 0.11.2, MJX 3.3.7, 2026-12-14), at
-table B.7's size (26 tasks x (100 + 5) dataset episodes, plus 100 expert and 100 random
-reference episodes per task, 600 steps each; all 7,930 episodes in one jitted batch):
-
-=========== ================ ======================= ========================= ==============
-quality     generation wall  expert success          expert return             random return
-                             (train / test goals)    (train / test)            (train / test)
-=========== ================ ======================= ========================= ==============
-expert      15.0 s (~10 s of 1.00 / 1.00, every task 463.6 / 471.0            18.6 / 26.8
-            it compiling)
-random      5.5 s            (the same references)
-=========== ================ ======================= ========================= ==============
-
-The uniform policy ends within the goal radius in 3-4 % of episodes (about one start in 26
-falls in the goal cell). Rollout throughput on that H100: 8.0 M (batch 8,192) and 21.4 M
-(batch 32,768) env steps/s with the expert, 2.4 M and 7.1 M with uniform actions, which keep
-hitting walls (contacts make the solver iterate). On the shared 2-core CPU: ~95 k steps/s at a
-batch of 64 expert episodes, ~15 k steps/s at 338 mixed expert/random episodes; the rollout
-compiles in ~7-20 s there.
+Generation times and throughput: benchmarks/HISTORY.md, "Chapter 2: Maze2D datasets".
 """
 
 from __future__ import annotations

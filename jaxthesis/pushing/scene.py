@@ -85,33 +85,17 @@ WALL_FRICTION = 0.5
 # --- Physics ---
 PHYSICS_DT = 1.0 / 240.0  # s, table A.1
 ACTION_DT = 0.1  # s, table A.1
-# The Newton solver bounds the scene's stepping. After a 4 s straight push 8 / 16 and 8 / 4
-# leave the box within 9 cm of a 16 / 32 run, where 6 / 12 and 4 / 8 put it 0.4-1.4 m off, and
-# 8 / 4 steps 2.08x faster than 8 / 16 on an H100 (58.1k against 28.0k env steps/s at 16,384
-# envs, benchmarks/RESULTS.md). But random pushes with turns (the second table of
-# benchmarks/pushing_solver_check.py, 64 episodes on the CPU) show what the straight push does
-# not: at 8 / 4 and 8 / 16 the robot throws the box (3.3-3.7 m/s, its centre 0.2 m in the air)
-# and tips it onto its side (5 of 64 episodes), with step costs up to 9 J there and 35 J in
-# training (an ordinary push costs about 1 J), which then set the running bound E_max of eq.
-# (1.11); at 16 / 32, 16 / 8, 12 / 8, 12 / 4, 10 / 8 and 10 / 4 none of the 64 tips or is
-# thrown, no step exceeds 6 J, and the straight push ends within 4 cm of 16 / 32's (12 / 4:
-# 1 cm; the mass scene: within 8 mm, none tipped or thrown). The line search sets the cost:
-# on the CPU 12 / 4 steps 1.35x faster than 12 / 8, 10 / 4 1.40x and 8 / 4 1.46x (on an H100
-# 1.34x, -, 1.82x). But the GPU needs the longer line search: 2,048 random-push episodes
-# on an H100 and an H200 tip a box in 1-2 % of them at 12 / 4 (20-38 episodes, at full float32,
-# with TF32 off in cuBLAS too, or with the solver's early stop off), where 512 on the CPU tip
-# none, and at 12 / 8 none tips or is thrown on the H200 and the straight push ends within 5 mm
-# of 16 / 32's (benchmarks/RESULTS.md). So 12 / 8 is the default, at 0.75x 12 / 4's speed.
+# Newton 12 / line search 8: fewer Newton iterations throw and tip boxes in random pushes with
+# turns, and on the GPU (not the CPU) 12 / 4 tips them too; 12 / 8 steps at 0.75x 12 / 4's speed
+# (docs/chapter1.md, "The study"; benchmarks/RESULTS.md).
 SOLVER_ITERATIONS = 12
 SOLVER_LS_ITERATIONS = 8
 # MuJoCo's default: the solver stops early once an iteration improves its cost by less than
 # this (scaled); 0 runs every iteration.
 SOLVER_TOLERANCE = 1e-8
 # MJX builds solver rows for every candidate contact (48 in the friction scene, 72 in the mass
-# scene, most of them against far walls). Keeping the 32 deepest per step (MJX's
-# max_contact_points) leaves every touching contact in (at most about 25 touch at once: wheels,
-# box on floor tiles, robot on box, a corner of walls) and cut the batched CPU step by about a
-# third. 0 keeps all.
+# scene, most against far walls); the 32 deepest keep every touching one (at most about 25).
+# 0 keeps all.
 MAX_CONTACT_POINTS = 32
 
 # contype / conaffinity bits (see the module docstring)

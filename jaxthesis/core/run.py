@@ -1,30 +1,11 @@
-"""Run directories and the host-side driver that runs a trainer in jitted chunks.
+"""Run directories (DESIGN.md, "Runs") and :func:`run_chunks`, the host-side driver that runs a
+trainer's jitted chunks with progress, curves and checkpoints.
 
-A run directory holds (DESIGN.md, "Runs"):
-
-    config.json      the resolved config
-    metrics.json     final figures, machine-readable; written last, it marks a finished run
-    metrics.jsonl    one line per logged chunk: the curves
-    figures/         PNGs
-    checkpoints/     orbax steps, one per saved chunk
-
-:func:`run_chunks` runs ``num_chunks`` calls of a jitted ``chunk`` function, showing progress,
-logging each chunk's metrics and checkpointing the whole state. Because every bit of randomness
-lives in the state, a run resumed from chunk k's checkpoint ends exactly where an uninterrupted
-run would have.
-
-Every fault a user can cause ends in one of this module's errors, whose message the CLI prints
-as one line: a run file that is garbled (:func:`read_json`, :func:`read_curves`), an ``--out``
-that is a file or cannot be written (:func:`make_dir`), a second process on one run directory
-(:func:`lock_run_dir`: the run holds ``run.lock`` with an ``flock`` the kernel drops when its
-process ends, so a killed run never blocks its resume), training that turns non-finite
-(:class:`NonFiniteError`, raised before the bad chunk is saved) and Ctrl-C
-(:class:`Interrupted`, naming the checkpoint kept).
-
-Over several processes (:mod:`jaxthesis.core.distributed`) every process runs the same driver,
-and only process 0 writes the run directory: it alone takes the lock and writes
-``config.json``, the curves and (in the studies) the results; the others write only their
-pieces of each checkpoint. The run directory must be on a file system that every host sees.
+Every randomness lives in the state, so a run resumed from chunk k's checkpoint ends where an
+uninterrupted one would. Every fault a user can cause ends in one of this module's errors, which
+the CLI prints as one line. Over several processes (:mod:`jaxthesis.core.distributed`) every
+process runs the driver alike and process 0 alone writes the run directory but for each
+process's pieces of the checkpoints; the directory must be on a file system every host sees.
 """
 
 from __future__ import annotations
@@ -66,14 +47,8 @@ class WriteError(RuntimeError):
 
 
 class Interrupted(KeyboardInterrupt):
-    """Ctrl-C during a run's training.
-
-    Attributes:
-        path: the run directory.
-        chunk: the chunk that was running (1-based).
-        num_chunks: chunks in the whole run.
-        latest: the newest complete checkpoint kept (a chunk), or None.
-    """
+    """Ctrl-C during a run's training at ``chunk`` (1-based) of ``num_chunks``; ``latest`` is
+    the newest complete checkpoint kept, or None."""
 
     def __init__(self, path: Path, chunk: int, num_chunks: int, latest: int | None):
         super().__init__(f"interrupted at chunk {chunk} of {num_chunks}; "
@@ -150,12 +125,8 @@ def write_json(path: Path, obj: Any) -> None:
 
 def read_json(path: str | Path, fix: str = "restore it or start the run afresh in a new --out"
               ) -> dict:
-    """One of a run's JSON files (``config.json``, ``metrics.json``) as a dict.
-
-    Raises:
-        RunDirError: naming the file, if it is missing, garbled or not a JSON object; ``fix``
-            says what to do about it.
-    """
+    """One of a run's JSON files as a dict, or :class:`RunDirError` naming the file (missing,
+    garbled or not an object) and ``fix``."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -169,12 +140,8 @@ def read_json(path: str | Path, fix: str = "restore it or start the run afresh i
 
 
 def read_curves(path: str | Path | RunDir) -> list[dict]:
-    """The rows of a ``metrics.jsonl`` (or a run's), in order. A last line cut short (a kill
-    mid-write; its chunk was never saved, so a resume recomputes it) is left out.
-
-    Raises:
-        RunDirError: naming the file and line, if an earlier line is garbled.
-    """
+    """The rows of a ``metrics.jsonl`` (or a run's), in order; :class:`RunDirError` names a
+    garbled line but the last, which a kill mid-write cuts short (a resume recomputes it)."""
     path = path.curves if isinstance(path, RunDir) else Path(path)
     if not path.exists():
         return []
@@ -212,14 +179,9 @@ _LOCKS: dict[Path, Any] = {}  # run directories this process holds -> their open
 
 
 def lock_run_dir(run: RunDir) -> None:
-    """Takes ``run.lock`` for this process until it ends (or :func:`unlock_run_dir`), writing
-    its pid there. A process killed at any moment drops its ``flock`` with it, so a stale lock
-    file never blocks; this process taking a run it already holds (a run it stopped, resumed
-    in-process) takes it afresh.
-
-    Raises:
-        RunDirError: if another live process holds the run, naming its pid.
-    """
+    """Takes ``run.lock`` (an ``flock``, with this pid in it) until this process ends or
+    :func:`unlock_run_dir`; a killed process drops it, so a stale file never blocks. Raises
+    :class:`RunDirError` naming the pid of another live process that holds it."""
     unlock_run_dir(run)
     try:
         handle = open(run.path / "run.lock", "a+")
@@ -285,11 +247,8 @@ SAVE_FIELDS = ("checkpoint_every",)
 
 
 def stored_config(run: RunDir, config_cls: type) -> Any:
-    """The config a run was written with (its ``config.json``).
-
-    Raises:
-        RunDirError: if ``config.json`` is garbled or holds a field or value its class refuses.
-    """
+    """The config a run was written with, or :class:`RunDirError` if ``config.json`` is
+    garbled or holds a field or value its class refuses."""
     data = read_json(run.config)
     try:
         return config_lib.from_dict(config_cls, data)
@@ -312,24 +271,11 @@ def config_difference(run: RunDir, config: Any, *,
 
 
 def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -> RunDir:
-    """Creates (or, with ``resume``, reopens) a run directory and writes ``config.json``.
-
-    Over several processes, process 0 does it all and every process gets its directory (the
-    default one is named by process 0's clock) or the same :class:`RunDirError`.
-
-    Args:
-        out: the directory; ``None`` means ``runs/<study>-<timestamp>``.
-        study: the study's name, for the default directory.
-        config: the validated config.
-        resume: continue the run already in ``out``; its config must equal ``config`` but
-            for :data:`SAVE_FIELDS`.
-
-    Raises:
-        RunDirError: if ``out`` already holds a run and ``resume`` is off, if ``resume`` finds
-            no run there, if the stored config differs (the message names the field) or is
-            garbled, if ``out`` is a file or cannot be written, or if another process holds it
-            (:func:`lock_run_dir`).
-    """
+    """Creates ``out`` (default ``runs/<study>-<timestamp>``), or with ``resume`` reopens the
+    run there, whose config must equal ``config`` but for :data:`SAVE_FIELDS`; writes
+    ``config.json``. Over several processes process 0 does it and every process gets its path
+    or the same :class:`RunDirError` (a run there without ``resume``, none with it, another
+    config, an unwritable ``out``, another process holding it)."""
     if jax.process_count() == 1:
         return _prepare_run_dir(out, study, config, resume=resume)
     message, error = "", None

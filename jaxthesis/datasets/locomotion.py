@@ -1,43 +1,21 @@
 """Cheetah-Velocity and Ant-Direction datasets: the committed PPO experts, batched in MJX.
 
-Appendix B.2.3 took these suites' data from per-task SAC replay buffers (the first, middle and
-last 1000 trajectories: random, medium, expert), which are not obtainable; jaxthesis rolls out
-the task-conditioned PPO experts of :mod:`jaxthesis.control.experts` instead. Table B.7: 999
-(Cheetah-Velocity) and 1000 (Ant-Direction) trajectories per task, plus 5 prompt trajectories;
-200 steps each. Qualities:
+Appendix B.2.3's SAC replay buffers are not obtainable, so the task-conditioned PPO experts of
+:mod:`jaxthesis.control.experts` stand in (table B.7's sizes, 200 steps an episode): ``expert``
+(told the goal through ``info["goal"]``, never the observation), ``medium`` (Cheetah only: the
+training snapshot nearest a score of 50, eq. 2.2) and ``random`` (uniform in [-1, 1]). The
+policies sample their Gaussian, as in training and as SAC's buffer did: from gym's reset noise
+alone a deterministic policy's episodes of a task would be near copies, so the stored returns
+and the expert reference are a little below the study's deterministic figures.
 
-- ``expert``: the committed expert, told the goal by the task parameter (the env state's
-  ``info["goal"]``, never the observation);
-- ``medium`` (Cheetah-Velocity only, table B.2): the committed medium policy, the training
-  snapshot whose mean return the expert study found closest to a normalised score of 50
-  (eq. 2.2; its file's ``meta["score"]`` and ``meta["mean_return"]`` say what it reached);
-- ``random`` (Cheetah-Velocity only): actions uniform in the action range [-1, 1].
+Ant episodes terminate; the env is frozen once done (:class:`HaltAfterDone`) so that no NaN
+leaks into the zero padding. Per-task ``stats`` use the expert study's success rule, recomputed
+from the stored data: Ant-Direction's from the forward reward without the contact cost (at
+most 0.042 a step), which may understate the distance by up to 0.4 m of the 2 m needed.
 
-The policies *sample* their Gaussian (std ``exp(log_std)``), as they acted in training, rather
-than act with its mean as the study's evaluation does: from gym's reset noise alone a
-deterministic policy's 1,004 episodes of a task would be near copies, and SAC's replay buffer
-held sampled actions too. So the stored expert returns (and the expert reference, the 100 of
-eq. 2.2) are the sampled policy's, a little below the study's deterministic figures.
-
-Every task also gets ``reference_episodes`` each of the expert and of the uniform policy (the
-references of eq. 2.2), so even ``random`` data need the committed expert. Ant episodes
-terminate (torso z outside [0.2, 1.0]); the rollout masks the steps after ``done`` and counts
-``lengths``, and the env is frozen once done (:class:`HaltAfterDone`) so that a state that
-falls apart after termination cannot leak NaNs into the zero padding.
-
-Per-task ``stats`` (the record's ``returns`` hold the mean return): ``success``,
-``expert_success``, ``random_success`` by the expert study's rule (:mod:`~jaxthesis.control.
-experts`), recomputed from the stored data -- Cheetah-Velocity exactly (the velocity error is
-``-(r + 0.05 ||a||^2)``), Ant-Direction from the forward reward ``r - 1 + 0.5 ||a||^2``, which
-leaves out the contact cost (at most 0.042 a step), so it may understate the distance by up to
-0.4 m of the 2 m needed; ``length``, ``expert_length``, ``random_length``, the mean episode
-lengths; and ``score``, the dataset's mean return on eq. (2.2)'s scale.
-
-Expert files. The policies are read from ``jaxthesis/control/expert_params/<suite>_{expert,
-medium}.npz``, or from the directory in ``$JAXTHESIS_EXPERT_PARAMS`` (a run's
-``<run>/expert_params`` works as it is); ``jaxthesis expert --suite SUITE`` produces them. The
-suite's generator version carries the first 12 hex digits of each file's digest, so a dataset
-records which expert made it and a resumed generation refuses to mix in another expert's tasks.
+The experts come from ``jaxthesis/control/expert_params/`` or ``$JAXTHESIS_EXPERT_PARAMS`` (a
+run's ``expert_params``); the suite's generator version carries 12 hex digits of each file's
+digest, so a resumed generation refuses to mix in another expert's tasks.
 """
 
 from __future__ import annotations

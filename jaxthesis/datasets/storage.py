@@ -1,44 +1,11 @@
 """The on-disk layout of an offline dataset, written atomically and read back validated.
 
-Format choice. Minari (0.5.4 installs here with ``pip download --no-deps minari``) is the
-offline-RL standard, but it does not fit these datasets: a Minari dataset is tied to one
-Gymnasium environment spec with one observation/action space and stores flat episodes, with
-no place for a per-task parameter vector, a train/test split of tasks, or per-task reference
-returns; multi-task data would become 26-50 separate datasets plus our own index of them. It
-also needs h5py or pyarrow, which neither this CPU image nor the GPU image has, and Gymnasium
-env objects, while our MJX tasks are pure jitted functions. So jaxthesis keeps a small
-documented NumPy/JSON layout that any tool reads with ``numpy.load`` and ``json.load``, in
-D4RL's field names (observations, actions, rewards, terminals, timeouts):
-
     DATA_DIR/<suite>/<quality>/
       dataset.json             the manifest; written last, so its presence marks completion
-      tasks/task_007.npz       task 7's trajectories (numpy .npz, zip-deflated)
-      tasks/task_007.json      task 7's record: settings, checksum, returns, references;
-                               written after its .npz, so it marks the task complete
+      tasks/task_007.npz       task 7's trajectories, D4RL's field names, [N, T, ...] padded
+      tasks/task_007.json      task 7's record, written after its .npz: the task is complete
 
-Each ``task_XXX.npz`` holds, for N = trajectories_per_task + prompt_trajectories episodes of at
-most T = episode_length steps (shorter episodes are zero-padded after ``lengths``):
-
-============================ ========= ===========================================================
-field                        dtype     shape / meaning
-============================ ========= ===========================================================
-``observations``             float32   [N, T, obs]  s_t, the observation the action was chosen on
-``actions``                  float32   [N, T, act]  a_t
-``rewards``                  float32   [N, T]       r_t, the reward of (s_t, a_t)
-``terminals``                bool      [N, T]       the env terminated the episode at step t
-``timeouts``                 bool      [N, T]       the time limit ended it at step t
-``lengths``                  int32     [N]          valid steps of each episode (1..T)
-``final_observations``       float32   [N, obs]     the observation after the last valid step
-``prompt``                   bool      [N]          True: a Trajectory-DT prompt episode (table
-                                                    B.7's 5 per task), held apart from training
-``task_param``               float32   [d]          the task parameter c
-============================ ========= ===========================================================
-
-Exactly one of ``terminals``/``timeouts`` is set on each episode's last valid step and none
-before it. The manifest records the format version, the generator version, the seed, the sizes,
-the task parameters and split, each task's mean return and its expert and random reference
-returns (the 100 and 0 of the normalised score, eq. 2.2), every file's size and SHA-256, and
-the generation's wall time (summed over resumed runs) beside its workers' own time.
+Every field, and why not Minari: docs/chapter2.md, "The dataset format".
 """
 
 from __future__ import annotations

@@ -1,17 +1,18 @@
 """The reward functions of section 1.5 as named terms (MuJoCo Playground style).
 
-Each task's ``terms`` function returns a dict of raw terms; the reward is
-``sum(scales[k] * terms[k])`` with the scales from the task config. The dissertation's case
-structure ("succeed, else collides, else pushes, else otherwise") becomes mutually exclusive
-indicator terms, earlier cases taking precedence, so exactly one term is non-zero per step.
+A task's terms are exclusive indicators in the dissertation's case order ("succeed, else
+collides, else pushes, else otherwise"); the reward is ``sum(scales[k] * terms[k])``. The
+variants (figures 1.3 and 1.5) set the weight of the push term (friction) or the success term:
 
-Reward variants (the four curves of figures 1.3 and 1.5):
-
-- ``basic``: eq. (1.15) / (1.17); no physical cost.
-- ``physics``: eq. (1.16) / (1.18); the pushing cost normalised by running bounds.
-- ``physics-fixed-bound``: the same with the fixed bounds of eq. (1.22).
-- ``robot-energy``: the robot's output energy (eq. 1.21) in place of the pushing cost,
-  normalised by running bounds.
+=================== ============================== =======================================
+variant             friction: weight of r_p, c(t)  mass: c(tau) in R (1 - c(tau))
+=================== ============================== =======================================
+basic               1 (eq. 1.15)                   0 (eq. 1.17)
+physics             running bounds (eq. 1.10-1.11) running bounds (eq. 1.12-1.14)
+physics-fixed-bound E / E_max (eq. 1.22)           E(tau) / (E_max H_max)
+robot-energy        robot energy (eq. 1.21),       robot episode energy, running bounds
+                    running bounds
+=================== ============================== =======================================
 """
 
 from __future__ import annotations
@@ -27,20 +28,11 @@ def uses_cost(variant: str) -> bool:
     return variant != "basic"
 
 
-def friction_terms(
-    success: jax.Array, collides: jax.Array, pushes: jax.Array, step_cost: jax.Array
-) -> dict[str, jax.Array]:
-    """Terms of eq. (1.15) (``step_cost`` = 1) and eq. (1.16) (``step_cost`` = c(t)).
-
-    Args:
-        success, collides, pushes: [...] booleans of this step (collides: robot-wall
-            contact; pushes: robot-box contact).
-        step_cost: [...] the weight of the pushing term: 1 for the basic reward, c(t) in
-            [0, 1] for the physics-aware ones.
-
-    Returns:
-        {success, collision, push, elapsed}: to be scaled by R, r_n, r_p, r_e.
-    """
+def friction_terms(success: jax.Array, collides: jax.Array, pushes: jax.Array,
+                   step_cost: jax.Array) -> dict[str, jax.Array]:
+    """{success, collision, push, elapsed} (scaled by R, r_n, r_p, r_e) of eq. (1.15)
+    (``step_cost`` 1) or (1.16) (c(t)), from [...] booleans (collides: robot-wall contact;
+    pushes: robot-box contact)."""
     s = success.astype(jnp.float32)
     col = (1 - s) * collides.astype(jnp.float32)
     push = (1 - s) * (1 - col) * pushes.astype(jnp.float32)
@@ -48,19 +40,10 @@ def friction_terms(
     return {"success": s, "collision": col, "push": push * step_cost, "elapsed": elapsed}
 
 
-def mass_terms(
-    success: jax.Array, collides: jax.Array, episode_cost: jax.Array
-) -> dict[str, jax.Array]:
-    """Terms of eq. (1.17) (``episode_cost`` = 0) and eq. (1.18) (``episode_cost`` = c(tau)).
-
-    Args:
-        success, collides: [...] booleans of this step.
-        episode_cost: [...] c(tau) in [0, 1] of the episode that succeeds now (0 for the
-            basic reward).
-
-    Returns:
-        {success, collision}: to be scaled by R and r_n.
-    """
+def mass_terms(success: jax.Array, collides: jax.Array,
+               episode_cost: jax.Array) -> dict[str, jax.Array]:
+    """{success, collision} (scaled by R, r_n) of eq. (1.17) (``episode_cost`` 0) or (1.18)
+    (c(tau) of the episode that succeeds now), from [...] booleans."""
     s = success.astype(jnp.float32)
     col = (1 - s) * collides.astype(jnp.float32)
     return {"success": s * (1 - episode_cost), "collision": col}

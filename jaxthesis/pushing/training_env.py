@@ -1,39 +1,17 @@
 """The pushing tasks as PPO trains them: the reward variant as an array, episodes that carry
 their task and running bounds, and the time limit left to the trainer.
 
-:class:`TrainingEnv` wraps a :class:`~jaxthesis.pushing.env.PushEnv` built with
-``reward="physics"`` and exposes the rl API (:mod:`jaxthesis.rl.env`) with its two optional
-hooks:
+``reset(key, params=EnvParams(task, reward))`` puts the task's numbers and the variant's index
+(:data:`~jaxthesis.pushing.rewards.REWARD_VARIANTS`, whose table gives each one's weight) in the
+env state, so ``jax.vmap`` over stacked ``EnvParams`` trains a figure's variants and
+configurations as one program; ``reset_from`` starts the next episode with the running bounds
+carried over. Every variant's weight comes from the one physics step (a few scalar operations
+each). The robot-energy bounds are a second :class:`~jaxthesis.pushing.cost.RunningCosts` in
+``info["energy_bounds"]``, reduced over ``batch_axis`` as the pushing-cost bounds are.
 
-- ``reset(key, params=EnvParams(task, reward))``: ``task`` is the task's
-  :class:`~jaxthesis.pushing.env.PushParams` (the mass task's configuration, frictions, masses)
-  and ``reward`` an int32 index into :data:`~jaxthesis.pushing.rewards.REWARD_VARIANTS`. Both
-  are arrays in the env state, so ``jax.vmap`` over stacked ``EnvParams`` trains the four
-  reward variants of a figure (and every configuration) as one compiled program;
-- ``reset_from(state, key)``: the next episode, with the same params and the running bounds
-  carried over, so the bounds span every step taken since the start of training.
-
-Every variant's weight is computed from one physics step and the selected one enters the
-reward (the physics dominates the cost; the alternatives are a few scalar operations):
-
-=================== ============================== =======================================
-variant             friction: weight of r_p, c(t)  mass: c(tau) in R (1 - c(tau))
-=================== ============================== =======================================
-basic               1 (eq. 1.15)                   0 (eq. 1.17)
-physics             running bounds (eq. 1.10-1.11) running bounds (eq. 1.12-1.14)
-physics-fixed-bound E / E_max (eq. 1.22)           E(tau) / (E_max H_max)
-robot-energy        robot energy (eq. 1.21),       robot episode energy, running bounds
-                    running bounds
-=================== ============================== =======================================
-
-The pushing-cost bounds are the wrapped env's own ``info["bounds"]``; the robot-energy
-bounds are a second :class:`~jaxthesis.pushing.cost.RunningCosts` in ``info["energy_bounds"]``.
-Both are reduced over the batch (``lax.pmin``/``pmax`` over ``batch_axis``) at every step.
-
-``done`` here is the task's termination only (success): the step limit is the trainer's
-truncation (:mod:`jaxthesis.rl.wrappers`), which bootstraps the value instead of treating the
-400th step as terminal. The wrapped env's own step limit is set to the same number, so its
-``alpha`` metric still appears on the last step of every episode.
+``done`` is success only: the step limit is the trainer's truncation (:mod:`jaxthesis.rl.wrappers`),
+which bootstraps the value at the 400th step; the wrapped env's own limit is the same, so its
+``alpha`` metric still appears on every episode's last step.
 """
 
 from __future__ import annotations

@@ -1,25 +1,12 @@
 """The environment API that the PPO trainer consumes: Brax's, with a flag for discrete actions.
 
-An environment is pure: ``reset(key) -> State`` and ``step(state, action) -> State`` on one
-(unbatched) environment. :class:`State` mirrors ``brax.envs.base.State`` with the physics state
-under ``data`` (DESIGN.md); the wrappers and the trainer touch only ``obs``, ``reward``,
-``done``, ``metrics`` and ``info`` and never name the physics field, so a Brax env (whose
-state calls it ``pipeline_state``) runs through them unchanged.
-
-Conventions every env here keeps, as Brax's and Playground's do:
-
-- ``done`` is 1.0 on the step that *terminates* the episode (a goal reached, a fall); the time
-  limit is not the env's business: :mod:`jaxthesis.rl.wrappers` adds it as ``truncation``.
-- ``reset`` and ``step`` return the same pytree structure (same ``metrics`` and ``info`` keys),
-  so auto-reset can select between them leaf by leaf.
-- ``metrics`` holds the step's named reward terms (Playground: one entry per term), for logging.
-
-Two optional extensions, used by :mod:`jaxthesis.rl.wrappers` when present:
-
-- ``reset(key, params=...)``: task numbers (friction, masses, a configuration) as a pytree of
-  arrays, so tasks that differ only in them share one program (vmap over params);
-- ``reset_from(state, key) -> State``: the fresh episode that follows ``state``, carrying over
-  what persists across episodes (its params, running statistics).
+A pure, unbatched ``reset(key) -> State`` and ``step(state, action) -> State``. The wrappers and
+the trainer never name :class:`State`'s physics field, so a Brax env (``pipeline_state``) runs
+through them unchanged. As in Brax and Playground, ``done`` marks termination only (the time
+limit is :mod:`jaxthesis.rl.wrappers`' ``truncation``), ``reset`` and ``step`` return the same
+pytree structure (auto-reset selects leaf by leaf), and ``metrics`` holds the named reward terms.
+Optional: ``reset(key, params=...)`` takes a task's numbers as arrays (tasks then share one
+program), and ``reset_from(state, key)`` starts the next episode carrying over what persists.
 """
 
 from __future__ import annotations
@@ -33,16 +20,10 @@ from flax import struct
 
 @struct.dataclass
 class State:
-    """One environment's state (batched: every leaf gains a leading [B] axis).
-
-    Attributes:
-        data: the physics state (an ``mjx.Data``, or any pytree for a toy task).
-        obs: [obs_size] float32 observation.
-        reward: float32 scalar, the reward of the step that led here (0 after reset).
-        done: float32 scalar, 1.0 when that step terminated the episode.
-        metrics: named float32 scalars for logging (reward terms, success).
-        info: task bookkeeping that is not observed (targets, counters, RNG keys).
-    """
+    """One environment's state (batched: a leading [B] on every leaf): ``data`` the physics
+    (an ``mjx.Data``, any pytree for a toy task), ``obs`` [obs_size], the float32 scalars
+    ``reward`` of the step that led here and ``done`` (1.0: it terminated the episode), named
+    scalar ``metrics`` and unobserved ``info`` (targets, counters, keys)."""
 
     data: Any
     obs: jax.Array
@@ -53,12 +34,8 @@ class State:
 
 
 class Env(abc.ABC):
-    """A pure, unbatched environment with Brax's API.
-
-    Attributes:
-        discrete: True when actions are integer indices in ``[0, action_size)``; False (Brax's
-            only case) when they are float vectors of ``action_size`` numbers.
-    """
+    """A pure, unbatched environment with Brax's API; ``discrete``: integer actions in
+    ``[0, action_size)``, else (Brax's only case) float vectors."""
 
     discrete: bool = False
 

@@ -1,21 +1,13 @@
 """Policy and value networks and the two action distributions of PPO (appendix A.2.2).
 
-The dissertation's networks (appendix A.2.2): "The policy network and value network each
-consists of two fully-connected layers with 512 hidden units per layer and tanh activation,
-followed by a 512-unit linear output layer. The policy network and value network have no shared
-layers." That is RLlib's ``FullyConnectedNetwork`` with ``fcnet_hiddens=[512, 512]``,
-``fcnet_activation="tanh"`` and ``vf_share_layers=False``. A 512-unit *output* cannot be meant
-literally (the policy's output is one logit per action, the value's a scalar); we read it as
-the linear output layer on top of the 512-unit hidden layers: one unit per distribution input
-(the logits, or the Gaussian's means) and one unit for the value. We keep
-RLlib's initialisation too: ``normc`` with std 1.0 on hidden layers and 0.01 on both output
-layers, so the initial policy is nearly uniform and the initial values nearly 0.
-
-A distribution is described by a flat array of *distribution parameters* ``[..., P]`` (RLlib's
-``ACTION_DIST_INPUTS``): the logits for :class:`Categorical` (P = A), the means and log-stds
-for :class:`DiagGaussian` (P = 2A). The rollout stores those arrays, and the loss compares them
-with the current network's through the pure functions below: ``log_prob``, ``entropy``,
-``sample``, ``mode`` and ``kl(old, new)`` = KL(old || new).
+RLlib's ``FullyConnectedNetwork`` as appendix A.2.2 describes it: separate policy and value
+networks of two 512-unit tanh layers, with ``normc`` initialisation (std 1.0, and 0.01 on the
+outputs, so the first policy is nearly uniform). Its "512-unit linear output layer" cannot be
+literal (one logit per action, one value): we read it as the linear output on top of the
+512-unit layers. A distribution is a flat ``[..., P]`` array of its inputs (RLlib's
+``ACTION_DIST_INPUTS``: logits, P = A, or Gaussian means and log-stds, P = 2A), which the
+rollout stores and the loss compares through ``log_prob``, ``entropy``, ``sample``, ``mode`` and
+``kl(old, new)`` = KL(old || new).
 """
 
 from __future__ import annotations

@@ -1,33 +1,15 @@
 """RLlib's PPO (tables A.5-A.7) as one pure, jittable, vmappable trainer.
 
-``make_train(config, env) -> Trainer``: ``trainer.init(key, hyper) -> TrainState`` and
-``trainer.chunk(state) -> (state, metrics)``, where a chunk is ``iterations_per_chunk`` PPO
-iterations scanned. One iteration is RLlib's ``training_step`` on a synchronous sampler:
-
-1. roll out ``unroll_length`` steps in each of ``num_envs`` auto-resetting envs
-   (train batch = num_envs x unroll_length; table A.5: 4000 = 20 x 200, RLlib's default
-   ``rollout_fragment_length`` of 200), sampling from the current policy;
-2. GAE (gamma 0.99, lambda 0.98; :mod:`jaxthesis.rl.gae`), time-limit truncations bootstrapped
-   from the final observation's value, and the advantages standardised over the train batch;
-3. ``num_epochs`` passes (RLlib's ``num_sgd_iter``, default 30) over the batch in shuffled
-   minibatches of 512 (table A.5) of Adam at 1e-4 on the loss of :mod:`jaxthesis.rl.losses`:
-   clipped surrogate + clipped value loss + beta * KL(pi_old || pi);
-4. the adaptive KL rule on beta, from the KL averaged over every minibatch step of the batch.
-
-``value_clip`` and ``kl_from`` select RLlib's earlier semantics of steps 3 and 4 instead (the
-value loss clipped around the rollout's predictions; beta adapted from the last epoch's KL):
-:mod:`jaxthesis.rl.losses` says what changed when.
-
-Two optional additions for locomotion, off by default (the pushing study never sets them):
-``normalize_observations`` feeds both networks ``clip((obs - mean) / std, -10, 10)`` under
-running statistics (:mod:`jaxthesis.rl.normalize`, as Brax's PPO does), which a rollout and the
-updates that follow it share and which are refreshed with the rollout's observations after the
-update, so the update's probability ratios start at exactly 1; ``reward_scaling`` multiplies
-the rewards that GAE sees (the logged returns stay unscaled).
-
-The swept hyperparameters (beta's initial value, the clip eps, the learning rate; tables A.6
-and A.7) are arrays in :class:`Hyper`, and beta itself lives in the :class:`TrainState`, so
-``jax.vmap`` over stacked keys and hypers trains a whole figure's runs as one program.
+``make_train(config, env) -> Trainer``; a chunk scans ``iterations_per_chunk`` iterations of
+RLlib's synchronous ``training_step``: a rollout of ``num_envs`` x ``unroll_length`` steps
+(table A.5: 20 x 200), GAE with truncations bootstrapped from the final observation, advantages
+standardised over the batch, ``num_epochs`` passes of shuffled minibatches of Adam on
+:mod:`jaxthesis.rl.losses`, and the adaptive KL rule on beta. ``value_clip`` and ``kl_from``
+select RLlib's earlier value loss and KL rule (docs/chapter1.md). ``normalize_observations``
+(running statistics refreshed after the update, so its ratios start at exactly 1, as Brax's)
+and ``reward_scaling`` are for locomotion. The swept hyperparameters are arrays in
+:class:`Hyper` and beta lives in :class:`TrainState`, so ``jax.vmap`` over stacked keys and
+hypers trains a figure's runs as one program.
 """
 
 from __future__ import annotations

@@ -1,36 +1,15 @@
 """The training wrapper: an episode-length limit, auto-reset with fresh randomness, and vmap.
 
-:func:`wrap_for_training` turns a pure unbatched env (:mod:`jaxthesis.rl.env`) into a batch of
-``num_envs`` that never stops: each step that ends an episode -- terminated by the env, or
-truncated at ``episode_length`` actions (400 in table A.1) -- returns the *next* episode's
-first observation, drawn by a fresh ``reset`` from a per-env key (issue 3: resets draw fresh
-randomness; Brax's ``AutoResetWrapper`` replays a cached first state instead). The information
-the learner needs about the episode that just ended stays in the returned state:
-
-- ``info['truncation']``: 1.0 when the step hit the time limit without terminating;
-- ``info['final_obs']``: the pre-reset observation of the step, so GAE can bootstrap a
-  truncated episode from V(s_final) (:func:`jaxthesis.rl.gae.compute_gae`); equal to ``obs`` on
-  steps that did not end an episode;
-- ``done`` = terminated or truncated, ``reward`` and the env's ``metrics`` of the step itself;
-- ``metrics['episode_return']`` and ``metrics['episode_length']``: the episode's undiscounted
-  return and length up to and including this step, so at a ``done`` step they are the finished
-  episode's; the trainer averages them over ``done`` steps for its curves.
-
-Every ``step`` runs the env's ``reset`` for every env and selects, leaf by leaf, the fresh state
-where an episode ended (under ``vmap`` a branch would run both sides anyway): one extra
-``env.reset`` per step, which should stay cheap next to the physics.
-
-Two optional env hooks (:mod:`jaxthesis.rl.env`) let a task keep things across episodes:
-
-- ``reset(key, params=...)``: task numbers that vary without recompiling (a friction, a
-  configuration); :meth:`TrainingWrapper.reset` passes the same ``params`` to every env;
-- ``reset_from(state, key)``: the fresh episode that follows ``state``, keeping what must
-  persist (those params, running statistics such as the physical-cost bounds of chapter 1).
-  Without it the wrapper calls ``reset(key)``.
-
-With ``axis_name`` the batch is vmapped under that name, so an env can reduce over all
-``num_envs`` copies (``lax.pmin`` over the batch, as the pushing tasks' running bounds do);
-:func:`wrap_for_training` takes it from the env's ``batch_axis`` when it has one.
+:func:`wrap_for_training` turns a pure unbatched env (:mod:`jaxthesis.rl.env`) into ``num_envs``
+that never stop: a step that ends an episode (terminated, or truncated at ``episode_length``)
+returns the next episode's first observation from a fresh ``reset`` (issue 3; Brax's
+``AutoResetWrapper`` replays a cached state), and keeps what the learner needs of the one that
+ended: ``info['truncation']``, ``info['final_obs']`` (for GAE's bootstrap), and
+``metrics['episode_return']`` / ``['episode_length']`` up to this step. Every step runs
+``reset`` for every env and selects leaf by leaf (under ``vmap`` a branch runs both sides
+anyway). ``reset(key, params=...)`` gives every env the same params, and the env's
+``reset_from(state, key)``, where it has one, keeps what persists across episodes;
+``axis_name`` (default the env's ``batch_axis``) lets an env reduce over the batch.
 """
 
 from __future__ import annotations

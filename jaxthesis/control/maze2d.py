@@ -1,36 +1,16 @@
 """Maze2D-medium (appendix B.1.1) as an MJX task: a point mass navigating D4RL's medium maze.
 
-The physics follows D4RL's ``maze_model.point_maze``: a sphere of radius 0.1 (density 1000,
-so 4.19 kg) on two slide joints, no gravity, timestep 0.01 with the Euler integrator, joint
-damping 1, two motors of gear 100 with controls in [-1, 1], frictionless (``condim=1``) walls
-of half-size 0.5. One control per physics step (D4RL's frame skip is 1), and the joint
-velocity is clipped to +/-5 *before* each step, as D4RL's ``clip_velocity`` does. One
-departure: D4RL's contact margin is 0.002, but MJX's sphere-box collision reports only
-penetrating contacts (it ignores the margin, measured against ``mj_forward``), so the margin
-here is 0 and a wall acts from touching on, not 2 mm before it; with that, MJX follows CPU
-MuJoCo's ``mj_step`` through wall contacts (``tests/control/test_maze_env.py``).
+D4RL's ``maze_model.point_maze``: a 0.1-radius sphere on two slide joints, no gravity, Euler at
+0.01 s, one control per step, the joint velocity clipped to +/-5 before each step; frictionless
+walls merged into 13 boxes, and no floor (without gravity it exerts no force). The observation
+``[x, y, vx, vy]`` is in grid coordinates (x the row, y the column; cell (r, c) spans [r - 0.5,
+r + 0.5] x [c - 0.5, c + 0.5]). The departures from D4RL's walls are in docs/chapter2.md.
 
-Coordinates: the observation is ``[x, y, vx, vy]`` = (qpos, qvel) in **grid coordinates**:
-x is the row and y the column of the layout string, and cell (r, c) spans
-[r - 0.5, r + 0.5] x [c - 0.5, c + 0.5]. D4RL places its walls at cell + 1.0 but the particle's
-body at 1.2, so there the walls sit 0.2 below the cell centres in observation coordinates (and
-its waypoint expert subtracts U(0, 0.2) from each waypoint to compensate); here walls are
-centred on their cells, so the goal cell (r, c) is the point (r, c) exactly. Adjacent wall
-cells are merged into 13 boxes (the same solid region, fewer collision pairs to compile and
-step). D4RL's floor plane is left out: with no gravity and frictionless contacts it exerts no
-force on the x-y slide joints.
-
-Task (a member of the contextual family of section 2.3): the task parameter c is the goal
-cell, carried as ``state.info["goal"]`` (a [2] float32 array, never in the observation), so
-all 26 tasks share one compiled program. Reset draws a uniformly random free cell plus
-U(-0.1, 0.1) position noise and 0.1 N(0, 1) velocity (D4RL's ``reset_model``). The reward is
-sparse: 1 when the position is within 0.5 of the goal after the step (D4RL's ``sparse``
-reward, ``<=``). The episode never terminates (``done`` stays 0); it lasts
-``config.episode_length`` = 600 steps (D4RL's ``maze2d-medium`` time limit), which the
-rollout or :mod:`jaxthesis.rl.wrappers` enforces.
-
-Goals (appendix B.2.2): the 26 free cells in row-major order are tasks 0-25; tasks 1, 6, 10,
-12 and 25 ([1,2], [2,4], [3,3], [4,1], [6,6]) are the test tasks, the other 21 train.
+The task parameter c is the goal cell, ``state.info["goal"]`` (never observed), so all 26 tasks
+share one program. Reset draws a uniform free cell plus D4RL's ``reset_model`` noise; the reward
+is D4RL's sparse one (1 within 0.5 of the goal after the step); the episode never terminates and
+lasts ``config.episode_length`` = 600 steps. Tasks 0-25 are the free cells in row-major order;
+1, 6, 10, 12 and 25 are the test tasks (appendix B.2.2).
 """
 
 from __future__ import annotations

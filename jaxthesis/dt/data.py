@@ -7,30 +7,11 @@ training step reads is one :class:`Episodes` pytree of shape [tasks, episodes, T
 on the device, and :func:`sample_segments` / :func:`sample_prompts` draw batches from it inside
 ``jit`` (no host-side batching in the hot loop).
 
-Choices (documented here because the dissertation leaves them open):
-
-- **State normalisation** uses the mean and std of the *training tasks'* training episodes only.
-  The reference Prompt-DT code computes them over the data of every task, test tasks included;
-  that leaks test-task statistics into a zero-shot evaluation, so we do not.
-- **Return scale**: returns-to-go are divided by a per-suite constant, Prompt-DT's where it has
-  one (cheetah-velocity 500, ant-direction 500, Meta-World 650), the episode length for Maze2D
-  (its largest possible return); other suites use the largest |return| of the training data.
-- **Segment sampling** follows the original DT: an episode with probability proportional to its
-  length, a start uniform over its steps, K steps from there cut at the episode's end and
-  left-padded.
-- **Trajectory prompts** (Prompt-DT, table B.11): J episodes drawn with replacement from the
-  task's prompt episodes, and from each the H steps ending one step before its end (Prompt-DT's
-  ``last_few`` crop, its default), or a random H-step window (``crop="random"``).
-- **Target return** (appendix B.3.2): each task's highest return among its dataset episodes
-  (``dataset-max``); for medium/random data, whose episodes are not expert ones, the mean
-  return of the task's expert reference episodes (``expert-mean``), the closest figure the
-  dataset stores.
-- **Dropped tasks**: a task whose expert failed its dataset's keep rule (Meta-World: success
-  on under half its reference episodes, :mod:`jaxthesis.metaworld.collect`) is left out of
-  training and of both evaluation splits, since its eq. (2.2) score would divide by an expert
-  return near the random one; the run's ``metrics.json`` lists the tasks it left out.
-- **Delayed rewards** (table B.3, the original DT's sparse setting): the whole return arrives at
-  the last step, so every return-to-go of an episode equals its total return.
+Where the dissertation leaves the data open (state normalisation over the training tasks only,
+the return scale, segment sampling, trajectory-prompt crops, the target return, dropped
+Meta-World tasks), docs/chapter2.md's "Departures" says what we chose and why. With delayed
+rewards (table B.3) the whole return arrives at the last step, so every return-to-go of an
+episode is its total return.
 """
 
 from __future__ import annotations

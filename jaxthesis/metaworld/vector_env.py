@@ -4,37 +4,13 @@
         obs = venv.reset(seed=0)                          # [N, 39] float32, goal zeroed
         for t in range(venv.episode_length):
             obs, reward, done, success = venv.step(actions)  # actions [N, 4] in [-1, 1]
-        # done is all True now: every episode ended at the time limit
 
-The interface (the decision transformer's batched evaluation calls exactly this):
-
-- ``VectorEnv(task_specs, *, num_workers=None, episode_length=500)``: ``task_specs`` is a list
-  of (suite, task index) pairs, one env each (repeat a pair for several episodes of one task);
-  ``num_workers`` defaults to every core this process may run on (never more than envs; a
-  count asked for is kept even where some workers get no env, for ``set_tasks``). Bad
-  suites and indices raise :class:`~jaxthesis.core.config.ConfigError` before any process starts.
-- ``reset(seed=0) -> obs`` [N, 39] float32: resets every env. Meta-World v3 resets a task
-  deterministically, so ``obs`` does not depend on the seed; the seed (an int, env i getting
-  ``seed + i``, or a sequence of N ints) seeds each env's expert action noise.
-- ``step(actions [N, 4]) -> (obs [N, 39] float32, reward [N] float32, done [N] bool, success [N]
-  bool)``. ``success`` is this step's ``info["success"]`` (an episode succeeded if any of its
-  steps did). Meta-World never terminates, so ``done`` is the time limit alone (truncation, not
-  termination): True on step ``episode_length`` of an episode, for every env at once since all
-  envs reset together. There is no auto-reset: ``obs`` is then the final observation, and a
-  further ``step`` raises until the next ``reset``.
-- ``targets`` [N, 3] float32: the true target positions (the task parameters), which the agent's
-  observation hides; ``expert_actions(noise=0.0) -> [N, 4]``: the scripted experts' actions on
-  the current states, computed in the workers from the true targets.
-- ``set_tasks(task_specs)``: the same workers take another list of envs (any length); envs
-  of a matching environment class are re-tasked rather than rebuilt. Reset before stepping.
-- ``close()``, or use it as a context manager.
-
-Each worker holds a contiguous slice of the envs and steps them in a loop; the parent talks to
-every worker over a pipe, sending all commands before reading any reply, so workers step in
-parallel. Workers are spawned (forking a process that runs JAX can deadlock) and import neither
-JAX nor the dataset code. An exception in a worker comes back as :class:`WorkerError` with its
-traceback; a worker that dies (killed, out of memory) raises :class:`WorkerError` naming it and
-its exit code. Either closes the VectorEnv.
+The decision transformer's batched evaluation calls exactly this interface; ``set_tasks``
+re-tasks the same workers (rebuilding only envs of another class). Each worker steps a
+contiguous slice of the envs; the parent sends every command before reading any reply, so
+workers step in parallel. Workers are spawned (forking a process that runs JAX can deadlock)
+and import neither JAX nor the dataset code; a worker's exception or death comes back as
+:class:`WorkerError` (its traceback, or its exit code) and closes the VectorEnv.
 """
 
 from __future__ import annotations
@@ -159,17 +135,11 @@ def _worker(conn: Any, task_list: Sequence[Any], episode_length: int) -> None:
 
 
 class VectorEnv:
-    """N Meta-World envs in worker processes, stepped as a batch (module docstring).
-
-    Args:
-        task_specs: (suite, task index) of each env, e.g. ``[("ml1-reach", 4), ("ml10", 123)]``.
-        num_workers: worker processes (default: every available core, at most N).
-        episode_length: the time limit T (1..500, Meta-World's is 500).
-
-    Attributes:
-        num_envs, episode_length, observation_size (39), action_size (4).
-        env_names: each env's Meta-World environment (``"reach-v3"``, ...).
-    """
+    """N Meta-World envs in worker processes, stepped as a batch: ``task_specs`` holds each
+    env's (suite, task index) (repeat one for several episodes of a task; bad ones raise
+    :class:`~jaxthesis.core.config.ConfigError` before any process starts); ``num_workers``
+    defaults to every available core, at most N; ``episode_length`` is 1..500. ``targets`` [N, 3]
+    are the true target positions that the observation hides."""
 
     observation_size = tasks.OBSERVATION_SIZE
     action_size = tasks.ACTION_SIZE
@@ -272,7 +242,9 @@ class VectorEnv:
         raise WorkerError(f"VectorEnv worker {worker} ({envs}) {what}")
 
     def reset(self, seed: int | Sequence[int] = 0) -> np.ndarray:
-        """Resets every env; returns obs [N, 39] float32 (goal zeroed)."""
+        """Resets every env; returns obs [N, 39] float32 (goal zeroed). A v3 task resets
+        deterministically: ``seed`` (env i gets ``seed + i``, or N ints) seeds the experts'
+        action noise only."""
         seeds = np.asarray(seed, np.int64)
         seeds = seed + np.arange(self.num_envs) if seeds.ndim == 0 else seeds
         if seeds.shape != (self.num_envs,):
@@ -284,11 +256,10 @@ class VectorEnv:
         return np.concatenate([o for o, _ in out])
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Steps every env (module docstring for the outputs and ``done``).
-
-        Args:
-            actions: [N, 4] in [-1, 1] (Meta-World clips).
-        """
+        """Steps every env with ``actions`` [N, 4] in [-1, 1]: (obs [N, 39], reward [N], done
+        [N], success [N], this step's ``info["success"]``). Meta-World never terminates, so
+        ``done`` is the time limit, for every env at once; there is no auto-reset, and a step
+        after it raises until the next ``reset``."""
         if self._t is None:
             raise RuntimeError("VectorEnv.step: call reset first")
         if self._t >= self.episode_length:

@@ -1,33 +1,16 @@
 """What Cheetah-Velocity and Ant-Direction share: gym's MuJoCo models stepped in MJX.
 
-Both tasks are gym locomotion models (``assets/half_cheetah.xml`` and ``assets/ant.xml``,
-copied verbatim from gymnasium 1.4.0's ``envs/mujoco/assets``, MIT licence, (c) 2016 OpenAI and
-2022 Farama Foundation; gymnasium itself is not needed at run time) with a timestep of 0.01 and
-a frame skip of 5, so one action lasts dt = 0.05 s, as in MACAW's and Prompt-DT's envs
-(rlkit/oyster's ``HalfCheetahVelEnv`` and ``AntDirEnv``, both ``MujocoEnv(xml, 5)``).
-
-:class:`LocomotionEnv` holds the common machinery; a task subclass gives its observation,
-reward terms, termination and goal features. Conventions shared by both:
-
-- **Reset** (gym's ``reset_model``): ``qpos = qpos0 + U(-0.1, 0.1)``, ``qvel = 0.1 N(0, 1)``
-  (a free joint's quaternion is renormalised), then MJX kinematics so that body positions
-  (``xpos``) are current, as gym's ``set_state`` -> ``mj_forward`` makes them.
-- **Step**: the action is clipped to the actuators' range [-1, 1] (gym passes it to MuJoCo,
-  which clamps it the same way; gym's control cost squares the *unclipped* action, ours the
-  clipped one, the same number for any action inside the action space), then ``frame_skip``
-  MJX steps run in a ``lax.fori_loop`` (one step compiled, not five).
-- **Body positions after a step** are MuJoCo's: ``mj_step`` computes kinematics *before* it
-  integrates, so after it ``xpos`` describes the state at the start of the last substep. gym's
-  ``get_body_com`` (cheetah's observed torso position, ant's torso displacement) reads exactly
-  that, and so do we (and CPU ``mj_step`` agrees, ``tests/control/test_locomotion.py``).
-- **Solver**: gym's XMLs leave MuJoCo's defaults, Newton with up to 100 iterations and 50
-  line-search iterations. Under ``vmap`` an MJX while-loop runs until every env of the batch has
-  converged, so the caps matter for speed; the configs default to 4 and 8 (MuJoCo Playground's
-  locomotion settings), which changes the physics a little against gym's defaults. The same
-  caps go into the CPU ``mj_model`` that the agreement test steps.
-- The task parameter (goal velocity or direction) is ``state.info["goal"]`` (a [1] float32
-  array), never observed; ``reset(key, params=goal)`` sets it, so all tasks of a suite share
-  one compiled program and vmap over goals.
+gym's ``half_cheetah.xml`` and ``ant.xml`` (copied verbatim from gymnasium 1.4.0, MIT licence,
+(c) 2016 OpenAI and 2022 Farama Foundation) at timestep 0.01 and frame skip 5, dt = 0.05 s, as
+MACAW's and Prompt-DT's envs. :class:`LocomotionEnv` holds the common machinery; a task gives
+its observation, reward terms, termination and goal. Reset is gym's ``reset_model``; a step
+clips the action to [-1, 1] (gym's control cost squares the unclipped action: the same inside
+the action space) and runs ``frame_skip`` MJX steps in a ``fori_loop``. After a step ``xpos``
+is MuJoCo's, the kinematics from before the last substep's integration, which gym's
+``get_body_com`` reads too. The solver caps default to 4 and 8 (Playground's locomotion
+settings, against MuJoCo's 100 and 50): under ``vmap`` an MJX while-loop runs until every env
+has converged. The goal is ``state.info["goal"]`` ([1], never observed), set by
+``reset(key, params=goal)``, so a suite's tasks share one program.
 """
 
 from __future__ import annotations

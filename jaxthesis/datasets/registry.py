@@ -1,37 +1,15 @@
 """The dataset suites by name: what each generates and how (``jaxthesis data make SUITE``).
 
-A :class:`DatasetSuite` says which tasks a suite has (a
-:class:`~jaxthesis.control.suite.TaskSuite`), its qualities, its table B.7 sizes, its episode
-length and shapes, and its collector, on one of two backends:
-
-- ``batched`` (MJX suites): ``make_collector(request, num_tasks)`` returns a
-  :class:`~jaxthesis.datasets.collect.BatchedCollector`, one jitted rollout over tasks x
-  episodes (all of a device's cores through XLA);
-- ``process`` (CPU suites): ``collect_task(task, param, request)``, a module-level function the
-  driver maps over tasks in a spawned process pool, one worker per core given.
-
-Registered: ``maze2d`` (batched), ``toy-reach`` (process; the CPU template) and the Meta-World
-suites ``ml1-reach``, ``ml1-push``, ``ml1-pick-place``, ``ml10`` (process; 100 + 5 per task;
-expert): :func:`jaxthesis.metaworld.collect.collect_task` builds the task's CPU env in the worker,
-runs Meta-World's scripted policy fed the true target (plus N(0, 0.1^2) action noise), and
-reports success rates in ``stats``; every task is stored, and its ``kept`` stat records whether
-its expert succeeded (``Dataset.dropped_indices``: the tasks training and evaluation leave out).
-Their task suites (:func:`jaxthesis.metaworld.tasks.task_suite`) need Meta-World
-(``pip install 'jaxthesis[metaworld]'``); listing the names does not.
-
-The locomotion suites (batched; :mod:`jaxthesis.datasets.locomotion`) roll out the committed
-task-conditioned PPO experts of :mod:`jaxthesis.control.experts` in MJX, each reading the goal
-from the env state's task parameter:
-
-- ``cheetah-velocity`` (999 + 5 per task, 200 steps; qualities expert, medium, random): the
-  expert, the medium snapshot (the one nearest a normalised score of 50, table B.2) or uniform
-  actions;
-- ``ant-direction`` (1000 + 5; expert): the ant's expert; its episodes terminate, which the
-  rollout's masking and ``lengths`` handle.
-
-Building either suite's entry loads its expert files (``jaxthesis/control/expert_params/``, or
-``$JAXTHESIS_EXPERT_PARAMS``) and refuses, before any directory is made, when they are not
-committed yet, naming the ``jaxthesis expert`` command that produces them.
+A :class:`DatasetSuite` gives a suite's tasks, qualities, table B.7 sizes, episode length,
+shapes and collector: ``batched`` (MJX: one jitted rollout over tasks x episodes) or
+``process`` (CPU: a module-level ``collect_task`` mapped over tasks in a spawned pool).
+Registered: ``maze2d``, ``cheetah-velocity`` and ``ant-direction`` (batched; the last two roll
+out the committed PPO experts, :mod:`jaxthesis.datasets.locomotion`), ``toy-reach`` (the CPU
+template) and the Meta-World suites ``ml1-reach``, ``ml1-push``, ``ml1-pick-place`` and ``ml10``
+(process; Meta-World's scripted policy fed the true target, plus N(0, 0.1^2) action noise;
+every task is stored, and its ``kept`` stat says whether its expert succeeded). Listing the
+names needs neither Meta-World nor the expert files; building an entry refuses, before any
+directory is made, when they are missing, naming the command that produces them.
 """
 
 from __future__ import annotations

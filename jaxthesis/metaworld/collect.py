@@ -1,32 +1,17 @@
 """Datasets of the Meta-World suites: ``collect_task`` for the CPU process pool, and the rule
 that drops tasks whose expert fails.
 
-``jaxthesis.datasets.generate`` maps :func:`collect_task` over a suite's tasks in a spawned
-process pool, one task per worker at a time (every core given), writing each task as it arrives
-and resuming after the complete ones. A task's collection builds its CPU env in the worker and
-runs, each for ``episode_length`` (500) steps:
+A task's collection builds its CPU env in the worker and runs 500-step episodes: the dataset's
+(table B.7: 100 + 5 prompt) by the noisy scripted expert fed the true target
+(:mod:`jaxthesis.metaworld.experts`), storing the agent's goal-zeroed observation, and, unless
+taken from an earlier generation, ``reference_episodes`` of that expert and of the uniform
+policy (eq. 2.2's 100 and 0). Stream s (0 dataset, 1 expert, 2 random reference) of task t
+draws from ``default_rng(SeedSequence([seed, t, s]))``. Episodes never terminate.
 
-- the dataset episodes (table B.7: 100 + 5 prompt), by the noisy scripted expert fed the true
-  target (:mod:`jaxthesis.metaworld.experts`); they store the agent's observation, goal zeroed;
-- ``reference_episodes`` of the same expert (the normalised score's 100, eq. 2.2) and of the
-  uniform policy on [-1, 1]^4 (its 0), unless the request takes them from an earlier
-  generation (``collect_references`` off: 200 of a task's 305 episodes at table B.7's sizes).
-
-Seeds: stream s (0 dataset, 1 expert reference, 2 random reference) of task t draws from
-``numpy.random.default_rng(SeedSequence([seed, t, s]))``, so the data depend on (seed, t) alone.
-Episodes never terminate: each has ``lengths`` = T and ``timeouts`` set on its last step.
-
-Stats in each task record: ``success`` (dataset episodes that succeeded), ``expert_success``
-and ``random_success`` (the reference episodes'), ``mean_return`` (dataset episodes) and
-``kept`` (from ``expert_success``); without the reference episodes only the dataset's two.
-
-Dropping. A task is kept (``kept`` = 1) when its expert's success rate over the reference expert
-episodes is at least :data:`KEEP_MIN_SUCCESS` (0.5): the expert succeeds on most episodes of it.
-Every task is still generated and stored, with its original index, so indices keep naming the
-same Meta-World task; the dataset records which tasks are dropped
-(:attr:`~jaxthesis.datasets.dataset.Dataset.dropped_indices`) and the decision transformer
-leaves them out of training and evaluation. With the scripts fed the true target, nearly every
-task is kept (docs/chapter2.md lists the measured rates and what was dropped).
+A task is kept when its expert succeeds on at least :data:`KEEP_MIN_SUCCESS` of the reference
+episodes; every task is still stored under its index, and the decision transformer leaves the
+dropped ones (``Dataset.dropped_indices``) out of training and evaluation (docs/chapter2.md
+lists the rates and what was dropped).
 """
 
 from __future__ import annotations

@@ -1,50 +1,17 @@
 """Meta-World ML1 (reach, push, pick-place) and ML10 as contextual task suites (section 2.5).
 
-Suites and their tasks (Meta-World 3.0 v3 environments, CPU MuJoCo, 500 steps an episode):
+Task index i of an ML1 suite is ``metaworld.ML1("<problem>-v3", seed=0).train_tasks[i]`` (50
+tasks, 5 held out); of ``ml10``, task i % 50 of meta-task i // 50 in :data:`ML10_META_TASKS`
+(500, 50 held out). Meta-World 3.0 has only the v3 successors of table B.8's v2 environments,
+so the scores are not on exactly the dissertation's. An index always names the same goal (the
+benchmark seeds NumPy's global RNG), and a v3 reset of a set task is deterministic. Each
+problem's test tasks are ``sorted(default_rng([SPLIT_SEED, k]).choice(50, 5, replace=False))``
+with k from :data:`SPLIT_STREAMS` (the tests pin them).
 
-========================= ============ =========== =============================================
-suite                     tasks        split       task index -> Meta-World task
-========================= ============ =========== =============================================
-``ml1-reach``             50           45 / 5      ``metaworld.ML1("reach-v3", seed=0)
-                                                   .train_tasks[index]``
-``ml1-push``              50           45 / 5      ditto with ``"push-v3"``
-``ml1-pick-place``        50           45 / 5      ditto with ``"pick-place-v3"``
-``ml10``                  500          450 / 50    meta-task m = index // 50 of
-                                                   :data:`ML10_META_TASKS` (table B.8),
-                                                   ``metaworld.ML10(seed=0)``'s 50 train tasks
-                                                   of that meta-task, the (index % 50)-th
-========================= ============ =========== =============================================
-
-Versions. Table B.8 names the v2 environments of the Meta-World release the dissertation used;
-Meta-World 3.0, the release that installs beside MuJoCo 3.3, has only their v3 successors (the
-same tasks; rewards and details may differ), so the scores here are not on exactly the
-dissertation's environments.
-
-Reproducibility. Meta-World draws a benchmark's 50 goals per environment from NumPy's global
-RNG seeded with the benchmark seed (:data:`TASK_SEED`), so an index always names the same
-``rand_vec`` (object and goal positions); a test pins a few of them. Resetting a v3 env whose task
-is set is deterministic: the rand_vec is frozen and ``reset(seed=...)`` is ignored, so every
-episode of a task starts from the same state.
-
-Splits. Each ML1 problem and each ML10 meta-task holds out 5 of its 50 tasks,
-``sorted(numpy.random.default_rng([SPLIT_SEED, k]).choice(50, 5, replace=False))`` with
-:data:`SPLIT_SEED` = 2024 and k the problem's entry in :data:`SPLIT_STREAMS` (ML1 0-2, ML10
-meta-task m: 10 + m). That gives test tasks (4, 10, 11, 15, 31) for reach, (4, 22, 23, 42, 48)
-for push and (1, 19, 20, 27, 47) for pick-place (the tests pin them).
-
-Task parameter: the target position (x, y, z) in metres, read from the env after a reset
-(``env._target_pos``, what the unmasked observation would show in ``obs[-3:]``), for ML1 and
-for ML10 alike: the dissertation's ML10 uses "the same task parameter as ML1" (section 2.5,
-table B.5's ML10 example is a position), so the meta-task is not in the parameter and the
-policy must tell the skills apart from the observation. :func:`meta_task` gives an ML10 task's
-meta-task for analysis.
-
-Observation: 39 numbers, the end effector, gripper and object poses of this and the previous
-step, and 3 goal numbers that ML1/ML10 set to zero (partial observability); the agent sees
-exactly that. Only the scripted experts get the true target (:mod:`jaxthesis.metaworld.experts`).
-
-Meta-World is an optional dependency: this module imports without it, and whatever needs it
-raises an ImportError that says how to install it.
+The task parameter is the target position, for ML10 too ("the same task parameter as ML1",
+section 2.5), so the policy must tell the skills apart from the observation: 39 numbers whose
+3 goal numbers ML1/ML10 zero; only the scripted experts see the target. Meta-World is optional:
+this module imports without it, and whatever needs it says how to install it.
 """
 
 from __future__ import annotations

@@ -2,34 +2,20 @@
 
     path = generate("maze2d", "expert", trajectories_per_task=100, data_dir="data", seed=0)
 
-The driver is suite-agnostic (suites come from :mod:`jaxthesis.datasets.registry`):
+Suite-agnostic (:mod:`jaxthesis.datasets.registry`): it works out the settings (table B.7 by
+default) and the pending tasks (a task is complete when its record ``tasks/task_XXX.json`` has
+the same settings and its ``.npz`` the recorded size and checksum; other settings are refused,
+never mixed), collects them (batched suites in jitted batches, process suites in a pool of
+spawned workers) and writes each as it arrives, its ``.npz`` atomically and then its record, so
+a killed run leaves only complete tasks and the same command resumes; ``only_tasks`` splits a
+suite over calls or machines. The manifest ``dataset.json`` comes last. ``references`` (CPU
+suites) takes the reference returns from an earlier generation's manifest of the same
+settings instead of collecting them again (docs/chapter2.md).
 
-1. It works out the settings (sizes default to table B.7) and the pending tasks: a task is
-   complete when its record ``tasks/task_XXX.json`` exists with the same settings and its
-   ``.npz`` still has the recorded size and checksum. Records from other settings are refused
-   (the error names the setting), never mixed.
-2. It collects the pending tasks -- batched suites as jitted batches of ``tasks_per_batch``
-   tasks, process suites in a pool of ``workers`` spawned processes -- and writes each task as
-   soon as it arrives: its ``.npz`` atomically, then its record. A run killed at any point
-   leaves only complete tasks behind, and the same command resumes after them. ``only_tasks``
-   (``--tasks``) collects just those tasks now: a suite can be split over calls or machines
-   sharing the directory, or a few tasks of each ML10 meta-task checked first.
-3. When every task is complete it writes the manifest ``dataset.json`` (storage layout:
-   :mod:`jaxthesis.datasets.storage`).
-
-``references`` (``--references``, CPU suites only) takes each task's reference returns and the
-stats of its reference episodes from an earlier generation's manifest instead of collecting
-them again: the same suite, seed, episode length, reference episodes and generator, so the
-same numbers up to the CPU's rounding. On Meta-World that is 200 of a task's 305 episodes at
-table B.7's sizes, about 60 % of its time: a dataset regenerated on a fresh machine (which has
-to happen each session on the device) takes about 40 % of the first one's time. Each task record
-names the manifest it took them from (``references_from``).
-
-A tqdm bar counts tasks. Every episode's randomness depends only on (seed, task), and the same
-command writes the same bytes again. A resumed run batches its pending tasks from another
-offset, though, and in chaotic dynamics (the locomotion suites) float rounding that depends on
-an episode's place in the batch (about 1e-7) grows over an episode: its data are then equally
-valid draws, not the same numbers as an uninterrupted run's (Maze2D's and Meta-World's are).
+Every episode's randomness depends only on (seed, task), and the same command writes the same
+bytes again; a resumed run batches its tasks from another offset, though, so in the chaotic
+locomotion suites float rounding that depends on an episode's place in the batch (about 1e-7)
+grows into equally valid draws, not the same numbers (Maze2D's and Meta-World's are).
 """
 
 from __future__ import annotations

@@ -1,28 +1,13 @@
 """D4RL's waypoint expert for Maze2D as a pure jnp policy, usable inside a jitted rollout.
 
-D4RL's ``WaypointController`` (``d4rl/pointmaze/waypoint_controller.py``), which generated the
-``maze2d`` datasets and, in appendix B.2.3, the dissertation's Maze2D demonstrations:
-
-1. Q-iteration on the grid (50 sweeps, discount 0.99, reward in the goal cell, five moves:
-   stay, -y, +y, -x, +x) gives a greedy successor for every cell: the next cell on a
-   shortest path to the goal (ties broken in that move order).
-2. The waypoints are the cells of the greedy path from the start's cell, each but the goal
-   displaced by a little noise; the controller steers to the current waypoint with
-   ``a = clip(10 (waypoint - pos) - 1 vel, -1, 1)`` and moves on to the next one once within
-   0.1 of it. Within 0.1 of the goal it steers to the goal itself.
-
-Here the plan is a [R, C, 2] successor table computed in jnp from the goal array (so it
-vmaps over tasks), and the controller's bookkeeping is a small :class:`WaypointState` carried
-through the rollout instead of a Python list. Following the successor table from the current
-waypoint cell visits exactly the cells of D4RL's precomputed path. Two documented departures:
-
-- D4RL also requires ``|prev_pos - pos| < 0.1`` (a displacement per step, though named a
-  velocity) before advancing; with speeds clipped to 5 and dt = 0.01 the displacement is at
-  most ~0.05, so that test always passes and is dropped.
-- D4RL subtracts U(0, 0.2) from each coordinate of a waypoint, which re-centres the waypoints
-  in its cells because its walls sit 0.2 below the cell centres (see
-  :mod:`jaxthesis.control.maze2d`). Our walls are centred, so the same 0.2-wide noise is
-  centred too: U(-0.1, 0.1) per coordinate (``jitter``).
+D4RL's ``WaypointController`` (appendix B.2.3's Maze2D demonstrations): Q-iteration on the grid
+(50 sweeps, discount 0.99, five moves: stay, -y, +y, -x, +x, ties in that order) gives each
+cell's greedy successor on a shortest path; the controller steers to the current waypoint cell
+with ``a = clip(10 (waypoint - pos) - vel, -1, 1)`` and moves on within 0.1 of it, and steers to
+the goal itself within 0.1 of the goal. Here the plan is a [R, C, 2] successor table computed
+in jnp from the goal (so it vmaps over tasks), and the bookkeeping a small
+:class:`WaypointState`; following the table visits exactly D4RL's path. Its two departures
+(a dropped velocity test, centred waypoint noise) are in docs/chapter2.md.
 """
 
 from __future__ import annotations

@@ -1,20 +1,13 @@
 """What a suite's collector produces, and the batched jitted rollout that MJX suites share.
 
 A collector turns a :class:`CollectRequest` and task indices into one :class:`TaskRollouts` per
-task: the dataset episodes (drawn with the quality's policy) plus ``reference_episodes`` each of
-the expert and of a uniform random policy, whose mean returns are the 100 and 0 of the
-normalised score (eq. 2.2).
-
-Seeding makes every task's data a function of (seed, task) alone, independent of how tasks are
-batched or resumed: task t's episodes of stream s (0 dataset, 1 expert reference, 2 random
-reference) come from ``fold_in(fold_in(PRNGKey(seed), t), s)`` (JAX suites) or
-``SeedSequence([seed, t, s])`` (NumPy suites).
-
-:class:`BatchedCollector` runs an MJX suite's tasks x episodes as one ``jit(vmap(episode))``:
-each episode is a ``lax.scan`` over ``episode_length`` steps; after the env reports ``done`` the
-remaining steps are masked out (zero padding, ``lengths`` counts the valid ones). The batch has a
-fixed shape (``tasks_per_batch`` tasks, the last batch padded by repeating a task), so a whole
-generation compiles once.
+task: the dataset episodes plus ``reference_episodes`` each of the expert and of a uniform
+policy (eq. 2.2's 100 and 0). Task t's stream s (0 dataset, 1 expert, 2 random reference)
+draws from ``fold_in(fold_in(PRNGKey(seed), t), s)`` (or ``SeedSequence([seed, t, s])``), so
+the data do not depend on batching or resuming. :class:`BatchedCollector` runs an MJX suite's
+tasks x episodes as one ``jit(vmap(episode))`` of ``lax.scan``s, steps after ``done`` masked;
+its batch has a fixed shape (the last one padded by repeating a task), so a generation
+compiles once.
 """
 
 from __future__ import annotations

@@ -246,18 +246,12 @@ def _box_bodies(boxes: Sequence[BoxSpec]) -> list[str]:
     </body>""" for i, box in enumerate(boxes)]
 
 
-def scene_xml(
-    *,
-    boxes: Sequence[BoxSpec],
-    bands: Sequence[Band],
-    goal_rect: tuple[float, float, float, float] | None = None,
-    goal_circle: float | None = None,
-    timestep: float = PHYSICS_DT,
-    iterations: int = SOLVER_ITERATIONS,
-    ls_iterations: int = SOLVER_LS_ITERATIONS,
-    tolerance: float = SOLVER_TOLERANCE,
-    max_contact_points: int = MAX_CONTACT_POINTS,
-) -> str:
+def scene_xml(*, boxes: Sequence[BoxSpec], bands: Sequence[Band],
+              goal_rect: tuple[float, float, float, float] | None = None,
+              goal_circle: float | None = None, timestep: float = PHYSICS_DT,
+              iterations: int = SOLVER_ITERATIONS, ls_iterations: int = SOLVER_LS_ITERATIONS,
+              tolerance: float = SOLVER_TOLERANCE,
+              max_contact_points: int = MAX_CONTACT_POINTS) -> str:
     """MJCF of the classroom with the robot, ``boxes`` and the box floor ``bands``.
 
     Args:

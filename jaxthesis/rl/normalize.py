@@ -1,16 +1,9 @@
 """Running observation statistics and the normalisation PPO applies with them (optional).
 
-Locomotion observations mix numbers of very different scales (joint angles ~0.1, velocities
-~10); a tanh network learns much faster on standardised inputs, which is why Brax's PPO
-normalises observations by default. :class:`RunningStats` keeps the count, mean and sum of
-squared deviations of every observation seen, merged batch by batch with Chan et al.'s
-parallel update (exact: merging batches gives the statistics of their concatenation), and
-:func:`normalize` maps an observation to ``clip((obs - mean) / std, -clip, clip)`` with the std
-floored at ``std_min`` (a constant input, such as one goal feature of a single-task run, maps
-to 0 instead of blowing up).
-
-With ``PPOConfig.normalize_observations`` off (the default) none of this runs and the
-trainer is unchanged.
+Locomotion observations mix scales (joint angles ~0.1, velocities ~10), and a tanh network
+learns much faster on standardised inputs, as Brax's PPO does by default. :class:`RunningStats`
+merges batches exactly (Chan et al.'s parallel update); :func:`normalize` maps an observation to
+``clip((obs - mean) / std, -clip, clip)`` with the std floored, so a constant input maps to 0.
 """
 
 from __future__ import annotations
@@ -25,13 +18,8 @@ CLIP = 10.0
 
 @struct.dataclass
 class RunningStats:
-    """Per-dimension statistics of every observation seen so far.
-
-    Attributes:
-        count: float32 scalar, observations merged (0: none yet; then the identity map).
-        mean: [D] their mean.
-        m2: [D] their sum of squared deviations from the mean.
-    """
+    """Per-dimension statistics of every observation seen so far: ``count`` (float32; 0 maps
+    by the identity), [D] ``mean`` and ``m2``, the sum of squared deviations."""
 
     count: jax.Array
     mean: jax.Array

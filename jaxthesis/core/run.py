@@ -1,30 +1,11 @@
-"""Run directories and the host-side driver that runs a trainer in jitted chunks.
+"""Run directories (DESIGN.md, "Runs") and :func:`run_chunks`, the host-side driver that runs a
+trainer's jitted chunks with progress, curves and checkpoints.
 
-A run directory holds (DESIGN.md, "Runs"):
-
-    config.json      the resolved config
-    metrics.json     final figures, machine-readable; written last, it marks a finished run
-    metrics.jsonl    one line per logged chunk: the curves
-    figures/         PNGs
-    checkpoints/     orbax steps, one per saved chunk
-
-:func:`run_chunks` runs ``num_chunks`` calls of a jitted ``chunk`` function, showing progress,
-logging each chunk's metrics and checkpointing the whole state. Because every bit of randomness
-lives in the state, a run resumed from chunk k's checkpoint ends exactly where an uninterrupted
-run would have.
-
-Every fault a user can cause ends in one of this module's errors, whose message the CLI prints
-as one line: a run file that is garbled (:func:`read_json`, :func:`read_curves`), an ``--out``
-that is a file or cannot be written (:func:`make_dir`), a second process on one run directory
-(:func:`lock_run_dir`: the run holds ``run.lock`` with an ``flock`` the kernel drops when its
-process ends, so a killed run never blocks its resume), training that turns non-finite
-(:class:`NonFiniteError`, raised before the bad chunk is saved) and Ctrl-C
-(:class:`Interrupted`, naming the checkpoint kept).
-
-Over several processes (:mod:`jaxthesis.core.distributed`) every process runs the same driver,
-and only process 0 writes the run directory: it alone takes the lock and writes
-``config.json``, the curves and (in the studies) the results; the others write only their
-pieces of each checkpoint. The run directory must be on a file system that every host sees.
+Every randomness lives in the state, so a run resumed from chunk k's checkpoint ends where an
+uninterrupted one would. Every fault a user can cause ends in one of this module's errors, which
+the CLI prints as one line. Over several processes (:mod:`jaxthesis.core.distributed`) every
+process runs the driver alike and process 0 alone writes the run directory but for each
+process's pieces of the checkpoints; the directory must be on a file system every host sees.
 """
 
 from __future__ import annotations
@@ -66,14 +47,8 @@ class WriteError(RuntimeError):
 
 
 class Interrupted(KeyboardInterrupt):
-    """Ctrl-C during a run's training.
-
-    Attributes:
-        path: the run directory.
-        chunk: the chunk that was running (1-based).
-        num_chunks: chunks in the whole run.
-        latest: the newest complete checkpoint kept (a chunk), or None.
-    """
+    """Ctrl-C during a run's training at ``chunk`` (1-based) of ``num_chunks``; ``latest`` is
+    the newest complete checkpoint kept, or None."""
 
     def __init__(self, path: Path, chunk: int, num_chunks: int, latest: int | None):
         super().__init__(f"interrupted at chunk {chunk} of {num_chunks}; "
@@ -91,6 +66,37 @@ def number(value: Any, spec: str) -> str:
     """``value`` formatted with ``spec``, or ``n/a`` where a score is undefined (None: JSON's
     form of a NaN, e.g. the length ratio of a run whose planned episodes all failed)."""
     return "n/a" if value is None else format(value, spec)
+
+
+def mean_std_over_seeds(groups: Sequence[str], scores: Sequence[dict],
+                        names: Sequence[str] | None = None, *,
+                        finite_only: bool = False) -> dict[str, dict[str, dict]]:
+    """Per group (first-seen order) and score name: the mean and std of its members' scores.
+
+    Args:
+        groups: member i's group, the setting its seeds share.
+        scores: member i's flat dict of scores.
+        names: the scores to aggregate, where a group's first member has them; default all
+            of the first member's.
+        finite_only: over the finite values only (pushing: a member with no successful
+            episode has no cost), counting ``members`` and ``finite``; else ``seeds``.
+    """
+    out: dict[str, dict[str, dict]] = {}
+    for group in dict.fromkeys(groups):
+        rows = [s for g, s in zip(groups, scores) if g == group]
+        out[group] = {name: _mean_std(np.array([r[name] for r in rows], np.float64),
+                                      finite_only)
+                      for name in (rows[0] if names is None else names) if name in rows[0]}
+    return out
+
+
+def _mean_std(values: np.ndarray, finite_only: bool) -> dict:
+    if not finite_only:
+        return {"mean": float(values.mean()), "std": float(values.std()), "seeds": len(values)}
+    finite = values[np.isfinite(values)]
+    return {"mean": float(finite.mean()) if finite.size else None,
+            "std": float(finite.std()) if finite.size else None,
+            "members": len(values), "finite": int(finite.size)}
 
 
 def _to_jsonable(obj: Any) -> Any:
@@ -119,12 +125,8 @@ def write_json(path: Path, obj: Any) -> None:
 
 def read_json(path: str | Path, fix: str = "restore it or start the run afresh in a new --out"
               ) -> dict:
-    """One of a run's JSON files (``config.json``, ``metrics.json``) as a dict.
-
-    Raises:
-        RunDirError: naming the file, if it is missing, garbled or not a JSON object; ``fix``
-            says what to do about it.
-    """
+    """One of a run's JSON files as a dict, or :class:`RunDirError` naming the file (missing,
+    garbled or not an object) and ``fix``."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -137,14 +139,10 @@ def read_json(path: str | Path, fix: str = "restore it or start the run afresh i
     return data
 
 
-def read_curves(path: str | Path) -> list[dict]:
-    """The rows of a ``metrics.jsonl``, in order. A last line cut short (a kill mid-write; its
-    chunk was never saved, so a resume recomputes it) is left out.
-
-    Raises:
-        RunDirError: naming the file and line, if an earlier line is garbled.
-    """
-    path = Path(path)
+def read_curves(path: str | Path | RunDir) -> list[dict]:
+    """The rows of a ``metrics.jsonl`` (or a run's), in order; :class:`RunDirError` names a
+    garbled line but the last, which a kill mid-write cuts short (a resume recomputes it)."""
+    path = path.curves if isinstance(path, RunDir) else Path(path)
     if not path.exists():
         return []
     try:
@@ -181,14 +179,9 @@ _LOCKS: dict[Path, Any] = {}  # run directories this process holds -> their open
 
 
 def lock_run_dir(run: RunDir) -> None:
-    """Takes ``run.lock`` for this process until it ends (or :func:`unlock_run_dir`), writing
-    its pid there. A process killed at any moment drops its ``flock`` with it, so a stale lock
-    file never blocks; this process taking a run it already holds (a run it stopped, resumed
-    in-process) takes it afresh.
-
-    Raises:
-        RunDirError: if another live process holds the run, naming its pid.
-    """
+    """Takes ``run.lock`` (an ``flock``, with this pid in it) until this process ends or
+    :func:`unlock_run_dir`; a killed process drops it, so a stale file never blocks. Raises
+    :class:`RunDirError` naming the pid of another live process that holds it."""
     unlock_run_dir(run)
     try:
         handle = open(run.path / "run.lock", "a+")
@@ -254,11 +247,8 @@ SAVE_FIELDS = ("checkpoint_every",)
 
 
 def stored_config(run: RunDir, config_cls: type) -> Any:
-    """The config a run was written with (its ``config.json``).
-
-    Raises:
-        RunDirError: if ``config.json`` is garbled or holds a field or value its class refuses.
-    """
+    """The config a run was written with, or :class:`RunDirError` if ``config.json`` is
+    garbled or holds a field or value its class refuses."""
     data = read_json(run.config)
     try:
         return config_lib.from_dict(config_cls, data)
@@ -281,24 +271,11 @@ def config_difference(run: RunDir, config: Any, *,
 
 
 def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -> RunDir:
-    """Creates (or, with ``resume``, reopens) a run directory and writes ``config.json``.
-
-    Over several processes, process 0 does it all and every process gets its directory (the
-    default one is named by process 0's clock) or the same :class:`RunDirError`.
-
-    Args:
-        out: the directory; ``None`` means ``runs/<study>-<timestamp>``.
-        study: the study's name, for the default directory.
-        config: the validated config.
-        resume: continue the run already in ``out``; its config must equal ``config`` but
-            for :data:`SAVE_FIELDS`.
-
-    Raises:
-        RunDirError: if ``out`` already holds a run and ``resume`` is off, if ``resume`` finds
-            no run there, if the stored config differs (the message names the field) or is
-            garbled, if ``out`` is a file or cannot be written, or if another process holds it
-            (:func:`lock_run_dir`).
-    """
+    """Creates ``out`` (default ``runs/<study>-<timestamp>``), or with ``resume`` reopens the
+    run there, whose config must equal ``config`` but for :data:`SAVE_FIELDS`; writes
+    ``config.json``. Over several processes process 0 does it and every process gets its path
+    or the same :class:`RunDirError` (a run there without ``resume``, none with it, another
+    config, an unwritable ``out``, another process holding it)."""
     if jax.process_count() == 1:
         return _prepare_run_dir(out, study, config, resume=resume)
     message, error = "", None
@@ -411,64 +388,38 @@ def _non_finite_message(bad: list[int], members: Sequence[str] | None, done: int
             "--out: resuming would diverge again")
 
 
-def run_chunks(
-    *,
-    state: Any,
-    chunk: Callable[[Any], tuple[Any, Any]],
-    num_chunks: int,
-    run: RunDir,
-    checkpoint_every: int = 1,
-    resume: bool = False,
-    summarize: Callable[[Any], dict] | None = None,
-    desc: str = "train",
-    after_chunk: Callable[[int, Any], None] | None = None,
-    to_saved: Callable[[Any], Any] = lambda state: state,
-    from_saved: Callable[[Any], Any] = lambda state: state,
-    finite: Callable[[Any], Any] | None = None,
-    members: Sequence[str] | None = None,
-) -> Any:
-    """Runs ``chunk`` ``num_chunks`` times from ``state``, with progress, curves and checkpoints.
+def run_chunks(*, state: Any, chunk: Callable[[Any], tuple[Any, Any]], num_chunks: int,
+               run: RunDir, checkpoint_every: int = 1, resume: bool = False,
+               summarize: Callable[[Any], dict] | None = None, desc: str = "train",
+               after_chunk: Callable[[int, Any], None] | None = None,
+               to_saved: Callable[[Any], Any] = lambda state: state,
+               from_saved: Callable[[Any], Any] = lambda state: state,
+               finite: Callable[[Any], Any] | None = None,
+               members: Sequence[str] | None = None) -> Any:
+    """Runs the jitted ``chunk: state -> (state, metrics)`` ``num_chunks`` times from ``state``
+    with progress, curves and checkpoints; returns the final state.
 
     Args:
-        state: the initial train state (used as the restore template when resuming).
-        chunk: jitted ``state -> (state, metrics)``; one chunk of training steps.
-        num_chunks: how many chunks make the whole run.
-        run: the run directory.
-        checkpoint_every: save the state every this many chunks (and always after the last).
-        resume: restore the newest complete checkpoint in ``run`` first.
-        summarize: turns a chunk's metrics into a flat dict for ``metrics.jsonl``.
-        desc: the progress bar's label.
-        after_chunk: called as ``after_chunk(chunk_index, state)`` after each chunk (hooks).
-        to_saved, from_saved: map the running state to what a checkpoint holds and back, e.g.
-            to drop the padding of a sharded sweep so that checkpoints restore on any number
-            of devices (:mod:`jaxthesis.core.sharding`).
-        finite: maps the running state to the part that must stay finite (the parameters);
-            checked after every chunk, before it is logged or saved. A non-finite loss makes
-            the parameters non-finite in the same update, so this stops at the first one.
-        members: the labels of the members along ``finite``'s leading axis (a vmapped sweep),
-            to name the ones that went bad; None for a single run.
+        state: the initial state, also the restore template when ``resume`` is set.
+        checkpoint_every: save every this many chunks, and after the last.
+        summarize: a chunk's metrics -> the flat dict of its ``metrics.jsonl`` row.
+        after_chunk: called as ``after_chunk(chunk_index, state)`` after each chunk.
+        to_saved, from_saved: the running state -> what a checkpoint holds, and back (e.g. a
+            sharded sweep without its padding, :mod:`jaxthesis.core.sharding`).
+        finite: the running state -> the part that must stay finite (the parameters), checked
+            after every chunk before it is logged or saved.
+        members: the labels along ``finite``'s leading axis (a sweep); None for a single run.
 
-    Over several processes every process calls this alike (each chunk, gathering the metrics
-    and saving a checkpoint are collectives); process 0 alone shows progress and writes
-    ``metrics.jsonl``.
-
-    Returns:
-        The final state.
+    Every process calls this alike (chunks, gathers and saves are collectives); process 0
+    alone shows progress and writes ``metrics.jsonl``.
 
     Raises:
-        NonFiniteError: when ``finite`` finds a NaN or inf, naming the chunk and the members;
-            the checkpoints hold only the chunks before it.
+        NonFiniteError: naming the chunk and members; the checkpoints hold the chunks before.
         Interrupted: on Ctrl-C, naming the checkpoint kept.
-        WriteError: if the run's files cannot be written (full disk, permissions); the
-            checkpoints before are kept.
+        WriteError: if the run's files cannot be written; the checkpoints before are kept.
     """
     checkpointer = Checkpointer(run.checkpoints)
-    start = 0
-    if resume:
-        latest = checkpointer.latest_step()
-        if latest is not None:
-            state = from_saved(checkpointer.restore(latest, to_saved(state)))
-            start = latest
+    state, start = _restored(checkpointer, state, resume, to_saved, from_saved)
     main = distributed.is_main()
     if main:
         _truncate_curves(run.curves, start)
@@ -481,17 +432,8 @@ def run_chunks(
                 state, metrics = chunk(state)
                 done = index + 1
                 if finite is not None:
-                    bad = non_finite_members(finite(state),
-                                             None if members is None else len(members))
-                    if bad:
-                        raise NonFiniteError(_non_finite_message(
-                            bad, members, done, num_chunks, checkpointer.latest_step(), run))
-                row = {"chunk": done}
-                if summarize is not None:
-                    row.update(_to_jsonable(summarize(jax.tree.map(gather, metrics))))
-                if main:
-                    curves.write(json.dumps(row) + "\n")
-                    curves.flush()
+                    _check_finite(finite(state), members, done, num_chunks, checkpointer, run)
+                _log_row(curves, done, metrics, summarize)
                 if done % checkpoint_every == 0 or done == num_chunks:
                     checkpointer.save(done, to_saved(state))
                 bar.update(1)
@@ -500,12 +442,44 @@ def run_chunks(
     except KeyboardInterrupt:
         raise Interrupted(run.path, index + 1, num_chunks, checkpointer.latest_step()) from None
     except OSError as err:
-        raise WriteError(f"chunk {index + 1} of {num_chunks}: cannot write "
-                         f"{err.filename or run.path}: {err.strerror or err}; "
-                         f"{_kept(checkpointer.latest_step(), run.checkpoints)}: free the space "
-                         "(or fix the permissions) and continue with the same command and "
-                         f"--resume --out {run.path}") from None
+        raise _write_error(err, index + 1, num_chunks, run, checkpointer.latest_step()) from None
     finally:
         bar.close()
         checkpointer.close()
     return state
+
+
+def _restored(checkpointer: Checkpointer, state: Any, resume: bool, to_saved: Callable,
+              from_saved: Callable) -> tuple[Any, int]:
+    """(the state to start from, the chunks it has done): the newest checkpoint's, if any."""
+    latest = checkpointer.latest_step() if resume else None
+    if latest is None:
+        return state, 0
+    return from_saved(checkpointer.restore(latest, to_saved(state))), latest
+
+
+def _check_finite(tree: Any, members: Sequence[str] | None, done: int, num_chunks: int,
+                  checkpointer: Checkpointer, run: RunDir) -> None:
+    bad = non_finite_members(tree, None if members is None else len(members))
+    if bad:
+        raise NonFiniteError(_non_finite_message(bad, members, done, num_chunks,
+                                                 checkpointer.latest_step(), run))
+
+
+def _log_row(curves: Any, done: int, metrics: Any, summarize: Callable | None) -> None:
+    """Gathers a chunk's metrics on every process; process 0 (``curves`` open) writes them."""
+    row = {"chunk": done}
+    if summarize is not None:
+        row.update(_to_jsonable(summarize(jax.tree.map(gather, metrics))))
+    if curves is not None:
+        curves.write(json.dumps(row) + "\n")
+        curves.flush()
+
+
+def _write_error(err: OSError, chunk: int, num_chunks: int, run: RunDir,
+                 latest: int | None) -> WriteError:
+    return WriteError(f"chunk {chunk} of {num_chunks}: cannot write "
+                      f"{err.filename or run.path}: {err.strerror or err}; "
+                      f"{_kept(latest, run.checkpoints)}: free the space (or fix the "
+                      "permissions) and continue with the same command and "
+                      f"--resume --out {run.path}")

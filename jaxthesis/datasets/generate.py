@@ -2,34 +2,20 @@
 
     path = generate("maze2d", "expert", trajectories_per_task=100, data_dir="data", seed=0)
 
-The driver is suite-agnostic (suites come from :mod:`jaxthesis.datasets.registry`):
+Suite-agnostic (:mod:`jaxthesis.datasets.registry`): it works out the settings (table B.7 by
+default) and the pending tasks (a task is complete when its record ``tasks/task_XXX.json`` has
+the same settings and its ``.npz`` the recorded size and checksum; other settings are refused,
+never mixed), collects them (batched suites in jitted batches, process suites in a pool of
+spawned workers) and writes each as it arrives, its ``.npz`` atomically and then its record, so
+a killed run leaves only complete tasks and the same command resumes; ``only_tasks`` splits a
+suite over calls or machines. The manifest ``dataset.json`` comes last. ``references`` (CPU
+suites) takes the reference returns from an earlier generation's manifest of the same
+settings instead of collecting them again (docs/chapter2.md).
 
-1. It works out the settings (sizes default to table B.7) and the pending tasks: a task is
-   complete when its record ``tasks/task_XXX.json`` exists with the same settings and its
-   ``.npz`` still has the recorded size and checksum. Records from other settings are refused
-   (the error names the setting), never mixed.
-2. It collects the pending tasks -- batched suites as jitted batches of ``tasks_per_batch``
-   tasks, process suites in a pool of ``workers`` spawned processes -- and writes each task as
-   soon as it arrives: its ``.npz`` atomically, then its record. A run killed at any point
-   leaves only complete tasks behind, and the same command resumes after them. ``only_tasks``
-   (``--tasks``) collects just those tasks now: a suite can be split over calls or machines
-   sharing the directory, or a few tasks of each ML10 meta-task checked first.
-3. When every task is complete it writes the manifest ``dataset.json`` (storage layout:
-   :mod:`jaxthesis.datasets.storage`).
-
-``references`` (``--references``, CPU suites only) takes each task's reference returns and the
-stats of its reference episodes from an earlier generation's manifest instead of collecting
-them again: the same suite, seed, episode length, reference episodes and generator, so the
-same numbers up to the CPU's rounding. On Meta-World that is 200 of a task's 305 episodes at
-table B.7's sizes, about 60 % of its time: a dataset regenerated on a fresh machine (which has
-to happen each session on the device) takes about 40 % of the first one's time. Each task record
-names the manifest it took them from (``references_from``).
-
-A tqdm bar counts tasks. Every episode's randomness depends only on (seed, task), and the same
-command writes the same bytes again. A resumed run batches its pending tasks from another
-offset, though, and in chaotic dynamics (the locomotion suites) float rounding that depends on
-an episode's place in the batch (about 1e-7) grows over an episode: its data are then equally
-valid draws, not the same numbers as an uninterrupted run's (Maze2D's and Meta-World's are).
+Every episode's randomness depends only on (seed, task), and the same command writes the same
+bytes again; a resumed run batches its tasks from another offset, though, so in the chaotic
+locomotion suites float rounding that depends on an episode's place in the batch (about 1e-7)
+grows into equally valid draws, not the same numbers (Maze2D's and Meta-World's are).
 """
 
 from __future__ import annotations
@@ -391,6 +377,46 @@ def _write_manifest(manifest_path: Path, spec: registry.DatasetSuite, tasks: Tas
     storage.write_record(manifest_path, manifest)
 
 
+def _check_task_indices(only_tasks: Sequence[int] | None, suite: str, num_tasks: int) -> None:
+    outside = [t for t in (only_tasks or ()) if not 0 <= t < num_tasks]
+    if outside:
+        raise ConfigError(f"tasks: {outside[0]} is out of range; {suite} has tasks "
+                          f"0..{num_tasks - 1}")
+
+
+def _task_plan(task_dir: Path, settings: dict, num_tasks: int,
+               only_tasks: Sequence[int] | None) -> tuple[list[int], list[int], list[int]]:
+    """(the tasks already complete, those this call generates, those left for later)."""
+    done = [t for t in range(num_tasks) if _task_complete(task_dir, t, settings)]
+    wanted = range(num_tasks) if only_tasks is None else list(dict.fromkeys(only_tasks))
+    pending = [t for t in wanted if t not in done]
+    remaining = [t for t in range(num_tasks) if t not in done and t not in pending]
+    return done, pending, remaining
+
+
+def _generate_tasks(spec: registry.DatasetSuite, request: CollectRequest, tasks, pending: list[int],
+                   workers: int, *, task_dir: Path, settings: dict, donor,
+                   bar: tqdm) -> list[int]:
+    """Collects and writes the ``pending`` tasks' files and records; returns the tasks in the
+    order written."""
+    sizes = {"N": request.episodes, "T": request.episode_length, "obs": spec.observation_size,
+             "act": spec.action_size, "d": len(tasks.param_names)}
+    generated = []
+
+    def mark_generated(task: int) -> None:
+        generated.append(task)
+        bar.update(1)
+
+    with bar:
+        _write_all(_collect(spec, request, tasks, pending, workers),
+                   lambda task, rollouts: _write_task_file(task_dir, task, tasks, settings,
+                                                           sizes, rollouts),
+                   lambda task, info, rollouts, wall: _write_record(
+                       task_dir, task, tasks, settings, info, rollouts, wall, donor),
+                   mark_generated)
+    return generated
+
+
 def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
              data_dir: str | Path = "data", seed: int = 0, *,
              prompt_trajectories: int | None = None, reference_episodes: int = 100,
@@ -410,8 +436,7 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
         episode_length: the time limit (default: the suite's).
         workers: process suites: worker processes (default: all available cores).
         tasks_per_batch: batched suites: tasks per jitted batch.
-        only_tasks: generate only these task indices in this call, in this order (default:
-            every task).
+        only_tasks: only these task indices in this call, in this order (default: all).
         references: CPU suites: an earlier generation's ``dataset.json`` to take the
             reference returns from (default: collect the reference episodes).
         progress: show a tqdm bar.
@@ -428,43 +453,24 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
                                                episode_length)
     workers = available_cores() if workers is None else workers
     tasks = spec.task_suite()
-    outside = [t for t in (only_tasks or ()) if not 0 <= t < tasks.num_tasks]
-    if outside:
-        raise ConfigError(f"tasks: {outside[0]} is out of range; {suite} has tasks "
-                          f"0..{tasks.num_tasks - 1}")
+    _check_task_indices(only_tasks, suite, tasks.num_tasks)
     settings = _settings(spec, quality, n_main, n_prompt, reference_episodes, horizon, seed)
     donor = None if references is None else _load_references(references, spec, settings, tasks)
     root = storage.dataset_dir(data_dir, suite, quality)
     task_dir = root / storage.TASK_DIR
     make_dir(task_dir, "--data-dir")
     manifest_path = root / storage.MANIFEST
-    done = [t for t in range(tasks.num_tasks) if _task_complete(task_dir, t, settings)]
-    wanted = range(tasks.num_tasks) if only_tasks is None else list(dict.fromkeys(only_tasks))
-    pending = [t for t in wanted if t not in done]
-    remaining = [t for t in range(tasks.num_tasks) if t not in done and t not in pending]
+    done, pending, remaining = _task_plan(task_dir, settings, tasks.num_tasks, only_tasks)
     if (pending or remaining) and manifest_path.exists():
         manifest_path.unlink()  # stale until every task is complete again
-    sizes = {"N": n_main + n_prompt, "T": horizon, "obs": spec.observation_size,
-             "act": spec.action_size, "d": len(tasks.param_names)}
     request = CollectRequest(quality=quality, episodes=n_main + n_prompt,
                              reference_episodes=reference_episodes, episode_length=horizon,
                              seed=seed, tasks_per_batch=tasks_per_batch,
                              collect_references=donor is None)
     bar = tqdm(total=tasks.num_tasks, initial=len(done), desc=f"{suite}/{quality}", unit="task",
                disable=not progress)
-    generated = []
-
-    def mark_generated(task: int) -> None:
-        generated.append(task)
-        bar.update(1)
-
-    with bar:
-        _write_all(_collect(spec, request, tasks, pending, workers),
-                   lambda task, rollouts: _write_task_file(task_dir, task, tasks, settings,
-                                                           sizes, rollouts),
-                   lambda task, info, rollouts, wall: _write_record(
-                       task_dir, task, tasks, settings, info, rollouts, wall, donor),
-                   mark_generated)
+    generated = _generate_tasks(spec, request, tasks, pending, workers, task_dir=task_dir,
+                                settings=settings, donor=donor, bar=bar)
     if remaining:
         return GenerationReport(path=root, generated=tuple(sorted(generated)),
                                 skipped=tuple(done), remaining=tuple(remaining))

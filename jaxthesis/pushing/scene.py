@@ -85,33 +85,17 @@ WALL_FRICTION = 0.5
 # --- Physics ---
 PHYSICS_DT = 1.0 / 240.0  # s, table A.1
 ACTION_DT = 0.1  # s, table A.1
-# The Newton solver bounds the scene's stepping. After a 4 s straight push 8 / 16 and 8 / 4
-# leave the box within 9 cm of a 16 / 32 run, where 6 / 12 and 4 / 8 put it 0.4-1.4 m off, and
-# 8 / 4 steps 2.08x faster than 8 / 16 on an H100 (58.1k against 28.0k env steps/s at 16,384
-# envs, benchmarks/RESULTS.md). But random pushes with turns (the second table of
-# benchmarks/pushing_solver_check.py, 64 episodes on the CPU) show what the straight push does
-# not: at 8 / 4 and 8 / 16 the robot throws the box (3.3-3.7 m/s, its centre 0.2 m in the air)
-# and tips it onto its side (5 of 64 episodes), with step costs up to 9 J there and 35 J in
-# training (an ordinary push costs about 1 J), which then set the running bound E_max of eq.
-# (1.11); at 16 / 32, 16 / 8, 12 / 8, 12 / 4, 10 / 8 and 10 / 4 none of the 64 tips or is
-# thrown, no step exceeds 6 J, and the straight push ends within 4 cm of 16 / 32's (12 / 4:
-# 1 cm; the mass scene: within 8 mm, none tipped or thrown). The line search sets the cost:
-# on the CPU 12 / 4 steps 1.35x faster than 12 / 8, 10 / 4 1.40x and 8 / 4 1.46x (on an H100
-# 1.34x, -, 1.82x). But the GPU needs the longer line search: 2,048 random-push episodes
-# on an H100 and an H200 tip a box in 1-2 % of them at 12 / 4 (20-38 episodes, at full float32,
-# with TF32 off in cuBLAS too, or with the solver's early stop off), where 512 on the CPU tip
-# none, and at 12 / 8 none tips or is thrown on the H200 and the straight push ends within 5 mm
-# of 16 / 32's (benchmarks/RESULTS.md). So 12 / 8 is the default, at 0.75x 12 / 4's speed.
+# Newton 12 / line search 8: fewer Newton iterations throw and tip boxes in random pushes with
+# turns, and on the GPU (not the CPU) 12 / 4 tips them too; 12 / 8 steps at 0.75x 12 / 4's speed
+# (docs/chapter1.md, "The study"; benchmarks/RESULTS.md).
 SOLVER_ITERATIONS = 12
 SOLVER_LS_ITERATIONS = 8
 # MuJoCo's default: the solver stops early once an iteration improves its cost by less than
 # this (scaled); 0 runs every iteration.
 SOLVER_TOLERANCE = 1e-8
 # MJX builds solver rows for every candidate contact (48 in the friction scene, 72 in the mass
-# scene, most of them against far walls). Keeping the 32 deepest per step (MJX's
-# max_contact_points) leaves every touching contact in (at most about 25 touch at once: wheels,
-# box on floor tiles, robot on box, a corner of walls) and cut the batched CPU step by about a
-# third. 0 keeps all.
+# scene, most against far walls); the 32 deepest keep every touching one (at most about 25).
+# 0 keeps all.
 MAX_CONTACT_POINTS = 32
 
 # contype / conaffinity bits (see the module docstring)
@@ -190,31 +174,8 @@ def _robot_xml(pos: tuple[float, float]) -> str:
     </body>"""
 
 
-def scene_xml(
-    *,
-    boxes: Sequence[BoxSpec],
-    bands: Sequence[Band],
-    goal_rect: tuple[float, float, float, float] | None = None,
-    goal_circle: float | None = None,
-    timestep: float = PHYSICS_DT,
-    iterations: int = SOLVER_ITERATIONS,
-    ls_iterations: int = SOLVER_LS_ITERATIONS,
-    tolerance: float = SOLVER_TOLERANCE,
-    max_contact_points: int = MAX_CONTACT_POINTS,
-) -> str:
-    """MJCF of the classroom with the robot, ``boxes`` and the box floor ``bands``.
-
-    Args:
-        boxes: the interactive boxes (their poses are set at reset).
-        bands: box-floor friction bands. One band becomes an infinite plane (cheapest
-            collision); several become box tiles, one per band, top face at z = 0.
-        goal_rect: (x_low, x_high, y_low, y_high) of a rectangular goal, drawn only.
-        goal_circle: radius of a circular goal region around the origin, drawn only.
-        timestep: the physics step (s).
-        iterations, ls_iterations: Newton solver iterations (MJX cost grows with both).
-        tolerance: the solver's early-stopping tolerance (0: every iteration runs).
-        max_contact_points: contacts kept per step, deepest first (0: all candidates).
-    """
+def _room_geoms() -> list[str]:
+    """The robot's floor and the four walls."""
     x0, x1 = ROOM_X
     y0, y1 = ROOM_Y
     cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
@@ -223,7 +184,7 @@ def scene_xml(
         f'type="plane" contype="0" conaffinity="{_BIT_BOX | _BIT_CHASSIS}" '
         f'friction="{WALL_FRICTION:.6g} 0.005 0.0001" rgba="0.9 0.9 0.85 0.15"'
     )
-    parts = [
+    return [
         f'<geom name="robot_floor" type="plane" pos="{cx:.6g} {cy:.6g} 0" '
         f'size="{hx:.6g} {hy:.6g} 0.1" contype="0" conaffinity="{_BIT_ROBOT_FLOOR}" '
         'rgba="0 0 0 0"/>',
@@ -236,22 +197,29 @@ def scene_xml(
         f'<geom name="wall_y_high" pos="{cx:.6g} {y1:.6g} {hz:.6g}" zaxis="0 -1 0" '
         f'size="{hx:.6g} {hz:.6g} 0.1" {wall}/>',
     ]
+
+
+def _band_geoms(bands: Sequence[Band]) -> list[str]:
+    """The box floor: one plane for one band (cheapest collision), else a box tile per band."""
+    x0, x1 = ROOM_X
+    y0, y1 = ROOM_Y
+    cx, cy, hx, hy = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2
     floor = f'contype="0" conaffinity="{_BIT_BOX}" priority="1"'
     if len(bands) == 1:
         b = bands[0]
-        parts.append(
-            f'<geom name="band_0" type="plane" pos="{cx:.6g} {cy:.6g} 0" '
-            f'size="{hx:.6g} {hy:.6g} 0.1" friction="{b.mu:.6g} 0.005 0.0001" {floor} '
-            f'rgba="{_fmt(b.rgba)}"/>'
-        )
-    else:
-        for i, b in enumerate(bands):
-            by, bh = (b.y_low + b.y_high) / 2, (b.y_high - b.y_low) / 2
-            parts.append(
-                f'<geom name="band_{i}" type="box" pos="{cx:.6g} {by:.6g} -0.05" '
-                f'size="{hx:.6g} {bh:.6g} 0.05" friction="{b.mu:.6g} 0.005 0.0001" {floor} '
-                f'rgba="{_fmt(b.rgba)}"/>'
-            )
+        return [f'<geom name="band_0" type="plane" pos="{cx:.6g} {cy:.6g} 0" '
+                f'size="{hx:.6g} {hy:.6g} 0.1" friction="{b.mu:.6g} 0.005 0.0001" {floor} '
+                f'rgba="{_fmt(b.rgba)}"/>']
+    return [f'<geom name="band_{i}" type="box" pos="{cx:.6g} {(b.y_low + b.y_high) / 2:.6g} '
+            f'-0.05" size="{hx:.6g} {(b.y_high - b.y_low) / 2:.6g} 0.05" '
+            f'friction="{b.mu:.6g} 0.005 0.0001" {floor} rgba="{_fmt(b.rgba)}"/>'
+            for i, b in enumerate(bands)]
+
+
+def _goal_geoms(goal_rect: tuple[float, float, float, float] | None,
+               goal_circle: float | None) -> list[str]:
+    """The goal regions, drawn only."""
+    parts = []
     decor = 'contype="0" conaffinity="0"'
     if goal_rect is not None:
         gx0, gx1, gy0, gy1 = goal_rect
@@ -265,18 +233,40 @@ def scene_xml(
             f'<geom name="goal" type="cylinder" pos="0 0 0.001" size="{goal_circle:.6g} 0.001" '
             f'{decor} rgba="0.2 0.8 0.3 0.3"/>'
         )
-    parts.append(_robot_xml((0.0, 0.0)))
-    for i, box in enumerate(boxes):
-        sx, sy, sz = box.size
-        parts.append(
-            f"""
-    <body name="{box.name}" pos="{1.0 + i:.6g} 0 {sz / 2:.6g}">
+    return parts
+
+
+def _box_bodies(boxes: Sequence[BoxSpec]) -> list[str]:
+    return [f"""
+    <body name="{box.name}" pos="{1.0 + i:.6g} 0 {box.size[2] / 2:.6g}">
       <freejoint name="{box.name}_root"/>
-      <geom name="{box.name}" type="box" size="{sx / 2:.6g} {sy / 2:.6g} {sz / 2:.6g}"
+      <geom name="{box.name}" type="box" size="{_fmt([x / 2 for x in box.size])}"
             mass="{box.mass:.6g}" contype="{_BIT_BOX}" conaffinity="{_BIT_BOX | _BIT_CHASSIS}"
             friction="{BOX_FRICTION:.6g} 0.005 0.0001" rgba="{_fmt(box.rgba)}"/>
-    </body>"""
-        )
+    </body>""" for i, box in enumerate(boxes)]
+
+
+def scene_xml(*, boxes: Sequence[BoxSpec], bands: Sequence[Band],
+              goal_rect: tuple[float, float, float, float] | None = None,
+              goal_circle: float | None = None, timestep: float = PHYSICS_DT,
+              iterations: int = SOLVER_ITERATIONS, ls_iterations: int = SOLVER_LS_ITERATIONS,
+              tolerance: float = SOLVER_TOLERANCE,
+              max_contact_points: int = MAX_CONTACT_POINTS) -> str:
+    """MJCF of the classroom with the robot, ``boxes`` and the box floor ``bands``.
+
+    Args:
+        boxes: the interactive boxes (their poses are set at reset).
+        bands: box-floor friction bands. One band becomes an infinite plane (cheapest
+            collision); several become box tiles, one per band, top face at z = 0.
+        goal_rect: (x_low, x_high, y_low, y_high) of a rectangular goal, drawn only.
+        goal_circle: radius of a circular goal region around the origin, drawn only.
+        timestep: the physics step (s).
+        iterations, ls_iterations: Newton solver iterations (MJX cost grows with both).
+        tolerance: the solver's early-stopping tolerance (0: every iteration runs).
+        max_contact_points: contacts kept per step, deepest first (0: all candidates).
+    """
+    parts = [*_room_geoms(), *_band_geoms(bands), *_goal_geoms(goal_rect, goal_circle),
+             _robot_xml((0.0, 0.0)), *_box_bodies(boxes)]
     world = "\n    ".join(parts)
     kv, effort, vmax = WHEEL_KV, WHEEL_EFFORT, MAX_WHEEL_SPEED
     servo = (

@@ -1,8 +1,8 @@
 """One sweep over two processes of two CPU devices each (JAX's multi-controller runtime, gloo
 collectives), launched as the CLI is on a cluster: the same metrics as one process, one run
-directory written by process 0, and a checkpoint of the two processes resumed by one (issue 55);
-and the faults: a process killed, or one failing alone, stops the other within the fault timeout
-with one line.
+directory written by process 0, and a checkpoint of the two processes resumed by one and one of
+one process resumed by two (issue 55); and the faults: a process killed, or one failing alone,
+stops the other within the fault timeout with one line.
 
 On this CPU the two processes' results are bit-identical to one process with 4 devices (one
 member per device either way), and equal to one process with 1 device, the reference here, to
@@ -110,24 +110,49 @@ def test_two_processes_give_the_metrics_of_one(two_processes, one_process,
         assert {"ocdbt.process_0", "ocdbt.process_1"} <= written
 
 
-def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process, tmp_path,
-                                                      assert_trees_close):
-    """The two-process run as if killed after chunk 1, continued by one process."""
-    out = tmp_path / "moved"
-    shutil.copytree(two_processes[0], out)
+def _killed_after_chunk_1(run: Path, out: Path) -> Path:
+    """A copy of the finished ``run`` at ``out`` as if killed after chunk 1 of 2."""
+    shutil.copytree(run, out)
     shutil.rmtree(out / "checkpoints" / "2")
     (out / "checkpoints" / "2.sha256").unlink()
     for name in ("metrics.json", "embeddings.npz", "subgoals.json", "cells.npy"):
         (out / name).unlink()
+    return out
+
+
+def _assert_results_close(got: Path, want: Path, assert_trees_close) -> None:
+    for a, b in zip(_results(got), _results(want)):
+        if isinstance(a, np.ndarray):
+            np.testing.assert_allclose(a, b, atol=1e-5)
+        else:
+            assert_trees_close(a, b, rel=1e-5, abs=1e-6)
+
+
+def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process, tmp_path,
+                                                      assert_trees_close):
+    """The two-process run as if killed after chunk 1, continued by one process."""
+    out = _killed_after_chunk_1(two_processes[0], tmp_path / "moved")
     ran = []
     resumed = run_study(TINY, out=str(out), resume=True, make_figures=False,
                         after_chunk=lambda index, state: ran.append(index))
     assert ran == [1]  # only chunk 2: chunk 1 came from the two processes' checkpoint
-    for got, want in zip(_results(resumed.path), _results(one_process.path)):
-        if isinstance(got, np.ndarray):
-            np.testing.assert_allclose(got, want, atol=1e-5)
-        else:
-            assert_trees_close(got, want, rel=1e-5, abs=1e-6)
+    _assert_results_close(resumed.path, one_process.path, assert_trees_close)
+
+
+def test_a_checkpoint_of_one_process_resumes_as_two(one_process, tmp_path, two_local_processes,
+                                                    assert_trees_close):
+    """The one-process run (one device) as if killed after chunk 1, continued by two processes
+    of two devices: each restores its devices' members of the one-process checkpoint."""
+    out = _killed_after_chunk_1(one_process.path, tmp_path / "moved")
+    _, outputs, _ = _launch(two_local_processes, out, "--resume")
+    for code, _, stderr in outputs:
+        assert code == 0, stderr[-3000:]
+    _assert_results_close(out, one_process.path, assert_trees_close)
+    # Chunk 1 is the one process's checkpoint; only chunk 2 was trained, by the two.
+    for step, writers in ((1, {"ocdbt.process_0"}), (2, {"ocdbt.process_0", "ocdbt.process_1"})):
+        written = {p.name for p in (out / "checkpoints" / str(step) / "default").iterdir()}
+        assert {name for name in written if name.startswith("ocdbt.process_")} == writers
+    assert [row["chunk"] for row in read_curves(out / "metrics.jsonl")] == [1, 2]
 
 
 def test_a_run_directory_refused_by_process_0_is_refused_by_every_process(two_processes,

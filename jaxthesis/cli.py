@@ -77,7 +77,7 @@ def _add_cluster_options(parser: argparse.ArgumentParser) -> None:
 
 # The studies whose run directory and checkpoints are written right by several processes
 # (process 0 writes the files, every process its checkpoint shards); the others refuse them.
-MULTI_PROCESS_STUDIES = ("reachability", "dt")
+MULTI_PROCESS_STUDIES = ("reachability", "pushing", "dt")
 
 
 def _join(name: str, args: argparse.Namespace) -> None:

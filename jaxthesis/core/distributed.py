@@ -10,6 +10,7 @@ span them all.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 import re
 import socket
@@ -19,6 +20,7 @@ from collections.abc import Mapping
 
 import jax
 import numpy as np
+from jax._src import distributed as jax_distributed  # its client's barrier: no public API yet
 from jax.experimental import multihost_utils
 
 ENV_COORDINATOR = "JAXTHESIS_COORDINATOR"
@@ -227,6 +229,20 @@ def leave(code: int) -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)
+
+
+_barriers = itertools.count()
+
+
+def barrier(name: str, *, timeout_s: int = 3600) -> None:
+    """Returns once every process got here (alone: at once). It waits on the coordination
+    service, not on a collective, whose set-up (gloo's) gives up after 30 s: a process far
+    behind the others, say one compiling what the others found in the compilation cache
+    (JAX caches only process 0's programs), would fail them."""
+    if not joined():
+        return
+    jax_distributed.global_state.client.wait_at_barrier(
+        f"jaxthesis/{next(_barriers)}/{name}", timeout_in_ms=timeout_s * 1000)
 
 
 def is_main() -> bool:

@@ -469,6 +469,9 @@ def run_chunks(
         if latest is not None:
             state = from_saved(checkpointer.restore(latest, to_saved(state)))
             start = latest
+    if distributed.joined() and hasattr(chunk, "lower"):  # a jitted chunk, over processes
+        chunk.lower(state).compile()  # kept by jax.jit: the first chunk runs it
+        distributed.barrier("first chunk compiled")  # then all start it together
     main = distributed.is_main()
     if main:
         _truncate_curves(run.curves, start)

@@ -186,7 +186,7 @@ class PushEnv:
         self._batch_axis = batch_axis
         mj = scene.mj_model
         self._mjx_model = scene.mjx_model
-        self._data0 = mjx.make_data(scene.mjx_model)
+        self._data0 = mjx.make_data(scene.mjx_model, device=jax.local_devices()[0])  # scene.py
         self._qpos0 = np.asarray(mj.qpos0, np.float32)
         self._nominal_mass = np.asarray(mj.body_mass[scene.box_body], np.float32)
         self._nominal_inertia = np.asarray(mj.body_inertia[scene.box_body], np.float32)

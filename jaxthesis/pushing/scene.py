@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
+import jax
 import mujoco
 import numpy as np
 
@@ -383,7 +384,9 @@ def build_scene(
     box_joints = [jid(f"{b.name}_root") for b in boxes]
     return Scene(
         mj_model=mj_model,
-        mjx_model=mjx.put_model(mj_model),
+        # this process's own device: mjx's default, jax.devices()[0], is process 0's when the
+        # run spans several processes (jaxthesis.core.distributed); alone, the same device
+        mjx_model=mjx.put_model(mj_model, device=jax.local_devices()[0]),
         robot_qpos=int(mj_model.jnt_qposadr[root]),
         robot_qvel=int(mj_model.jnt_dofadr[root]),
         box_qpos=np.array([mj_model.jnt_qposadr[j] for j in box_joints]),

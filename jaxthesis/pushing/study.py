@@ -34,6 +34,7 @@ import numpy as np
 
 from jaxthesis.core import config as config_lib
 from jaxthesis.core.checkpoint import NonEmptyLeaves
+from jaxthesis.core.distributed import is_main
 from jaxthesis.core.run import (
     SAVE_FIELDS,
     RunDir,
@@ -51,6 +52,7 @@ from jaxthesis.core.run import (
 from jaxthesis.core.sharding import (
     member_mesh,
     member_sharding,
+    real_members,
     shard_members,
     unshard_members,
 )
@@ -78,10 +80,12 @@ def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: Trai
                   members: list[Member], after_chunk=None):
     """Trains every member as one vmapped program, chunk by chunk; returns the final state.
 
-    Members are sharded over every visible device (padded to a multiple of their count,
-    :mod:`jaxthesis.core.sharding`); checkpoints hold the real members only, so a run restores
-    on any device count. ``after_chunk(index, state)``, if given, is called after each chunk
-    (live plots, tests) with the padded, sharded state.
+    Members are sharded over every visible device, those of every process of a cluster
+    included (padded to a multiple of their count, :mod:`jaxthesis.core.sharding`);
+    checkpoints hold the real members only, left on the mesh (each process writes its own
+    pieces), so a run restores on any device and process count. ``after_chunk(index,
+    state)``, if given, is called after each chunk (live plots, tests) with the padded,
+    sharded state.
     """
     mesh = member_mesh()
     count = len(members)
@@ -107,7 +111,7 @@ def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: Trai
                       run=run, checkpoint_every=config.checkpoint_every, resume=resume,
                       summarize=lambda m: summarize_chunk(unshard_members(m, count), batch),
                       desc=f"pushing {config.task} x{count}", after_chunk=hook,
-                      to_saved=lambda kept: unshard_members(kept, count),
+                      to_saved=lambda kept: real_members(kept, count, mesh),
                       from_saved=lambda kept: shard_members(kept, mesh),
                       finite=lambda kept: layout.unpack(kept).params,
                       members=[m.label for m in members])
@@ -267,7 +271,10 @@ def write_results(config: PushingConfig, run: RunDir, members: list[Member],
 @releases_run_locks
 def run_study(config: PushingConfig, *, out: str | None = None, resume: bool = False,
               make_figures: bool = True, after_chunk=None) -> RunDir:
-    """Trains, evaluates and writes the run directory; returns it."""
+    """Trains, evaluates and writes the run directory; returns it.
+
+    Over several processes each trains its devices' members, every process evaluates every
+    member (the same numbers) and process 0 alone writes the results."""
     run = prepare_run_dir(out, "pushing", config, resume=resume)
     if already_finished(run, resume=resume):
         return run
@@ -278,6 +285,8 @@ def run_study(config: PushingConfig, *, out: str | None = None, resume: bool = F
     episodes = evaluate_members(config, env, state, members)
     scores = [score(jax.tree.map(lambda x, i=i: np.asarray(x)[i], episodes),
                     is_mass=env.is_mass) for i in range(len(members))]
+    if not is_main():
+        return run
     write_results(config, run, members, episode_arrays(episodes), scores, final_bounds(state),
                   int(np.asarray(state.env_steps)[0]), make_figures=make_figures)
     return run

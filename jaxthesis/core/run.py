@@ -420,6 +420,9 @@ def run_chunks(*, state: Any, chunk: Callable[[Any], tuple[Any, Any]], num_chunk
     """
     checkpointer = Checkpointer(run.checkpoints)
     state, start = _restored(checkpointer, state, resume, to_saved, from_saved)
+    if distributed.joined() and hasattr(chunk, "lower"):  # a jitted chunk, over processes
+        chunk.lower(state).compile()  # kept by jax.jit: the first chunk runs it
+        distributed.barrier("first chunk compiled")  # then all start it together
     main = distributed.is_main()
     if main:
         _truncate_curves(run.curves, start)

@@ -388,6 +388,14 @@ def _non_finite_message(bad: list[int], members: Sequence[str] | None, done: int
             "--out: resuming would diverge again")
 
 
+def _compile_together(chunk: Callable, state: Any) -> None:
+    """Over processes, compiles a jitted ``chunk`` and waits for every process to have done so,
+    so that none meets the first chunk's collectives while another still compiles."""
+    if distributed.joined() and hasattr(chunk, "lower"):
+        chunk.lower(state).compile()  # kept by jax.jit: the first chunk runs it
+        distributed.barrier("first chunk compiled")
+
+
 def run_chunks(*, state: Any, chunk: Callable[[Any], tuple[Any, Any]], num_chunks: int,
                run: RunDir, checkpoint_every: int = 1, resume: bool = False,
                summarize: Callable[[Any], dict] | None = None, desc: str = "train",
@@ -420,9 +428,7 @@ def run_chunks(*, state: Any, chunk: Callable[[Any], tuple[Any, Any]], num_chunk
     """
     checkpointer = Checkpointer(run.checkpoints)
     state, start = _restored(checkpointer, state, resume, to_saved, from_saved)
-    if distributed.joined() and hasattr(chunk, "lower"):  # a jitted chunk, over processes
-        chunk.lower(state).compile()  # kept by jax.jit: the first chunk runs it
-        distributed.barrier("first chunk compiled")  # then all start it together
+    _compile_together(chunk, state)
     main = distributed.is_main()
     if main:
         _truncate_curves(run.curves, start)

@@ -21,6 +21,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
+# Three MJX compilations, process 1's never from the cache (JAX writes only process 0's): about
+# 9 min on 2 shared cores (session 46), half the suite's budget, so the suite runs it on request.
+pytestmark = pytest.mark.skipif(not os.environ.get("JAXTHESIS_SLOW_TESTS"),
+                                reason="9 min; JAXTHESIS_SLOW_TESTS=1 runs it")
+
 # 2 reward variants x 2 seeds: 4 members; tests/pushing/test_pushing_train.py's tiny sizes.
 TINY = ["--task", "friction", "--reward", "basic", "physics", "--seeds", "1", "4",
         "--num-envs", "2", "--unroll-length", "8", "--minibatch-size", "8", "--num-epochs", "2",

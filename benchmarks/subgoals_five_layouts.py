@@ -28,6 +28,21 @@ eps_mads, the config's reference states) and writes ``DIR/rules.json`` and ``DIR
 (subgoal F1, precision and recall against min_samples, per layout, at C = 64 with P_X) and
 ``DIR/noise.png`` (how often each cell is a subgoal, over seeds and references, under the old
 rule, min_samples 4 and eps_mads 2, and under the config's defaults).
+
+    python benchmarks/subgoals_five_layouts.py directed RUN_OR_NPZ --out DIR [--contrast NPZ]
+
+``directed`` explains the directed ``one_way`` layout's subgoal F1 by min_samples (4-16, each
+with the rule's eps_mads): from a ``jaxthesis reachability --layout one_way`` run directory (its
+tau = 1 members; ``--save-npz`` keeps them keyed as ``train`` keys them) or such an npz, for
+each reference it tells the door entered from the reference's room from the other door and
+records whether each door cell is a subgoal, a core point or a border point
+(``analysis.dbscan_margins``), which doors a subgoal lies within one cell of, and the F1 within
+one cell and on the door cells themselves. It adds the exact share of each door's C-step
+predecessors that lie in each adjacent room (one_way and Four Rooms) and, with ``--contrast``
+(the five-layout npz), how often Four Rooms' doorways of the reference's room are subgoals, and
+with ``--rules`` (their rules.json) every rule of the grid under which the directed layout
+reaches F1 0.8 at C = 64, beside the five layouts' F1 under it. It prints tables and writes
+``DIR/one_way.json``, ``DIR/one_way.png`` and ``DIR/one_way_noise.png``.
 """
 
 from __future__ import annotations
@@ -320,6 +335,290 @@ def _rules_figure(path: Path, grid: dict, mads: float) -> None:
     plt.close(fig)
 
 
+def load_embeddings(source: str) -> dict:
+    """{"layout|C|negative|seed|phi" or "|psi": array} from a keyed npz (as ``train`` writes)
+    or from a ``jaxthesis reachability`` run directory (its tau = 1 members)."""
+    path = Path(source)
+    if path.is_file():
+        data = np.load(path)
+        return {k: data[k] for k in data.files}
+    layout = json.loads((path / "config.json").read_text())["layout"]
+    data = np.load(path / "embeddings.npz")
+    out = {}
+    for i, label in enumerate(data["members"]):
+        fields = dict(item.split("=") for item in str(label).split(","))
+        if float(fields["tau"]) != 1.0:
+            continue
+        key = f"{layout}|{fields['C']}|{fields['neg']}|{fields['seed']}"
+        out[key + "|phi"] = data["phi"][i].astype(np.float32)
+        out[key + "|psi"] = data["psi"][i].astype(np.float32)
+    return out
+
+
+def room_of(layout: gridworld.Layout, cell) -> set:
+    """The cells reachable from ``cell`` by moves (either way) that cross no marked cell."""
+    free = layout.free.copy()
+    for mark in layout.bottlenecks:
+        free[mark] = False
+    seen, stack = {tuple(int(v) for v in cell)}, [tuple(int(v) for v in cell)]
+    while stack:
+        r, c = stack.pop()
+        for dr, dc in gridworld.ACTIONS[:4]:
+            step = (r + dr, c + dc)
+            if free[step] and step not in seen:
+                seen.add(step)
+                stack.append(step)
+    return seen
+
+
+def entered_from(layout: gridworld.Layout, room: set, mark) -> bool:
+    """Whether one move from a cell of ``room`` enters the marked cell ``mark``."""
+    return any(layout.step(r, c, action) == tuple(mark) for r, c in room for action in range(4))
+
+
+def predecessor_shares(layout: gridworld.Layout, C: int) -> dict:
+    """Per marked cell x, the share of the exact P(Y = y, X = x) (eq. C.4) whose y lies in the
+    rooms next to x that enter it in one move, and in those that do not: where the C-step
+    pairs ending at the door start."""
+    joint = ground_truth(ReachabilityConfig(), layout, C).joint
+    out = {}
+    for mark in layout.bottlenecks:
+        x = gridworld.cell_index(layout, mark)
+        rooms = []
+        for dr, dc in gridworld.ACTIONS[:4]:
+            side = (mark[0] + dr, mark[1] + dc)
+            if layout.free[side] and side not in layout.bottlenecks:
+                room = room_of(layout, side)
+                if room not in rooms:
+                    rooms.append(room)
+        shares = {"entered_from": [], "not_entered_from": []}
+        for room in rooms:
+            share = joint[[gridworld.cell_index(layout, c) for c in room], x].sum()
+            role = "entered_from" if entered_from(layout, room, mark) else "not_entered_from"
+            shares[role].append(round(float(share / joint[:, x].sum()), 3))
+        out[f"{mark[0]},{mark[1]}"] = shares
+    return out
+
+
+def door_roles(layout: gridworld.Layout, sim: np.ndarray, C: int, references) -> list[dict]:
+    """For each reference and min_samples, the fate of each door (see ``directed``)."""
+    from jaxthesis.reachability import analysis, metrics
+
+    cells, marks = layout.cells, np.array(layout.bottlenecks)
+    rows = []
+    for reference in references:
+        room = room_of(layout, cells[reference])
+        distance = analysis.reference_distance(sim, int(reference))
+        for ms in MIN_SAMPLES:
+            ms, mads = analysis.dbscan_rule(C, min_samples=ms)
+            _, core, reach = analysis.dbscan_margins(distance, min_samples=ms, mads=mads)
+            _, found = analysis.find_subgoals(distance, min_samples=ms, mads=mads)
+            row = {"reference": cells[reference].tolist(), "min_samples": ms, "mads": mads,
+                   "f1": metrics.subgoal_scores(cells[found], marks)["f1"],
+                   "f1_exact": metrics.subgoal_scores(cells[found], marks, tolerance=0)["f1"],
+                   "precision": metrics.subgoal_scores(cells[found], marks)["precision"],
+                   "subgoals": cells[found].tolist()}
+            for mark in layout.bottlenecks:
+                i = gridworld.cell_index(layout, mark)
+                role = "exit" if entered_from(layout, room, mark) else "other"
+                near = np.abs(cells[found] - np.array(mark)).max(-1) <= 1 if len(found) else []
+                row[role] = {"cell": list(mark), "found": bool(np.any(near)),
+                             "noise": bool(not core[i] and reach[i] > 1), "core": bool(core[i]),
+                             "reach": float(reach[i])}
+            rows.append(row)
+    return rows
+
+
+def directed(args) -> None:
+    from jaxthesis.reachability import analysis
+
+    data = load_embeddings(args.source)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.save_npz:
+        np.savez_compressed(args.save_npz, **data)
+    keys = sorted({k.rsplit("|", 1)[0] for k in data})
+    name = keys[0].split("|")[0]
+    layout = gridworld.get_layout(name)
+    references = analysis.spread_cells(layout.cells,
+                                       gridworld.cell_index(layout, layout.start),
+                                       ReachabilityConfig().references)
+    by_c: dict = {}
+    for key in keys:
+        _, C, negative, seed = key.split("|")
+        if negative != "px":
+            continue
+        sim = data[key + "|phi"].astype(np.float64) @ data[key + "|psi"].astype(np.float64).T
+        by_c.setdefault(int(C), []).extend(
+            dict(r, seed=int(seed)) for r in door_roles(layout, sim, int(C), references))
+    contrast: dict = {}
+    if args.contrast:
+        other = np.load(args.contrast)
+        four = gridworld.get_layout("four_rooms")
+        four_refs = analysis.spread_cells(four.cells, gridworld.cell_index(four, four.start),
+                                          ReachabilityConfig().references)
+        for seed in (0, 1, 2):
+            sim = (other[f"four_rooms|64|px|{seed}|phi"].astype(np.float64)
+                   @ other[f"four_rooms|64|px|{seed}|psi"].astype(np.float64).T)
+            for row in _four_rooms_doors(four, sim, four_refs):
+                contrast.setdefault(row["min_samples"], []).append(row["noise"])
+    shares = {f"{n},C={C}": predecessor_shares(gridworld.get_layout(n), C)
+              for n in (name, "four_rooms") for C in sorted(by_c)}
+    print("| C | min_samples | eps_mads | F1 (within one cell) | F1 (the door cells) | precision "
+          "| recall: door entered from r's room / the other door | door entered from r's room: "
+          "subgoal / core / border | the other door: subgoal |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    summary = {}
+    for C, rows in sorted(by_c.items(), reverse=True):
+        for ms in MIN_SAMPLES:
+            sel = [r for r in rows if r["min_samples"] == ms]
+            mean = {f: float(np.mean([r[f] for r in sel])) for f in ("f1", "f1_exact",
+                                                                      "precision")}
+            for role in ("exit", "other"):
+                for f in ("found", "noise", "core"):
+                    mean[f"{role}_{f}"] = float(np.mean([r[role][f] for r in sel]))
+            mean["exit_border"] = 1.0 - mean["exit_noise"] - mean["exit_core"]
+            mean["runs"], mean["mads"] = len(sel), sel[0]["mads"]
+            summary[f"C={C},min_samples={ms}"] = mean
+            print(f"| {C} | {ms} | {sel[0]['mads']} | {mean['f1']:.2f} | {mean['f1_exact']:.2f} | "
+                  f"{mean['precision']:.2f} | {mean['exit_found']:.2f} / {mean['other_found']:.2f}"
+                  f" | {mean['exit_noise']:.2f} / {mean['exit_core']:.2f} / "
+                  f"{mean['exit_border']:.2f} | {mean['other_noise']:.2f} |")
+    print(f"\n({len(by_c[max(by_c)]) // len(MIN_SAMPLES)} (seed, reference) runs per row.) "
+          "Exact share of each door's C-step predecessors, P(Y = y, X = door), in the adjacent "
+          "rooms that enter it in one move / in those that do not:")
+    for key, value in shares.items():
+        print(f"- {key}: " + "; ".join(
+            f"({cell}) {', '.join(f'{v:.2f}' for v in s['entered_from'])} / "
+            f"{', '.join(f'{v:.2f}' for v in s['not_entered_from']) or '-'}"
+            for cell, s in value.items()))
+    if args.rules:
+        _directed_rule_grid(layout, data, references, json.loads(Path(args.rules).read_text()))
+    if contrast:
+        print("\nFour Rooms (--contrast, C = 64, P_X): share of runs in which a doorway of the "
+              "reference's room is a subgoal: " + ", ".join(
+                  f"{ms}: {np.mean(v):.2f}" for ms, v in sorted(contrast.items())))
+    (out / "one_way.json").write_text(json.dumps(
+        {"source": str(args.source), "summary": summary, "predecessor_shares": shares,
+         "four_rooms_own_doorway_subgoal_share": {str(k): float(np.mean(v))
+                                                  for k, v in contrast.items()},
+         "runs": {str(C): rows for C, rows in by_c.items()}}))
+    _directed_figures(out, layout, by_c, summary, contrast)
+
+
+def _directed_rule_grid(layout, data: dict, references, rules: dict) -> None:
+    """Every DBSCAN rule of ``rules``' grid at C = 64 with P_X: the directed layout's F1 beside
+    the five layouts' (from ``rules.json``), and whether the rule keeps each of them at least as
+    high as the default rule does."""
+    from jaxthesis.reachability import analysis, metrics
+
+    cells, marks = layout.cells, np.array(layout.bottlenecks)
+    f1 = np.zeros((len(MIN_SAMPLES), len(EPS_MADS)))
+    seeds = sorted({k.split("|")[3] for k in data if k.split("|")[1:3] == ["64", "px"]})
+    for seed in seeds:
+        key = f"{layout.name}|64|px|{seed}"
+        sim = data[key + "|phi"].astype(np.float64) @ data[key + "|psi"].astype(np.float64).T
+        for reference in references:
+            distance = analysis.reference_distance(sim, int(reference))
+            for (i, ms), (j, mads) in itertools.product(enumerate(MIN_SAMPLES),
+                                                        enumerate(EPS_MADS)):
+                _, found = analysis.find_subgoals(distance, min_samples=ms, mads=mads)
+                f1[i, j] += metrics.subgoal_scores(cells[found], marks)["f1"] / (
+                    len(seeds) * len(references))
+    five = {n: np.array(rules["f1_precision_recall_mean_over_seeds"][f"{n},C=64,px"])[..., 0]
+            for n in LAYOUTS}
+    ms0, mads0 = analysis.dbscan_rule(64)
+    i0, j0 = MIN_SAMPLES.index(ms0), EPS_MADS.index(mads0)
+    print(f"\nC = 64, P_X: the rules under which {layout.name}'s F1 is at least 0.8, beside the "
+          f"five layouts' F1 (rules.json); the default ({ms0}, {mads0}) gives {f1[i0, j0]:.2f} "
+          "and " + ", ".join(f"{n} {v[i0, j0]:.2f}" for n, v in five.items()))
+    print(f"\n| min_samples | eps_mads | {layout.name} | " + " | ".join(LAYOUTS)
+          + " | layouts below the default |")
+    print("| --- | --- | --- | " + " | ".join("---" for _ in LAYOUTS) + " | --- |")
+    for (i, ms), (j, mads) in itertools.product(enumerate(MIN_SAMPLES), enumerate(EPS_MADS)):
+        if f1[i, j] < 0.8:
+            continue
+        worse = [n for n, v in five.items() if round(v[i, j], 2) < round(v[i0, j0], 2)]
+        print(f"| {ms} | {mads} | {f1[i, j]:.2f} | "
+              + " | ".join(f"{v[i, j]:.2f}" for v in five.values())
+              + f" | {len(worse)}: {', '.join(worse) or '-'} |")
+
+
+def _four_rooms_doors(layout: gridworld.Layout, sim: np.ndarray, references) -> list[dict]:
+    """For each reference and min_samples: whether each doorway of its room is a subgoal."""
+    from jaxthesis.reachability import analysis
+
+    rows = []
+    for reference in references:
+        room = room_of(layout, layout.cells[reference])
+        distance = analysis.reference_distance(sim, int(reference))
+        for ms in MIN_SAMPLES:
+            ms, mads = analysis.dbscan_rule(64, min_samples=ms)
+            _, core, reach = analysis.dbscan_margins(distance, min_samples=ms, mads=mads)
+            for mark in layout.bottlenecks:
+                i = gridworld.cell_index(layout, mark)
+                if entered_from(layout, room, mark):
+                    rows.append({"min_samples": ms,
+                                 "noise": bool(not core[i] and reach[i] > 1)})
+    return rows
+
+
+def _directed_figures(out: Path, layout, by_c: dict, summary: dict, contrast: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxthesis.reachability import figures
+
+    C = max(by_c)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+    series = {"subgoal F1 (within one cell)": "f1", "subgoal F1 (the door cells)": "f1_exact",
+              "recall: door entered from r's room": "exit_found",
+              "recall: the other door": "other_found"}
+    for label, field in series.items():
+        axes[0].plot(MIN_SAMPLES, [summary[f"C={C},min_samples={ms}"][field]
+                                   for ms in MIN_SAMPLES], marker="o", ms=3, label=label)
+    status = {"door entered from r's room: a subgoal": "exit_noise",
+              "door entered from r's room: a core point": "exit_core",
+              "the other door: a subgoal": "other_noise"}
+    for label, field in status.items():
+        axes[1].plot(MIN_SAMPLES, [summary[f"C={C},min_samples={ms}"][field]
+                                   for ms in MIN_SAMPLES], marker="o", ms=3, label=label)
+    if contrast:
+        axes[1].plot(sorted(contrast), [np.mean(contrast[ms]) for ms in sorted(contrast)],
+                     marker="s", ms=3, ls="--", color="grey",
+                     label="Four Rooms: a doorway of r's room is a subgoal")
+    runs = len(by_c[C]) // len(MIN_SAMPLES)
+    for ax, title in zip(axes, ("scores", "the door cells themselves (share of runs)")):
+        ax.set_xlabel("DBSCAN min_samples (eps_mads: 2 below 12, 1.5 from 12)")
+        ax.set_title(f"{layout.name}, C = {C}, P_X: {title}; {runs} (seed, reference) runs",
+                     fontsize=8)
+        ax.axvline(12, color="grey", lw=0.6, ls=":")
+        ax.set_ylim(-0.02, 1.02)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "one_way.png", dpi=120)
+    plt.close(fig)
+    panels = []
+    sides = {"left room": lambda cell: cell[1] < layout.shape[1] // 2,
+             "right room": lambda cell: cell[1] > layout.shape[1] // 2}
+    for ms in (4, 12):
+        for side, test in sides.items():
+            sel = [r for r in by_c[C] if r["min_samples"] == ms and test(r["reference"])]
+            counts = np.zeros(len(layout.cells))
+            for r in sel:
+                for cell in r["subgoals"]:
+                    counts[gridworld.cell_index(layout, tuple(cell))] += 1
+            share = counts / max(len(sel), 1)
+            panels.append({"layout": layout, "values": share,
+                           "marked": layout.cells[share >= 0.5],
+                           "title": f"r in the {side}, min_samples {ms} ({len(sel)} runs)"})
+    figures.cell_maps(out / "one_way_noise.png", panels, columns=4,
+                      title=f"{layout.name}, C = {C}, P_X: share of (seed, reference) runs in "
+                      "which a cell is a subgoal (blue: at least half); dotted: the doors")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -338,6 +637,12 @@ def main() -> None:
     p.add_argument("npz")
     p.add_argument("--out", required=True)
     p.add_argument("--eps-mads", type=float, default=1.5, help="the figure's eps_mads")
+    p = sub.add_parser("directed")
+    p.add_argument("source", help="a one_way run directory or a keyed npz")
+    p.add_argument("--out", required=True)
+    p.add_argument("--contrast", help="the five-layout npz, for Four Rooms' doorways")
+    p.add_argument("--save-npz", help="write the tau = 1 members here, keyed as train keys them")
+    p.add_argument("--rules", help="the five layouts' rules.json: the rule grid beside them")
     p = sub.add_parser("score")
     p.add_argument("dir")
     p.add_argument("--rule", default="", help="k=v,k=v overrides of the subgoal rule")
@@ -350,6 +655,8 @@ def main() -> None:
         train(args)
     elif args.command == "rules":
         rules(args)
+    elif args.command == "directed":
+        directed(args)
     elif args.command == "annotations":
         annotations(args)
     else:

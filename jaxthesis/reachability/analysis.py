@@ -84,6 +84,23 @@ def find_subgoals(
     return labels, np.flatnonzero(labels == -1)
 
 
+def dbscan_margins(
+    distance: np.ndarray, *, min_samples: int, mads: float
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Why each cell is or is not a subgoal under :func:`find_subgoals`: (eps, core, reach).
+
+    ``core`` [F] bool: at least ``min_samples`` cells (itself counted) lie within eps, DBSCAN's
+    core points. ``reach`` [F]: each cell's distance to the nearest core point other than
+    itself, over eps (inf where there is none). A cell is noise, a subgoal, exactly when it is
+    not core and ``reach > 1``; a non-core cell with ``reach <= 1`` is a border point, absorbed
+    into the cluster of that core point.
+    """
+    eps = max(dbscan_eps(distance, min_samples=min_samples, mads=mads), 1e-9)
+    core = (distance <= eps).sum(axis=1) >= min_samples
+    others = np.where(core[None, :] & ~np.eye(len(distance), dtype=bool), distance, np.inf)
+    return eps, core, others.min(axis=1) / eps
+
+
 def tsne(distance: np.ndarray, *, seed: int = 0) -> np.ndarray:
     """[F, 2] t-SNE of the cells under a precomputed distance (figure 3.2)."""
     perplexity = min(30.0, (len(distance) - 1) / 3)

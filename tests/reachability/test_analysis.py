@@ -132,3 +132,28 @@ def test_default_dbscan_rule_is_the_open_c_step_neighbourhood_capped_at_12():
     assert analysis.dbscan_rule(64, min_samples=6) == (6, 2.0)
     assert analysis.dbscan_rule(64, mads=3.0) == (12, 3.0)
     assert analysis.dbscan_rule(64, num_cells=9) == (9, 2.0)
+
+
+def test_dbscan_margins_on_five_points_by_hand():
+    # points on a line; min_samples 3, mads 0.5. Each point's 3rd nearest distance (itself
+    # counted): 0.2, 0.1, 0.15, 0.25, 0.6, median 0.2, MAD 0.05, so eps = 0.2 + 0.5 * 1.4826 *
+    # 0.05. Within eps: 0 -> {0, .1, .2}, .1 -> {0, .1, .2}, .2 -> {0, .1, .2, .35}: core;
+    # .35 -> {.2, .35} and .8 -> {.8}: not. .35 is 0.15 from the core .2 (a border point), .8 is
+    # 0.6 from it (noise, the only subgoal).
+    points = np.array([0.0, 0.1, 0.2, 0.35, 0.8])
+    distance = np.abs(points[:, None] - points[None, :])
+    eps, core, reach = analysis.dbscan_margins(distance, min_samples=3, mads=0.5)
+    assert eps == pytest.approx(0.2 + 0.5 * 1.4826 * 0.05)
+    assert core.tolist() == [True, True, True, False, False]
+    np.testing.assert_allclose(reach, np.array([0.1, 0.1, 0.1, 0.15, 0.6]) / eps)
+    _, subgoals = analysis.find_subgoals(distance, min_samples=3, mads=0.5)
+    assert subgoals.tolist() == np.flatnonzero(~core & (reach > 1)).tolist() == [4]
+
+
+def test_dbscan_margins_agree_with_dbscan_on_random_distances():
+    for seed in range(5):
+        distance = analysis.reference_distance(_random_sim(num=30, seed=seed), 0)
+        for min_samples in (3, 6):
+            _, core, reach = analysis.dbscan_margins(distance, min_samples=min_samples, mads=1.0)
+            _, subgoals = analysis.find_subgoals(distance, min_samples=min_samples, mads=1.0)
+            assert subgoals.tolist() == np.flatnonzero(~core & (reach > 1)).tolist()

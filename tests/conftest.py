@@ -1,5 +1,8 @@
 """Test-wide settings: CPU only, and a persistent compilation cache outside the clone."""
 
+import dataclasses
+import fcntl
+import json
 import os
 import socket
 import subprocess
@@ -93,3 +96,31 @@ def two_local_processes():
     """``start(argv) -> (port, procs)`` and ``finish(procs, timeout) -> outputs``: a command
     run as two processes on localhost (issue 55's tests)."""
     return types.SimpleNamespace(start=_start_two_processes, finish=_finish_processes)
+
+
+# The tiny Maze2D expert dataset of tests/datasets/test_dataset_maze.py and tests/dt: 26 tasks x
+# 2 episodes of 600 steps, seed 3.
+MAZE2D_TINY = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2,
+                   progress=False)
+
+
+@pytest.fixture(scope="session")
+def maze2d_expert_data(tmp_path_factory, worker_id):
+    """The report of the one generation of the tiny Maze2D expert dataset that the whole run
+    shares (read-only; copy it to alter it): every xdist worker waits on one lock, and the
+    first generates it under the run's shared temporary directory."""
+    from jaxthesis.datasets.generate import GenerationReport, generate
+
+    base = tmp_path_factory.getbasetemp()
+    root = base if worker_id == "master" else base.parent  # the parent: every worker's
+    done = root / "maze2d-expert-seed3.json"
+    with open(root / "maze2d-expert-seed3.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            report = generate("maze2d", "expert", 1, root / "maze2d-expert-seed3", 3,
+                              **MAZE2D_TINY)
+            done.write_text(json.dumps({**dataclasses.asdict(report), "path": str(report.path)}))
+    fields = json.loads(done.read_text())
+    return GenerationReport(path=Path(fields["path"]), generated=tuple(fields["generated"]),
+                            skipped=tuple(fields["skipped"]),
+                            remaining=tuple(fields["remaining"]))

@@ -22,8 +22,8 @@ TINY = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, prog
 
 
 @pytest.fixture(scope="module")
-def expert_dir(tmp_path_factory):
-    report = generate("maze2d", "expert", 1, tmp_path_factory.mktemp("data"), 3, **TINY)
+def expert_dir(maze2d_expert_data):
+    report = maze2d_expert_data  # generate("maze2d", "expert", 1, ..., 3, **TINY), once a run
     assert report.generated == tuple(range(26)) and report.skipped == ()
     return report.path
 

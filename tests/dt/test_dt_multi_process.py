@@ -11,18 +11,15 @@ import pytest
 
 from jaxthesis.core.config import to_args, validate
 from jaxthesis.core.run import RunDir
-from jaxthesis.datasets.generate import generate
 from jaxthesis.dt.config import DTConfig
 from jaxthesis.dt.study import read_curves, run_study
 
 ROOT = Path(__file__).resolve().parents[2]
-DATA = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, progress=False)
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    root = tmp_path_factory.mktemp("data")
-    generate("maze2d", "expert", 1, root, 3, **DATA)
+def tiny(maze2d_expert_data):
+    root = maze2d_expert_data.path.parents[1]  # the data dir of tests/dt/test_dt_study.py's
     return validate(DTConfig(  # 2 methods x 2 seeds: 4 members, one per device of the 2 x 2
         suite="maze2d", methods=("dt", "task-learned"), prompt_length=2, seeds=(1, 2),
         data_dir=str(root), iterations=4, steps_per_iteration=5, eval_every=2,

@@ -13,20 +13,15 @@ import pytest
 from jaxthesis.core import config as config_lib
 from jaxthesis.core.config import ConfigError, validate
 from jaxthesis.core.run import RunDir
-from jaxthesis.datasets.generate import generate
 from jaxthesis.datasets.storage import DatasetError
 from jaxthesis.dt.config import DTConfig
 from jaxthesis.dt.study import eval_waves, read_curves, run_study, summary_lines
 
-# The generation of tests/datasets/test_dataset_maze.py (shared compiled rollout).
-DATA = dict(prompt_trajectories=1, reference_episodes=1, tasks_per_batch=2, progress=False)
-
 
 @pytest.fixture(scope="module")
-def data_dir(tmp_path_factory):
-    root = tmp_path_factory.mktemp("data")
-    generate("maze2d", "expert", 1, root, 3, **DATA)
-    return root
+def data_dir(maze2d_expert_data):
+    """tests/datasets/test_dataset_maze.py's dataset, generated once a run (read-only)."""
+    return maze2d_expert_data.path.parents[1]
 
 
 @pytest.fixture(scope="module")

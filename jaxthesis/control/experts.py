@@ -351,11 +351,13 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
         if after_chunk is not None:
             after_chunk(index, layout.unpack(kept))
 
-    if config.data_parallel:
+    if config.data_parallel and devices > 1:  # one device splits nothing: the plain programs
         mesh = batch_mesh()
 
         def place(kept: list) -> list:
-            return layout.pack(ppo.shard_envs(layout.unpack(kept), mesh))
+            # from the host, as a restored checkpoint is: device_put then slices numpy arrays
+            # instead of compiling a slicing program for each leaf shape
+            return layout.pack(ppo.shard_envs(layout.unpack(jax.device_get(kept)), mesh))
     else:
         # Committed to the device, as a restored checkpoint is: a resumed run then reuses the
         # compiled chunk instead of lowering a second one for differently committed inputs.

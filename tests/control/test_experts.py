@@ -31,10 +31,12 @@ TINY = experts.ExpertConfig(suite="cheetah-velocity", num_envs=8, unroll_length=
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
+def tiny_run(tmp_path_factory, fresh_lowering):
+    """TINY's run. Every later run of TINY here starts from ``fresh_lowering`` too, so that it
+    lowers to the same programs and finds them in the persistent cache."""
     out = tmp_path_factory.mktemp("expert") / "run"
-    run = experts.run_study(TINY, out=str(out))
-    return run
+    fresh_lowering()
+    return experts.run_study(TINY, out=str(out))
 
 
 # --- the wrapper ------------------------------------------------------------------------------
@@ -185,8 +187,10 @@ def _stop_after_first_chunk(index, state):
         raise Stopped
 
 
-def test_tiny_run_stopped_part_way_resumes_to_the_same_result(tiny_run, tmp_path):
+def test_tiny_run_stopped_part_way_resumes_to_the_same_result(tiny_run, tmp_path,
+                                                              fresh_lowering):
     out = str(tmp_path / "run")
+    fresh_lowering()
     with pytest.raises(Stopped):  # after chunk 1 of 2, its checkpoint and snapshot written
         experts.run_study(TINY, out=out, after_chunk=_stop_after_first_chunk)
     assert [r["chunk"] for r in read_curves(RunDir(out).curves)] == [1]
@@ -194,6 +198,7 @@ def test_tiny_run_stopped_part_way_resumes_to_the_same_result(tiny_run, tmp_path
     with pytest.raises(RunDirError, match="seed"):
         experts.run_study(experts.ExpertConfig(**{**TINY.__dict__, "seed": 1}), out=out,
                           resume=True)
+    fresh_lowering()
     _same_results(experts.run_study(TINY, out=out, resume=True), tiny_run)
 
 
@@ -226,10 +231,10 @@ except experts.ConfigError as err:
 """
 
 
-def test_data_parallel_expert_run_resumes_on_one_device(tiny_run, tmp_path):
+def test_data_parallel_expert_run_resumes_on_one_device(tiny_run, tmp_path, fresh_lowering):
     """--data-parallel on 4 forced devices (issue 6): the tiny run's 8 envs split 2 a device;
-    its checkpoints hold whole arrays, so the run resumes on one device; 6 envs are refused
-    before any work."""
+    its checkpoints hold whole arrays, so the run resumes on one device (with the tiny run's
+    programs: one device splits nothing); 6 envs are refused before any work."""
     import os
     import subprocess
     import sys
@@ -249,6 +254,7 @@ def test_data_parallel_expert_run_resumes_on_one_device(tiny_run, tmp_path):
     assert "stopped after chunk 1" in done.stdout
     assert [r["chunk"] for r in read_curves(out / "metrics.jsonl")] == [1]
     # the chunk-1 checkpoint of 4 devices restores on this one-device process and finishes
+    fresh_lowering()
     run = experts.run_study(config, out=str(out), resume=True)
     got, want = (_untimed(read_curves(r.curves)) for r in (run, tiny_run))
     assert [r["env_steps"] for r in got] == [r["env_steps"] for r in want] == [128, 256]

@@ -331,12 +331,15 @@ def _make_chunk(config: ExpertConfig, run: RunDir, trainer, layout: NonEmptyLeav
 
 
 def _placement(config: ExpertConfig, layout: NonEmptyLeaves):
-    """``kept -> kept`` on the devices: the envs sharded (``data_parallel``), else committed to
-    the device, as a restored checkpoint is, so that a resumed run reuses the compiled chunk
-    instead of lowering a second one for differently committed inputs."""
-    if config.data_parallel:
+    """``kept -> kept`` on the devices: the envs sharded (``data_parallel`` over several
+    devices; one splits nothing and runs the plain programs), from the host as a restored
+    checkpoint is (device_put slices numpy arrays, where device arrays would compile a slicing
+    program per leaf shape); else committed to the device, as a restored checkpoint is, so
+    that a resumed run reuses the compiled chunk."""
+    if config.data_parallel and jax.device_count() > 1:
         mesh = batch_mesh()
-        return lambda kept: layout.pack(ppo.shard_envs(layout.unpack(kept), mesh))
+        return lambda kept: layout.pack(ppo.shard_envs(layout.unpack(jax.device_get(kept)),
+                                                       mesh))
     return lambda kept: jax.device_put(kept, jax.devices()[0])
 
 

@@ -1,25 +1,12 @@
-"""The decision transformer of section 2.4.1 and its five prompts (section 2.5.2), in one file.
+"""The decision transformer of section 2.4.1 and its five prompts (section 2.5.2).
 
-The original DT (Chen et al. 2021): R, s and a each get a linear embedding plus a learned
-timestep embedding, the interleaved ``(R_0, s_0, a_0, R_1, ...)`` passes one LayerNorm and a
-GPT-2 stack without position embeddings (table B.9), and a_t is ``tanh(linear(.))`` of the
-output at s_t. A prompt is a block of tokens before the sequence (Prompt-DT's layout):
-
-============== ================================================================================
-method         prompt tokens
-============== ================================================================================
-dt             none
-task           ``[c, c, c]``: the task parameter c, one token per token type (R, s, a)
-pure-learned   ``[z_R, z_s, z_a]``: learned, n tokens per type (``z_i`` is [n, width])
-task-learned   ``[c, z_R, c, z_s, c, z_a]``: both, 3 (1 + n) tokens
-trajectory     Prompt-DT: J expert segments of H steps, ``(R, s, a)`` per step, 3 J H tokens
-============== ================================================================================
-
-The task and learned tokens come first and read only each other, so they are run once per
-task (``PromptInputs.group``) and read by its sequences as a shared prefix. A model built with
-the union of several methods' parts, run with a :class:`PromptSwitch` masking the parts a
-method lacks, is exactly that method. The choices the text leaves open (c's MLP embedding,
-token order, initialisation, mixed precision) are in docs/chapter2.md, "Departures".
+Chen et al. (2021): R, s, a each get a linear embedding plus a timestep embedding; the interleaved
+``(R_0, s_0, a_0, R_1, ...)`` passes a LayerNorm and a GPT-2 stack (table B.9); a_t is
+``tanh(linear(.))`` at s_t. Prompts (tokens before the sequence): dt none; task ``[c, c, c]``;
+pure-learned ``[z_R, z_s, z_a]`` (n per type); task-learned ``[c, z_R, c, z_s, c, z_a]``;
+trajectory (Prompt-DT) J expert segments of H steps, 3 J H tokens. Task and learned tokens read
+only each other, so they run once per group (``PromptInputs.group``). Departures from the text:
+docs/chapter2.md.
 """
 
 from __future__ import annotations
@@ -137,16 +124,12 @@ class PromptInputs:
     """What a prompt is built from.
 
     Attributes:
-        task: [G, task_dim] task parameters c (zeros of width 0 when unused), one row per
-            prompt group.
-        trajectory: a :class:`Segment` of [B, J H] prompt steps, one per sequence, or None.
-        group: [B] int32, the row of ``task`` that each sequence's prompt is built from; None:
-            row b for sequence b (G = B). Sequences of one group share the task and learned
-            tokens, and those tokens read only each other (they come first, under the causal
-            mask), so the model runs them once per group, not once per sequence.
-        per_group: static; n > 0 says that the sequences come group by group, n to a group
-            (``group`` is ``repeat(arange(G), n)``, as a training batch lays them out), so
-            that they read their group's tokens in place; 0: gathered by ``group``.
+        task: [G, task_dim] task parameters c, one row per prompt group.
+        trajectory: a :class:`Segment` of [B, J H] prompt steps, or None.
+        group: [B] int32, each sequence's row of ``task``; None: row b for sequence b. Shared
+            tokens come first under the causal mask, so they run once per group.
+        per_group: static; n > 0: ``group`` is ``repeat(arange(G), n)`` and rows are read in
+            place; 0: gathered by ``group``.
     """
 
     task: jax.Array
@@ -195,9 +178,9 @@ def _layer_norm(config: ModelConfig, name: str) -> nn.LayerNorm:
 
 @jax.custom_jvp
 def relu(x: jax.Array) -> jax.Array:
-    """``max(x, 0)``, whose derivative reads its output instead of its input (``jax.nn.relu``'s
-    reads ``x``): the same values, and the product before it has one reader, so a GPU can add
-    the bias and apply the ReLU in that product's epilogue."""
+    """``max(x, 0)`` whose derivative reads its output, so a GPU fuses bias and ReLU in the
+    product's epilogue.
+    """
     return jnp.maximum(x, 0)
 
 
@@ -208,9 +191,7 @@ def _relu_jvp(primals, tangents):
 
 
 class QKV(nn.Module):
-    """GPT-2's ``c_attn`` (one [width, 3 width] kernel and its bias, a Dense's parameters and
-    initialisation) as three products, so that q, k and v each come out contiguous: splitting
-    one [.., 3 width] output costs a copy of all three."""
+    """GPT-2's ``c_attn`` as three products, so q, k, v come out contiguous (no split copy)."""
 
     config: ModelConfig
 
@@ -227,9 +208,9 @@ class QKV(nn.Module):
 
 def with_group_rows(spec: str, a: jax.Array, rows: jax.Array, group: jax.Array | None,
                     per_group: int) -> jax.Array:
-    """``einsum(spec, a, rows[group])`` ("b..,b..->b.."): each sequence's ``a`` [B, ...] with
-    its group's row of ``rows`` [G, ...]. With ``per_group`` n > 0 (``group`` is then
-    ``repeat(arange(G), n)``) the rows are read in place, without a gathered [B, ...] copy."""
+    """``einsum(spec, a, rows[group])``: ``a`` [B, ...] with its group's row of ``rows``
+    [G, ...]; with ``per_group`` the rows are read in place, not gathered.
+    """
     if not per_group:
         return jnp.einsum(spec, a, rows[group])
     lhs, rest = spec.split(",")
@@ -240,12 +221,8 @@ def with_group_rows(spec: str, a: jax.Array, rows: jax.Array, group: jax.Array |
 
 
 class CausalSelfAttention(nn.Module):
-    """GPT-2 attention with a key mask on top of the causal mask, over a shared prefix.
-
-    The sequences [B, L] read, before their own causal keys, every valid key of their group's
-    shared prefix [G, Ps] (``group`` [B] picks it, or ``per_group``: see
-    :class:`PromptInputs`); the prefix reads itself causally. Without a prefix (``shared``
-    None) this is plain masked causal attention.
+    """GPT-2 attention with a key mask, reading a shared prefix [G, Ps] before
+    the causal keys (``shared`` None: plain masked causal attention).
     """
 
     config: ModelConfig
@@ -267,8 +244,9 @@ class CausalSelfAttention(nn.Module):
             return (y.reshape(n, length, nh, hs).transpose(0, 2, 1, 3) for y in c_attn(t))
 
         def attend(q, k, v, allowed, prefix=None):
-            """allowed: (N, 1, Lq, Lk) bool; prefix: None or the group rows' keys and values
-            (G, nh, Ps, hs) and their (N, 1, Lq, Ps) mask, read before ``k`` and ``v``."""
+            """allowed: (N, 1, Lq, Lk); prefix: (k, v) of the group rows
+            (G, nh, Ps, hs) and their (N, 1, Lq, Ps) mask.
+            """
             logits = q @ k.transpose(0, 1, 3, 2)
             if prefix is not None:
                 k_p, v_p, prefix_allowed = prefix
@@ -306,9 +284,9 @@ class CausalSelfAttention(nn.Module):
 
 
 class Block(nn.Module):
-    """A pre-LayerNorm GPT-2 block: attention, then a ReLU MLP, each residual; on the shared
-    prefix (None: none) and the sequences alike. With ``queries`` (a slice of the sequence
-    rows) only those rows' outputs are computed, reading every row as keys."""
+    """A pre-LayerNorm GPT-2 block (attention, ReLU MLP) on the prefix and the sequences;
+    ``queries`` computes only those rows.
+    """
 
     config: ModelConfig
 
@@ -348,8 +326,7 @@ class Prompt(nn.Module):
 
     @nn.compact
     def __call__(self, inputs: PromptInputs, switch: PromptSwitch, batch: int) -> PromptTokens:
-        """The task and learned tokens ([G, Ps], G = ``inputs.task``'s rows) and the trajectory
-        prompt's ([B, Pt], B = ``batch``); Ps + Pt = ``prompt_tokens``."""
+        """Shared tokens [G, Ps] and trajectory tokens [B, Pt]; Ps + Pt = ``prompt_tokens``."""
         cfg = self.config
         groups = inputs.task.shape[0]
         per_type: list[list[tuple[jax.Array, jax.Array]]] = [[], [], []]  # R, s, a
@@ -401,13 +378,11 @@ class DecisionTransformer(nn.Module):
     @nn.compact
     def __call__(self, segment: Segment, prompt: PromptInputs, switch: PromptSwitch, *,
                  deterministic: bool = True) -> jax.Array:
-        """Returns actions [B, K, act_dim] in [-1, 1]; the prediction at step t reads only the
-        prompt and the segment's R_<=t, s_<=t, a_<t.
+        """Actions [B, K, act_dim] in [-1, 1]; step t reads the prompt,
+        R_<=t, s_<=t, a_<t.
 
-        The blocks run two streams: the shared prompt tokens, once per group, and each
-        sequence's own tokens (its trajectory prompt, then its segment), which read their
-        group's shared tokens as a prefix. That is the sequence ``[prompt, segment]`` of the
-        Prompt-DT layout, computed without copying the shared tokens into every sequence.
+        Two streams: the shared tokens once per group, and each sequence's own tokens reading them as a
+        prefix (Prompt-DT's ``[prompt, segment]`` without copying the prefix).
         """
         cfg = self.config
         b, k = segment.mask.shape

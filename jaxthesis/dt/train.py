@@ -1,14 +1,8 @@
 """Algorithm 1: training a (prompted) decision transformer on every training task at once.
 
-    trainer = make_train(model_config, settings, data)      # data: TrainData on the device
-    state = jax.vmap(trainer.init)(keys, hypers)            # members: seeds x methods
-    chunk = jax.jit(jax.vmap(trainer.chunk), compiler_options=CHUNK_COMPILER_OPTIONS)
-    state, metrics = chunk(state)
-
-Each step samples ``per_task`` K-step segments from every training task inside the jitted step
-and takes one AdamW step on eq. 2.4's masked action loss (table B.9; the gradient clip of 0.25
-is the Prompt-DT code's, docs/chapter2.md). The learning rate is a per-member array, so members
-of different methods share one program.
+Each step samples ``per_task`` K-step segments from every training task and takes one AdamW
+step on eq. 2.4's masked action loss (table B.9). The learning rate is a per-member array, so
+members of different methods share one program.
 """
 
 from __future__ import annotations
@@ -28,8 +22,7 @@ from jaxthesis.dt.losses import action_loss, error_count, squared_error_sum
 from jaxthesis.dt.model import DecisionTransformer, ModelConfig, PromptInputs, PromptSwitch
 from jaxthesis.dt.model import init_params as init_model_params
 
-# cuBLAS's gemms instead of XLA's Triton fusions, which pad the token rows to their tiles on a
-# GPU (benchmarks/HISTORY.md, "cuBLAS instead of Triton's gemms"); the CPU ignores it.
+# cuBLAS's gemms, not Triton's, which pad token rows (benchmarks/HISTORY.md).
 CHUNK_COMPILER_OPTIONS = {"xla_gpu_enable_triton_gemm": False}
 
 
@@ -69,12 +62,8 @@ class TrainSettings:
 
 @struct.dataclass
 class TrainData:
-    """The training tasks' data on the device.
-
-    Attributes:
-        episodes: training episodes, [n_train, N, T, ...].
-        task: [n_train, d] task parameters.
-        prompts: the training tasks' prompt episodes, [n_train, N_prompt, T, ...].
+    """The training tasks' data on the device: episodes [n_train, N, T, ...], task [n_train, d],
+    prompts [n_train, N_prompt, T, ...].
     """
 
     episodes: Episodes
@@ -84,11 +73,8 @@ class TrainData:
 
 @struct.dataclass
 class Hyper:
-    """Per-member settings that vary within one program.
-
-    Attributes:
-        learning_rate: peak AdamW learning rate.
-        switch: the member's method (:class:`~jaxthesis.dt.model.PromptSwitch`).
+    """Per-member settings that vary within one program: the peak ``learning_rate`` and the
+    method's ``switch``.
     """
 
     learning_rate: jax.Array
@@ -97,15 +83,7 @@ class Hyper:
 
 @struct.dataclass
 class TrainState:
-    """One member's training state.
-
-    Attributes:
-        params: model parameters (the learned prompt included).
-        opt_state: Adam moments.
-        step: gradient steps taken.
-        key: the member's PRNG key; step i's batch and dropout come from ``fold_in(key, i)``.
-        hypers: the member's :class:`Hyper`.
-    """
+    """One member's training state; step i's batch and dropout come from ``fold_in(key, i)``."""
 
     params: Any
     opt_state: Any
@@ -128,8 +106,9 @@ def learning_rate(hypers: Hyper, step: jax.Array, warmup: int) -> jax.Array:
 
 def make_batch(config: ModelConfig, settings: TrainSettings, data: TrainData,
                key: jax.Array):
-    """(segments, prompt inputs) of one step: ``per_task`` segments from every task; the
-    prompt is grouped by task (its task and learned tokens are run once per task)."""
+    """(segments, prompt inputs) of one step: ``per_task`` segments from every task,
+    the prompt grouped by task.
+    """
     key_segments, key_prompts = jax.random.split(key)
     segments, task = sample_segments(data.episodes, key_segments, settings.per_task,
                                      config.context)
@@ -157,8 +136,9 @@ def make_loss(config: ModelConfig, reduce: Callable = action_loss) -> Callable:
 
 
 def make_loss_and_grad(config: ModelConfig, settings: TrainSettings) -> Callable:
-    """``(params, segments, prompt, switch, dropout_key) -> (loss, grads)`` of eq. (2.4) over
-    the whole batch, computed in ``settings.microbatches`` sequential pieces."""
+    """``(params, segments, prompt, switch, dropout_key) -> (loss, grads)`` of eq.
+    (2.4), in ``settings.microbatches`` sequential pieces.
+    """
     pieces = settings.microbatches
 
     def constrain(segments, prompt):  # data parallelism: the sums become all-reduces
@@ -199,9 +179,8 @@ def make_loss_and_grad(config: ModelConfig, settings: TrainSettings) -> Callable
 
 
 def make_chunk(config: ModelConfig, settings: TrainSettings) -> Callable:
-    """``chunk(state, data) -> (state, metrics)``: ``steps_per_chunk`` scanned steps.
-
-    Metrics hold ``loss`` and ``learning_rate`` with a leading [steps] axis.
+    """``chunk(state, data) -> (state, metrics)``: ``steps_per_chunk`` scanned steps;
+    ``loss`` and ``learning_rate`` with a leading [steps] axis.
     """
     loss_and_grad = make_loss_and_grad(config, settings)
     tx = optimizer(settings)
@@ -238,10 +217,8 @@ def make_init(config: ModelConfig, settings: TrainSettings) -> Callable:
 
 
 def make_train(config: ModelConfig, settings: TrainSettings, data: TrainData) -> Trainer:
-    """The :class:`~jaxthesis.core.trainer.Trainer` of one member on ``data``.
-
-    Calling it (``trainer(key, hypers)``) trains the whole run as one pure function; the study
-    instead jits :func:`make_chunk` with the data as an argument and runs it chunk by chunk.
+    """The :class:`~jaxthesis.core.trainer.Trainer` of one member on ``data`` (the study
+    jits :func:`make_chunk` instead, with the data as an argument).
     """
     chunk = make_chunk(config, settings)
     return Trainer(init=make_init(config, settings), chunk=lambda state: chunk(state, data),

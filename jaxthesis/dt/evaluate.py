@@ -1,21 +1,11 @@
 """Algorithm 2: zero-shot evaluation with the transformer in the loop.
 
-Each episode starts its context with (G_i / scale, s_0), asks the model for a_t from the last
-K steps (left-padded and masked while shorter, as the original DT's ``get_action``), steps the
-env, subtracts r_{t+1} / scale from the return-to-go (not with delayed rewards, whose
-returns-to-go stay at the target) and appends (a_t, R_{t+1}, s_{t+1}). Returns after an episode
-ends (``done``) are masked out.
-
-Two drivers share the context code (:func:`start_context`, :func:`push`) and the policy:
-
-- :func:`make_evaluate` (MJX suites, any control-registry env with ``reset(key, params=c)`` /
-  ``step``): tasks x episodes x T steps as one jitted ``lax.scan``;
-- :func:`evaluate_vector` (Meta-World): a host loop over a ``VectorEnv`` of CPU workers
-  (``reset(seed) -> obs [N, obs]``, ``step(actions [N, act]) -> (obs, reward [N], done [N],
-  success [N])``, ``close()``), the policy batched over all N envs in one jitted call a step.
-
-Keys: episode e of task row i uses ``k = fold_in(fold_in(key, i), e)``; its reset draws from
-``fold_in(k, 0)`` and its trajectory prompt from ``fold_in(k, 1)``.
+The context starts at (G_i / scale, s_0); each step takes a_t from the last K steps (left-padded,
+as the original DT's ``get_action``), subtracts r_{t+1} / scale from the return-to-go (not with
+delayed rewards) and appends (a_t, R_{t+1}, s_{t+1}). :func:`make_evaluate` runs MJX suites as one
+``lax.scan``; :func:`evaluate_vector` a host loop over a ``VectorEnv`` (``reset(seed) -> obs
+[N, obs]``, ``step(actions) -> (obs, reward, done, success)``, ``close()``). Episode e of row i
+uses ``k = fold_in(fold_in(key, i), e)``: reset from ``fold_in(k, 0)``, prompt from ``fold_in(k, 1)``.
 """
 
 from __future__ import annotations
@@ -63,9 +53,9 @@ class EvalTasks:
 
     Attributes:
         task: [M, d] task parameters c fed to the prompt.
-        env_params: [M, ...] what the env's ``reset(params=...)`` takes (c for our suites).
-        targets: [M] target returns-to-go, already divided by the return scale.
-        prompts: [M, N_prompt, T, ...] each task's prompt episodes (Trajectory-DT).
+        env_params: [M, ...] what the env's ``reset(params=...)`` takes.
+        targets: [M] target returns-to-go, divided by the return scale.
+        prompts: [M, N_prompt, T, ...] each task's prompt episodes.
         state_mean, state_std: [state_dim] the training normalisation.
     """
 
@@ -79,13 +69,8 @@ class EvalTasks:
 
 @struct.dataclass
 class EvalResult:
-    """Per task row and episode, [M, E].
-
-    Attributes:
-        returns: undiscounted episode returns (what eq. 2.2 normalises).
-        lengths: steps before the episode ended (``done``) or the horizon.
-        success: 1.0 where the env's ``success`` metric was ever on (0 if it has none).
-        actions: [M, E, T, act_dim] the actions taken, when asked for (else None).
+    """Per task row and episode, [M, E]: ``returns`` (what eq. 2.2 normalises), ``lengths``,
+    ``success`` (1.0 where the env's ``success`` was ever on) and, if asked, ``actions`` [M, E, T, act].
     """
 
     returns: jax.Array
@@ -124,8 +109,7 @@ def push(context: Segment, action: jax.Array, state: jax.Array, target: jax.Arra
 
 
 def make_policy(config: ModelConfig) -> Callable:
-    """``act(params, switch, context [B, K], prompt [B]) -> actions [B, act_dim]`` at the last
-    step, deterministic (no dropout)."""
+    """``act(params, switch, context [B, K], prompt [B]) -> actions [B, act_dim]`` at the last step."""
     model = DecisionTransformer(config)
 
     def act(params, switch, context: Segment, prompt: PromptInputs) -> jax.Array:
@@ -135,8 +119,7 @@ def make_policy(config: ModelConfig) -> Callable:
 
 
 def make_member_policy(config: ModelConfig) -> Callable:
-    """``act(params [P], switch [P], context [P * B, K], prompt [P * B]) -> [P * B, act_dim]``:
-    :func:`make_policy` for P stacked members at once, the batch member-major (B rows each)."""
+    """:func:`make_policy` for P stacked members: ``context`` [P * B, K], member-major."""
     act = jax.vmap(make_policy(config))
 
     def act_members(params, switch, context: Segment, prompt: PromptInputs) -> jax.Array:
@@ -150,7 +133,7 @@ def make_member_policy(config: ModelConfig) -> Callable:
 
 def prompt_for(config: ModelConfig, settings: EvalSettings, prompts: Episodes, task: jax.Array,
                key: jax.Array) -> PromptInputs:
-    """One episode's (unbatched-in-spirit, [1]) prompt inputs for task parameter ``task``."""
+    """One episode's prompt inputs ([1]) for task parameter ``task``."""
     trajectory = None
     if config.trajectory_steps:
         one = jax.tree.map(lambda x: x[None], prompts)
@@ -162,11 +145,8 @@ def prompt_for(config: ModelConfig, settings: EvalSettings, prompts: Episodes, t
 
 def make_evaluate(env: Any, config: ModelConfig, settings: EvalSettings, *,
                   record_actions: bool = False) -> Callable:
-    """``evaluate(params, switch, tasks, key) -> EvalResult [M, E]``, pure and jittable.
-
-    The whole evaluation (M tasks x E episodes x T steps, the transformer stepping each env's
-    rolling context) is one ``lax.scan`` over T of a ``vmap`` over episodes.
-    ``record_actions`` also returns every action taken (for tests and figures).
+    """``evaluate(params, switch, tasks, key) -> EvalResult [M, E]``: one ``lax.scan``
+    over T of a ``vmap`` over episodes; ``record_actions`` also returns the actions.
     """
     act = make_policy(config)
     batch1 = lambda tree: jax.tree.map(lambda x: x[None], tree)  # noqa: E731
@@ -225,20 +205,15 @@ def evaluate_vector(env: Any, config: ModelConfig, settings: EvalSettings, param
     """Algorithm 2 over a ``VectorEnv`` of N CPU envs, env n running task row ``rows[n]``.
 
     Args:
-        env: the vector env (module docstring); its n-th env must be set to ``rows[n]``'s task.
-        config, settings: the model and the evaluation.
-        params, switch: one member's parameters and method (or what ``act`` takes: P stacked
-            members for :func:`make_member_policy`, the envs member-major).
-        tasks: the task rows (targets, prompts, normalisation).
-        rows: [N] int task row of each env.
-        keys: [N] episode keys (:func:`episode_key`); only their prompt streams are used here,
-            the env seeds its own resets from ``seed``.
-        seed: passed to ``env.reset``.
+        env: the vector env (module docstring), env n set to ``rows[n]``'s task.
+        params, switch: one member's (or P stacked members' for :func:`make_member_policy`).
+        rows: [N] task row of each env.
+        keys: [N] episode keys; only their prompt streams are used (resets seed from ``seed``).
         act: a jitted :func:`make_policy` to reuse (built here if None).
         record_actions: also return the actions taken, [N, T, act_dim].
 
     Returns:
-        :class:`EvalResult` with shapes [N] (one entry per env).
+        :class:`EvalResult` with shapes [N].
     """
     act = act if act is not None else jax.jit(make_policy(config))
     rows_j = jnp.asarray(rows)
@@ -281,16 +256,10 @@ def _jitted_push():
 
 
 class MJXVectorEnv:
-    """A control-registry env behind the ``VectorEnv`` interface (host-driven, jitted steps).
+    """A control-registry env behind the ``VectorEnv`` interface, to check
+    :func:`evaluate_vector`'s host loop against the jitted scan.
 
-    Not how MJX suites are evaluated (:func:`make_evaluate` is): it lets the host loop of
-    :func:`evaluate_vector` run on any machine and be checked against the jitted scan.
-
-    Args:
-        env: an env with ``reset(key, params=...)`` and ``step``.
-        env_params: [N, ...] each env's task parameter.
-        keys: [N] episode keys; ``reset(seed)`` draws env n's start from
-            ``fold_in(keys[n], seed)`` (seed 0: the scan's reset stream).
+    ``reset(seed)`` draws env n's start from ``fold_in(keys[n], seed)`` (0: the scan's stream).
     """
 
     def __init__(self, env: Any, env_params: Any, keys: jax.Array):

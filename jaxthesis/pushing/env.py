@@ -1,20 +1,9 @@
 """Shared machinery of the two pushing tasks: the env state, task params, MJX stepping.
 
-The API follows Brax / MuJoCo Playground: ``reset(key) -> State``, ``step(state, action) ->
-State``, with ``State(data, obs, reward, done, metrics, info)``. Everything a task varies
-without changing shapes (floor friction, box masses, the mass task's configuration) is a
-:class:`PushParams` in ``state.info["params"]``: the model arrays are replaced from it at every
-step, so tasks that differ only in those numbers share one compiled program (vmap over
-params, or pass them to ``reset``).
-
-The running cost bounds of eq. (1.11) and (1.14) live in ``state.info["bounds"]``. They span
-every step the agent has taken in training: each env folds in its own costs, and when the
-envs are vmapped with ``axis_name=env.batch_axis`` (the ``batch_axis`` given to the
-constructor) the update is reduced over the whole batch with ``lax.pmin``/``pmax``, so every
-env holds the same bounds. They survive resets: ``reset(key, bounds=...)`` and
-:meth:`PushEnv.reset_done` carry them over, so a trainer that keeps its env states keeps the
-bounds for the whole run. Without ``batch_axis`` each env keeps its own bounds (right for a
-single env or an evaluation).
+Brax / Playground API: ``reset(key) -> State``, ``step(state, action) -> State``. What a task
+varies without changing shapes is a :class:`PushParams` in ``state.info["params"]``, so such tasks
+share one program. The running cost bounds of eqs. (1.11), (1.14) in ``state.info["bounds"]`` are
+reduced over the batch (``pmin``/``pmax`` over ``batch_axis``) and survive resets.
 """
 
 from __future__ import annotations
@@ -37,19 +26,14 @@ from jaxthesis.rl.env import State
 # The discrete actions of section 1.5.2 as fractions of v, wheel order [right, left].
 ACTIONS = np.array([[1.0, 1.0], [0.5, -0.5], [-0.5, 0.5], [0.0, 0.0]], np.float32)
 ACTION_NAMES = ("forward", "turn_left", "turn_right", "stop")
-# A box whose own z axis is more than 45 degrees off the vertical counts as tipped over (the
-# ``box_tipped`` metric: the share of steps with any box tipped).
+# z axis more than 45 degrees off vertical: tipped over (``box_tipped``).
 TIPPED_COS = float(np.cos(np.pi / 4))
 
 
 @struct.dataclass
 class PushParams:
-    """Task numbers that vary without recompiling.
-
-    Attributes:
-        floor_mu: [n_bands] box-floor friction of each band (friction task: [y < 0, y > 0]).
-        box_mass: [K] mass of each box (kg).
-        configuration: [] int32, the mass task's 4-bit configuration (0 for friction).
+    """Task numbers that vary without recompiling: ``floor_mu`` [n_bands] (friction task:
+    [y < 0, y > 0]), ``box_mass`` [K] kg, ``configuration`` [] int32 (the mass task's 4 bits).
     """
 
     floor_mu: jax.Array
@@ -166,16 +150,10 @@ class StepCosts:
 class PushEnv:
     """Base class of the pushing tasks; subclasses define the task hooks.
 
-    Its :class:`~jaxthesis.rl.env.State` holds the ``mjx.Data`` after the last action, the
-    observation [6 (K + 1)] (position and Euler angles of the robot and each box), the reward
-    terms under ``reward/<name>`` in ``metrics``, and in ``info``: ``step`` (actions taken),
-    ``truncation`` (1.0 when the step limit, not success, ended the episode), ``params``
-    (:class:`PushParams`), ``bounds`` (:class:`~jaxthesis.pushing.cost.RunningCosts`), the
-    episode accumulators and the task's entries.
-
-    Hooks: ``_initial_poses(key, params)``, ``_box_mu(xy0, xy1, params)``,
-    ``_get_termination(box_xy)``, ``_get_reward(...)``, ``_task_info(...)`` and
-    ``_task_metrics(...)``.
+    State: ``data`` after the last action, ``obs`` [6 (K + 1)] (pose of the robot and each box),
+    ``metrics["reward/<name>"]``; ``info``: ``step``, ``truncation``, ``params``, ``bounds``, the
+    episode accumulators and the task's entries. Hooks: ``_initial_poses``, ``_box_mu``,
+    ``_get_termination``, ``_get_reward``, ``_task_info``, ``_task_metrics``.
     """
 
     def __init__(
@@ -270,13 +248,8 @@ class PushEnv:
         params: PushParams | None = None,
         bounds: cost_lib.RunningCosts | None = None,
     ) -> State:
-        """A fresh episode drawn with ``key``.
-
-        Args:
-            key: PRNG key for the initial state.
-            params: task numbers (default: :meth:`default_params`); vmap over them to run
-                several tasks in one program.
-            bounds: running cost bounds to carry over (default: empty).
+        """A fresh episode drawn with ``key``; ``params`` default :meth:`default_params`,
+        ``bounds`` (carried over) default empty.
         """
         params = self.default_params() if params is None else params
         bounds = cost_lib.RunningCosts.empty() if bounds is None else bounds
@@ -332,12 +305,8 @@ class PushEnv:
         )
 
     def step(self, state: State, action: jax.Array) -> State:
-        """Applies one action for ``action_dt`` (n_substeps physics steps).
-
-        Args:
-            state: the current state.
-            action: [] int index into :data:`ACTIONS` (discrete) or [2] normalised
-                [right, left] wheel velocities in [-1, 1] (continuous).
+        """One action for ``action_dt``: [] int index into :data:`ACTIONS` (discrete) or [2]
+        [right, left] wheel velocities in [-1, 1] (continuous).
         """
         cfg = self._config
         info, params = state.info, state.info["params"]

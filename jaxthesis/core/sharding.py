@@ -1,24 +1,10 @@
-"""Sweep members sharded over every visible device, as the same program that runs on one; and
-data parallelism: one large batch split over the devices.
+"""Sweep members sharded over every visible device, as the same program that runs on one;
+and data parallelism: one large batch split over the devices.
 
-A sweep's state has a leading member axis (seeds x hyperparameters, ``jax.vmap``-ed). Placing
-that axis on a one-dimensional ``Mesh`` with a ``NamedSharding`` lets ``jax.jit`` partition the
-vmapped program over the devices, each running its own members; nothing else changes. A member
-count that does not divide the device count is padded by repeating the last member; the
-padding is dropped again before anything is saved or evaluated, so checkpoints hold exactly the
-real members and restore on any number of devices.
-
-Data parallelism (:func:`shard_batch`): the leading axis of a batch (the envs of one PPO run,
-the segments of one decision-transformer step) is split over a 1-D ``batch`` mesh and every
-other array is replicated; ``jax.jit`` then partitions the step (GSPMD), and the reductions
-over the batch (the loss means, hence the gradients) become all-reduces. The batch must divide
-the device count: padding would change the loss.
-
-Across processes (:mod:`jaxthesis.core.distributed`) the meshes hold every process's devices;
-each process holds the same host values and hands each of its devices its own piece
-(:func:`put`), and :func:`unshard_members` gathers the pieces back to every process. A
-checkpoint holds :func:`real_members`, left on the mesh, so that each process saves only the
-members its devices hold.
+Members (the leading vmapped axis) go on a 1-D ``members`` mesh, padded by repeating the last
+one; checkpoints hold only the real members. A batch goes on a 1-D ``batch`` mesh and must
+divide the device count (padding would change the loss). Across processes each holds the same
+host values and :func:`put` hands each device its own piece.
 """
 
 from __future__ import annotations
@@ -47,15 +33,14 @@ def batch_mesh(devices: list | None = None) -> Mesh:
 
 
 def member_sharding(mesh: Mesh) -> NamedSharding:
-    """The leading (member) axis split over ``mesh``: pass it as a sweep's ``out_shardings``,
-    so that leaves XLA would replicate (an optimiser's zeros) do not change layout after the
-    first chunk and make it compile twice."""
+    """The leading (member) axis split over ``mesh``; as ``out_shardings`` it keeps
+    replicated leaves from changing layout after the first chunk (a second compile).
+    """
     return NamedSharding(mesh, PartitionSpec(MEMBER_AXIS))
 
 
 def put(x: Any, sharding: NamedSharding) -> jax.Array:
-    """``x`` laid out by ``sharding``; over several processes, from each one's copy of ``x``
-    (every process must hold the same value), each device getting only its own piece."""
+    """``x`` laid out by ``sharding``, from each process's identical copy."""
     if jax.process_count() == 1:
         return jax.device_put(x, sharding)
     host = np.asarray(x)
@@ -70,10 +55,8 @@ def gather(x: jax.Array) -> np.ndarray:
 
 
 def shard_batch(tree: Any, mesh: Mesh, *, field: str = "batch") -> Any:
-    """Splits the leading axis of every leaf of ``tree`` over ``mesh``'s devices.
-
-    Raises:
-        ValueError: naming ``field`` when a leading axis does not divide the device count.
+    """Splits the leading axis of every leaf of ``tree`` over ``mesh``'s devices;
+    ValueError naming ``field`` when one does not divide the device count.
     """
     size = mesh.devices.size
     sharding = NamedSharding(mesh, PartitionSpec(mesh.axis_names[0]))
@@ -103,10 +86,8 @@ def padded_size(count: int, mesh: Mesh) -> int:
 def shard_members(tree: Any, mesh: Mesh) -> Any:
     """Pads the leading member axis to a multiple of the device count and shards it.
 
-    Padding repeats the last member, so padded members run real (duplicate) work and never
-    produce NaNs; :func:`unshard_members` drops them. A leaf may be host data (the same on
-    every process) or an array already on devices, also one spread over several processes
-    (a restored checkpoint, :func:`real_members`).
+    Padding repeats the last member, so it never produces NaNs. Leaves may be host data or arrays
+    already on devices (a restored checkpoint).
     """
     sharding = member_sharding(mesh)
 
@@ -134,12 +115,11 @@ def _pad_members(x: jax.Array, pad: int, sharding: NamedSharding) -> jax.Array:
 
 
 def real_members(tree: Any, count: int, mesh: Mesh) -> Any:
-    """The first ``count`` members (the real ones) of a sharded sweep, left on ``mesh``: what
-    a checkpoint holds. Split over the member axis where ``count`` divides the device count,
-    so that each process saves only its own members' pieces; whole on every device otherwise
-    (an uneven split is no array's layout), so that process 0 saves them. Either restores on
-    any number of processes and devices (:meth:`Checkpointer.restore` lays them out as the
-    template it is given, this function's value on the new mesh)."""
+    """The real members of a sharded sweep, left on ``mesh``: what a checkpoint holds.
+
+    Split over the members where ``count`` divides the device count (each process saves its own),
+    else whole on every device (an uneven split is no layout); either restores anywhere.
+    """
     spec = PartitionSpec(MEMBER_AXIS) if count % mesh.devices.size == 0 else PartitionSpec()
     return _first(tree, count, NamedSharding(mesh, spec))
 

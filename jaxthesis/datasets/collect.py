@@ -1,13 +1,8 @@
 """What a suite's collector produces, and the batched jitted rollout that MJX suites share.
 
-A collector turns a :class:`CollectRequest` and task indices into one :class:`TaskRollouts` per
-task: the dataset episodes plus ``reference_episodes`` each of the expert and of a uniform
-policy (eq. 2.2's 100 and 0). Task t's stream s (0 dataset, 1 expert, 2 random reference)
-draws from ``fold_in(fold_in(PRNGKey(seed), t), s)`` (or ``SeedSequence([seed, t, s])``), so
-the data do not depend on batching or resuming. :class:`BatchedCollector` runs an MJX suite's
-tasks x episodes as one ``jit(vmap(episode))`` of ``lax.scan``s, steps after ``done`` masked;
-its batch has a fixed shape (the last one padded by repeating a task), so a generation
-compiles once.
+Per task: the dataset episodes plus ``reference_episodes`` of the expert and of a uniform policy
+(eq. 2.2's 100 and 0). Task t's stream s (0 dataset, 1 expert, 2 random) draws from
+``fold_in(fold_in(PRNGKey(seed), t), s)``, so data do not depend on batching or resuming.
 """
 
 from __future__ import annotations
@@ -32,14 +27,10 @@ class CollectRequest:
 
     Attributes:
         quality: ``"expert"``, ``"medium"`` or ``"random"``: the dataset episodes' policy.
-        episodes: dataset episodes per task (training + prompt).
-        reference_episodes: episodes of each reference policy per task.
+        episodes, reference_episodes: dataset and reference episodes per task.
         episode_length: the time limit T.
-        seed: the generation seed.
-        tasks_per_batch: tasks per jitted batch (batched suites; None: the suite's default).
-        collect_references: run the reference episodes; False where the references come from
-            an earlier generation's manifest (the CPU suites' collectors only: ``generate``'s
-            ``references``).
+        tasks_per_batch: tasks per jitted batch (None: the suite's default).
+        collect_references: False where an earlier manifest's references are reused.
     """
 
     quality: str
@@ -53,17 +44,8 @@ class CollectRequest:
 
 @dataclasses.dataclass
 class TaskRollouts:
-    """One task's collected data.
-
-    Attributes:
-        episodes: the ``request.episodes`` dataset episodes.
-        expert_returns: [R] returns of the expert reference episodes (None when the request
-            did not collect them).
-        random_returns: [R] returns of the uniform-policy reference episodes (or None).
-        stats: suite-specific figures (maze2d: success rates); without the reference
-            episodes, only those of the dataset episodes.
-        seconds: the worker's time on this task (a batch's time split evenly); the dataset's
-            wall time is counted by :func:`jaxthesis.datasets.generate.generate`.
+    """One task's collected data: ``episodes``, ``expert_returns`` and ``random_returns``
+    [R] (None when not collected), suite ``stats``, and the worker's ``seconds``.
     """
 
     episodes: Episodes
@@ -74,10 +56,8 @@ class TaskRollouts:
 
 
 class Policy(NamedTuple):
-    """A pure policy for jitted rollouts.
-
-    ``init(obs, param, key) -> pstate`` at the episode's start; ``act(pstate, obs, key) ->
-    (action, pstate)`` every step. ``param`` is the task parameter: only experts may read it.
+    """A pure policy: ``init(obs, param, key) -> pstate``, ``act(pstate, obs, key) -> (action,
+    pstate)``; only experts may read the task ``param``.
     """
 
     init: Callable[[jax.Array, jax.Array, jax.Array], Any]
@@ -99,11 +79,10 @@ def stream_keys(seed: int, task: int, stream: int, n: int) -> jax.Array:
 
 
 def make_batched_rollout(env: Any, policies: Sequence[Policy], episode_length: int):
-    """``jit(vmap(episode))(keys [B], params [B, d], which [B] int32) -> dict of arrays``.
+    """``jit(vmap(episode))(keys [B], params [B, d], which [B]) -> dict``.
 
-    ``which`` picks each episode's policy from ``policies``. The result holds ``observations``
-    [B, T, obs], ``actions`` [B, T, act], ``rewards`` [B, T], ``terminals`` [B, T] (bool),
-    ``alive`` [B, T] (the step is valid) and ``final_observations`` [B, obs].
+    ``which`` picks each episode's policy. Keys: ``observations`` [B, T, obs], ``actions``, ``rewards``,
+    ``terminals``, ``alive`` [B, T] and ``final_observations`` [B, obs].
     """
     policies = tuple(policies)
 
@@ -139,8 +118,7 @@ def make_batched_rollout(env: Any, policies: Sequence[Policy], episode_length: i
 
 
 def episodes_from_rollout(out: dict[str, np.ndarray]) -> Episodes:
-    """:class:`Episodes` from :func:`make_batched_rollout`'s (host) arrays: lengths, and the
-    time-limit flag on the last step of episodes that did not terminate."""
+    """:class:`Episodes` from :func:`make_batched_rollout`'s host arrays."""
     alive = np.asarray(out["alive"], bool)
     terminals = np.asarray(out["terminals"], bool)
     lengths = alive.sum(axis=1).astype(np.int32)
@@ -165,14 +143,8 @@ def _take(ep: Episodes, idx: np.ndarray) -> Episodes:
 class BatchedCollector:
     """Collects tasks x episodes of a JAX env as one jitted program per batch of tasks.
 
-    Args:
-        rollout: :func:`make_batched_rollout`'s function (build it once and share it: jit
-            caches its compile per batch shape).
-        dataset_policy: index into the rollout's policies for the dataset episodes.
-        expert_policy, random_policy: indices of the reference policies.
-        request: what to collect.
-        stats: ``(dataset, expert, random episodes, param) -> dict`` of suite figures.
-        default_tasks_per_batch: used when ``request.tasks_per_batch`` is None.
+    The batch has a fixed shape (the last padded by repeating a task), so a generation compiles
+    once; build ``rollout`` once and share it. The policies are indices into its ``policies``.
     """
 
     def __init__(self, rollout, *, dataset_policy: int, expert_policy: int, random_policy: int,
@@ -195,11 +167,8 @@ class BatchedCollector:
         return keys, params, which
 
     def collect(self, tasks: Sequence[int], params: np.ndarray) -> list[TaskRollouts]:
-        """Rollouts of ``tasks`` (at most ``tasks_per_batch``), in one jitted call.
-
-        Args:
-            tasks: task indices.
-            params: [len(tasks), d] their task parameters.
+        """Rollouts of ``tasks`` (at most ``tasks_per_batch``) with
+        parameters ``params`` [len(tasks), d], in one jitted call.
         """
         if not 1 <= len(tasks) <= self.tasks_per_batch:
             raise ValueError(f"collect: got {len(tasks)} tasks, expected 1..{self.tasks_per_batch}")

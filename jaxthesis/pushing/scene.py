@@ -1,31 +1,10 @@
-"""The classroom scenes of chapter 1 as MJX models (table A.1).
+"""The classroom scenes of chapter 1 as MJX models (table A.1), generated as MJCF here.
 
-The XML is generated here rather than kept as files, so that the two tasks share one robot and
-one room, and the numbers below are the only place each dimension is written down.
-
-Collision design (MJX has no cylinder-box pair, and every candidate pair costs solver rows):
-
-========== ======= =========== =================================================
-geom       contype conaffinity touches
-========== ======= =========== =================================================
-wheels,    2       0           the robot floor plane only
-casters
-chassis    4       0           walls and boxes
-boxes      1       5           the box floor (bands), walls, chassis, each other
-box floor  0       1           boxes (a plane, or one box tile per friction band)
-robot      0       2           wheels and casters
-floor
-walls      0       5           boxes and chassis (four inward-facing planes)
-========== ======= =========== =================================================
-
-So the wheels are spheres that never touch a box, and the two coincident floors (one for the
-robot, one for the boxes) let the friction bands act on boxes only. Friction is combined by
-``priority``: MuJoCo would otherwise take the larger of the two geoms' coefficients, whereas
-the dissertation's cost uses the band's. The box floor has priority 1 over the boxes (0), so
-the effective box-floor coefficient is exactly the band's mu (``tests/pushing`` recovers it
-from a sliding box); wheels and casters have priority 2 over the robot floor, so traction is
-the wheel's own and does not change between bands; the chassis has priority 1 over the boxes
-(see ``CHASSIS_FRICTION``).
+Collision bits (MJX has no cylinder-box pair; every candidate pair costs solver rows): wheels and
+casters (2/0) touch only the robot floor; chassis (4/0) walls and boxes; boxes (1/5) the box
+floor, walls, chassis, each other; box floor (0/1) boxes; robot floor (0/2); walls (0/5). Two
+coincident floors let friction bands act on boxes only, and ``priority`` makes the box-floor
+coefficient exactly the band's mu (MuJoCo would take the larger).
 """
 
 from __future__ import annotations
@@ -48,13 +27,8 @@ GRAVITY = 9.8  # m/s^2, table A.1 uses (0, 0, -9.8)
 # --- The robot: a Fetch-like differential-drive base (table A.1) ---
 ROBOT_MASS = 50.0  # kg, table A.1 (the real Fetch is heavier)
 ROBOT_SIZE = (0.51, 0.56, 1.1)  # m: length (forward x), width (y), height
-# Fetch's published base geometry (fetchrobotics):
-# - wheel radius 0.0605 m = 1 / radians_per_meter, the default 16.5289 rad/m of Fetch's
-#   base controller (robot_controllers, diff_drive_base.cpp); iGibson's Fetch uses 0.0613 m.
-# - track width 0.37476 m = 2 x 0.18738 m, the y offset of l_wheel_joint / r_wheel_joint in
-#   fetch_description/robots/fetch.urdf (also the controller's default track_width).
-# - wheel effort limit 8.85 N m and velocity limit 17.4 rad/s (same URDF); the dissertation
-#   caps the wheel velocity at 8.7 rad/s, half of that limit.
+# Fetch's base: wheel radius 0.0605 m (16.5289 rad/m, diff_drive_base.cpp), track
+# 0.37476 m, wheel limits 8.85 N m / 17.4 rad/s (fetch.urdf); the dissertation caps at 8.7 rad/s.
 WHEEL_RADIUS = 0.0605  # m
 TRACK_WIDTH = 0.37476  # m
 MAX_WHEEL_SPEED = 8.7  # rad/s, v of section 1.5.2
@@ -63,20 +37,15 @@ WHEEL_MASS = 1.0  # kg each; the base body carries the rest of ROBOT_MASS
 WHEEL_FRICTION = 1.0  # rubber on floor; priority 2 makes it independent of the bands
 CASTER_RADIUS = 0.03  # m; frictionless (condim 1) spheres stand in for passive casters
 CASTER_X = 0.2  # m, front and back of the axle
-# The casters sit 2 mm above the floor when the base is level, so the drive wheels carry the
-# weight (traction) and the casters only stop the base from pitching over.
 CASTER_GAP = 0.002  # m
 CHASSIS_BOTTOM = 0.05  # m, clearance under the chassis collision box
 ROBOT_COM_HEIGHT = 0.25  # m: Fetch's mass sits in its base
 WHEEL_KV = 20.0  # N m s/rad, velocity-servo gain (force = kv (omega* - omega), then clipped)
 WHEEL_ARMATURE = 0.01  # kg m^2, rotor inertia; keeps the servo stable when a wheel is unloaded
 
-# The chassis-box (and chassis-wall) coefficient: the chassis has priority 1 over the boxes.
-# With the box's 0.5 the friction on the robot's face presses the box onto the floor while
-# the robot pushes (its face slides down the box as the base pitches), adding about 10% to the
-# box-floor friction, and the 50 kg box of the mass task, which needs 245 N of the 292 N the
-# wheel torque limits allow, crawled at 0.2 m/s with slipping wheels. 0.25 is also what the
-# original Bullet set-up had: Bullet multiplies the two coefficients, 0.5 x 0.5.
+# Chassis-box friction, priority 1 over the boxes: at the box's 0.5 the pushing face
+# pressed the box down and the 50 kg box (245 N of the 292 N the wheels allow) crawled; 0.25 is
+# Bullet's 0.5 x 0.5.
 CHASSIS_FRICTION = 0.25
 
 # --- Boxes ---
@@ -86,17 +55,11 @@ WALL_FRICTION = 0.5
 # --- Physics ---
 PHYSICS_DT = 1.0 / 240.0  # s, table A.1
 ACTION_DT = 0.1  # s, table A.1
-# Newton 12 / line search 8: fewer Newton iterations throw and tip boxes in random pushes with
-# turns, and on the GPU (not the CPU) 12 / 4 tips them too; 12 / 8 steps at 0.75x 12 / 4's speed
-# (docs/chapter1.md, "The study"; benchmarks/RESULTS.md).
+# Newton 12 / line search 8: fewer throw and tip boxes (docs/chapter1.md, "The study").
 SOLVER_ITERATIONS = 12
 SOLVER_LS_ITERATIONS = 8
-# MuJoCo's default: the solver stops early once an iteration improves its cost by less than
-# this (scaled); 0 runs every iteration.
 SOLVER_TOLERANCE = 1e-8
-# MJX builds solver rows for every candidate contact (48 in the friction scene, 72 in the mass
-# scene, most against far walls); the 32 deepest keep every touching one (at most about 25).
-# 0 keeps all.
+# MJX builds solver rows for every candidate contact; the deepest 32 keep every touching one.
 MAX_CONTACT_POINTS = 32
 
 # contype / conaffinity bits (see the module docstring)
@@ -105,10 +68,8 @@ _BIT_BOX, _BIT_ROBOT_FLOOR, _BIT_CHASSIS = 1, 2, 4
 
 @dataclasses.dataclass(frozen=True)
 class BoxSpec:
-    """One interactive box: full dimensions (m) along its own x, y, z, and nominal mass (kg).
-
-    The nominal mass is compiled into the model; tasks replace ``body_mass`` (and scale
-    ``body_inertia``) from their params at every step, so other masses need no new model.
+    """One box: full dimensions (m) along its own x, y, z and nominal mass (kg); tasks replace
+    ``body_mass`` from their params, so other masses need no new model.
     """
 
     name: str
@@ -256,14 +217,9 @@ def scene_xml(*, boxes: Sequence[BoxSpec], bands: Sequence[Band],
     """MJCF of the classroom with the robot, ``boxes`` and the box floor ``bands``.
 
     Args:
-        boxes: the interactive boxes (their poses are set at reset).
-        bands: box-floor friction bands. One band becomes an infinite plane (cheapest
-            collision); several become box tiles, one per band, top face at z = 0.
-        goal_rect: (x_low, x_high, y_low, y_high) of a rectangular goal, drawn only.
-        goal_circle: radius of a circular goal region around the origin, drawn only.
-        timestep: the physics step (s).
-        iterations, ls_iterations: Newton solver iterations (MJX cost grows with both).
-        tolerance: the solver's early-stopping tolerance (0: every iteration runs).
+        bands: one band becomes an infinite plane (cheapest); several become box tiles.
+        goal_rect, goal_circle: goal regions, drawn only.
+        iterations, ls_iterations, tolerance: the Newton solver's settings.
         max_contact_points: contacts kept per step, deepest first (0: all candidates).
     """
     parts = [*_room_geoms(), *_band_geoms(bands), *_goal_geoms(goal_rect, goal_circle),
@@ -302,17 +258,9 @@ def scene_xml(*, boxes: Sequence[BoxSpec], bands: Sequence[Band],
 class Scene:
     """A compiled scene: the MuJoCo model (host), its MJX copy, and the indices tasks need.
 
-    Attributes:
-        mj_model: the ``mujoco.MjModel`` (for rendering and CPU checks).
-        mjx_model: the ``mjx.Model``; a closure constant of the env, never a traced argument
-            (some of its fields are static numpy arrays).
-        robot_qpos, box_qpos: qpos addresses of the free joints (7 numbers each).
-        robot_qvel, box_qvel: qvel addresses (6 numbers each).
-        wheel_qvel: qvel addresses of the [right, left] wheel hinges.
-        box_body: body ids of the boxes; band_geom: geom ids of the box-floor bands.
-        chassis_geom, wall_geom, box_geom: geom ids used to classify contacts.
-        box_size: [K, 3] full dimensions of each box (its footprint X, Y feeds eq. 1.7).
-        n_substeps: physics steps per action.
+    ``mjx_model`` is a closure constant of the env, never traced (some fields are numpy). qpos / qvel
+    addresses of the free joints and wheels, body and geom ids to classify contacts, ``box_size``
+    [K, 3] (its footprint feeds eq. 1.7) and ``n_substeps`` per action.
     """
 
     mj_model: mujoco.MjModel
@@ -374,8 +322,7 @@ def build_scene(
     box_joints = [jid(f"{b.name}_root") for b in boxes]
     return Scene(
         mj_model=mj_model,
-        # this process's own device: mjx's default, jax.devices()[0], is process 0's when the
-        # run spans several processes (jaxthesis.core.distributed); alone, the same device
+        # this process's own device (mjx's default is process 0's under jaxthesis.core.distributed)
         mjx_model=mjx.put_model(mj_model, device=jax.local_devices()[0]),
         robot_qpos=int(mj_model.jnt_qposadr[root]),
         robot_qvel=int(mj_model.jnt_dofadr[root]),

@@ -1,7 +1,6 @@
 """Inference with the learned similarity: d_r, subgoals, t-SNE and planning (sections 3.5-3.7).
 
-All functions take the similarity matrix ``sim[y, x] = s(phi(y), psi(x))`` over the free cells
-(numpy, [F, F]) and work on the host: they run once per trained member.
+Every function takes ``sim[y, x] = s(phi(y), psi(x))`` over the free cells (numpy [F, F]).
 """
 
 from __future__ import annotations
@@ -16,10 +15,8 @@ from sklearn.manifold import TSNE
 def reference_distance(sim: np.ndarray, reference: int) -> np.ndarray:
     """d_r(u, v) of eq. (3.15)-(3.16) for all pairs, [F, F], symmetric with a zero diagonal.
 
-    The state closer to r (higher s(phi(r), psi(.))) is the start of the pair: if u is, then
-    d_r(u, v) = 1 - s(phi(u), psi(v)), else 1 - s(phi(v), psi(u)). Ties go to the lower cell
-    index, so that d_r is exactly symmetric (the equations alone would give d_r(u, v) =
-    1 - s(u, v) but d_r(v, u) = 1 - s(v, u) on a tie).
+    The pair starts at the state closer to r; ties go to the lower cell index, so that d_r is
+    exactly symmetric.
     """
     closeness = sim[reference]
     num = len(sim)
@@ -35,15 +32,10 @@ def dbscan_rule(C: int, *, min_samples: int | None = None, mads: float | None = 
                 num_cells: int | None = None) -> tuple[int, float]:
     """The DBSCAN rule (min_samples, eps mads) at look-ahead C; given values win.
 
-    min_samples defaults to min(2C(C+1), 12): 2C(C+1) is the number of cells within C moves of
-    a cell in an open grid, itself aside (4 at C = 1, its move neighbourhood; 12 at C = 2). At
-    C = 1 the embedding knows only that neighbourhood, so asking for more near neighbours makes
-    every cell noise. The cap, 12, is above the cells of any passage with what hangs off it
-    (Nail's shaft, 5; Dumbbell's corridor, 5; Flask's neck and mouth, 8), so a passage cannot be
-    a cluster of its own, and below half the smallest room here (25 cells): measured over
-    min_samples 4-16 in docs/results/subgoals_five_layouts. ``mads`` defaults to 1.5 with 12
-    samples or more and to 2 below, the best of each on the same measurements. ``num_cells``
-    caps min_samples at the map's size.
+    min_samples = min(2C(C+1), 12): the cells within C moves in an open grid, capped above any
+    passage and below half the smallest room; mads 1.5 at 12 samples or more, else 2 (the
+    measurements: docs/chapter3.md, docs/results/subgoals_five_layouts). ``num_cells`` caps
+    min_samples at the map's size.
     """
     if min_samples is None:
         min_samples = min(2 * C * (C + 1), 12)
@@ -55,16 +47,10 @@ def dbscan_rule(C: int, *, min_samples: int | None = None, mads: float | None = 
 
 
 def dbscan_eps(distance: np.ndarray, *, min_samples: int, mads: float) -> float:
-    """The eps rule: a robust outlier cut on every cell's distance to its ``min_samples``-th
-    nearest neighbour (itself counted, as DBSCAN counts it),
+    """eps = median(k-NN distance) + mads * 1.4826 * MAD(k-NN distance), k = ``min_samples``.
 
-        eps = median(k-NN distance) + mads * 1.4826 * MAD(k-NN distance).
-
-    Cells inside rooms have tight neighbourhoods under d_r and make up most of the map; a cell
-    whose neighbourhood is wider than that by more than ``mads`` robust standard deviations is
-    in a low-density region, fails to be a core point, and becomes noise (a subgoal) unless a
-    dense cluster reaches it. Unlike a fixed quantile, the rule does not presume how many
-    bottleneck cells a map has.
+    A robust outlier cut: cells whose neighbourhood is wider than the rooms' become noise
+    (subgoals), without presuming how many bottleneck cells a map has.
     """
     kth = np.sort(distance, axis=1)[:, min_samples - 1]
     median = np.median(kth)
@@ -74,10 +60,7 @@ def dbscan_eps(distance: np.ndarray, *, min_samples: int, mads: float) -> float:
 def find_subgoals(
     distance: np.ndarray, *, min_samples: int, mads: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """DBSCAN under d_r (section 3.7): returns (labels [F], subgoal cell indices).
-
-    Labels are cluster ids, -1 for noise; the noise points are the subgoals.
-    """
+    """DBSCAN under d_r (section 3.7): (labels [F], -1 for noise; the noise cells, the subgoals)."""
     eps = dbscan_eps(distance, min_samples=min_samples, mads=mads)
     labels = DBSCAN(eps=max(eps, 1e-9), min_samples=min_samples,
                     metric="precomputed").fit_predict(distance)
@@ -87,13 +70,10 @@ def find_subgoals(
 def dbscan_margins(
     distance: np.ndarray, *, min_samples: int, mads: float
 ) -> tuple[float, np.ndarray, np.ndarray]:
-    """Why each cell is or is not a subgoal under :func:`find_subgoals`: (eps, core, reach).
+    """Why each cell is or is not a subgoal: (eps, core [F] bool, reach [F]).
 
-    ``core`` [F] bool: at least ``min_samples`` cells (itself counted) lie within eps, DBSCAN's
-    core points. ``reach`` [F]: each cell's distance to the nearest core point other than
-    itself, over eps (inf where there is none). A cell is noise, a subgoal, exactly when it is
-    not core and ``reach > 1``; a non-core cell with ``reach <= 1`` is a border point, absorbed
-    into the cluster of that core point.
+    ``reach``: distance to the nearest other core point over eps (inf if none); a cell is a
+    subgoal exactly when it is not core and ``reach > 1``.
     """
     eps = max(dbscan_eps(distance, min_samples=min_samples, mads=mads), 1e-9)
     core = (distance <= eps).sum(axis=1) >= min_samples
@@ -120,16 +100,10 @@ def spread_cells(cells: np.ndarray, first: int, count: int) -> np.ndarray:
 
 
 def plan(sim: np.ndarray, logits: np.ndarray, start: int, goal: int) -> list[int] | None:
-    """A shortest path in the graph built from the learned similarity (section 3.5).
+    """A shortest path in the graph of the learned similarity (section 3.5), or None.
 
-    The planner knows the states but not the walls: an edge u -> v exists where the learned
-    classifier says v is reachable from u within C steps (score f(v, u) > 0, the Bayes
-    threshold of eq. 3.7), weighted by the learned distance 1 - s(phi(u), psi(v)). Dijkstra
-    returns the waypoints from ``start`` to ``goal``, or None if the goal is cut off.
-
-    Args:
-        sim: [F, F] cosine similarity, indexed [y, x].
-        logits: [F, F] learned scores f(x, y) = sim / tau, indexed [y, x].
+    Edge u -> v where f(v, u) > 0 (the Bayes threshold of eq. 3.7), weighted 1 - s(phi(u), psi(v));
+    Dijkstra from ``start`` to ``goal``. ``sim``, ``logits`` (sim / tau): [F, F], indexed [y, x].
     """
     num = len(sim)
     weight = np.maximum(1.0 - sim, 1e-6)

@@ -1,13 +1,9 @@
 """Policy and value networks and the two action distributions of PPO (appendix A.2.2).
 
-RLlib's ``FullyConnectedNetwork`` as appendix A.2.2 describes it: separate policy and value
-networks of two 512-unit tanh layers, with ``normc`` initialisation (std 1.0, and 0.01 on the
-outputs, so the first policy is nearly uniform). Its "512-unit linear output layer" cannot be
-literal (one logit per action, one value): we read it as the linear output on top of the
-512-unit layers. A distribution is a flat ``[..., P]`` array of its inputs (RLlib's
-``ACTION_DIST_INPUTS``: logits, P = A, or Gaussian means and log-stds, P = 2A), which the
-rollout stores and the loss compares through ``log_prob``, ``entropy``, ``sample``, ``mode`` and
-``kl(old, new)`` = KL(old || new).
+RLlib's ``FullyConnectedNetwork``: separate policy and value networks of two 512-unit tanh
+layers, ``normc`` initialisation (0.01 on the outputs); the "512-unit linear output layer" is read
+as the linear output on top. A distribution is a flat ``[..., P]`` array (RLlib's
+``ACTION_DIST_INPUTS``: logits, P = A, or means and log-stds, P = 2A).
 """
 
 from __future__ import annotations
@@ -24,8 +20,7 @@ _LOG_2PI = math.log(2 * math.pi)
 
 
 def normc_init(std: float = 1.0) -> nn.initializers.Initializer:
-    """RLlib's ``normc_initializer``: N(0, 1) weights, each output unit's column scaled to norm
-    ``std``. For a Dense kernel [in, out] the columns are the out units."""
+    """RLlib's ``normc_initializer``: N(0, 1), each output column ([in, out]) scaled to norm ``std``."""
 
     def init(key: jax.Array, shape: Sequence[int], dtype=jnp.float32) -> jax.Array:
         w = jax.random.normal(key, shape, dtype)
@@ -35,13 +30,7 @@ def normc_init(std: float = 1.0) -> nn.initializers.Initializer:
 
 
 class MLP(nn.Module):
-    """tanh hidden layers and a linear output layer.
-
-    Attributes:
-        hidden_sizes: width of each hidden layer ((512, 512) in appendix A.2.2).
-        out_size: width of the linear output layer.
-        out_std: normc scale of the output layer (RLlib: 0.01 for logits and values).
-    """
+    """tanh ``hidden_sizes`` layers and a linear ``out_size`` output with normc scale ``out_std``."""
 
     hidden_sizes: Sequence[int]
     out_size: int
@@ -55,14 +44,7 @@ class MLP(nn.Module):
 
 
 class PolicyNetwork(nn.Module):
-    """obs -> distribution parameters.
-
-    Attributes:
-        hidden_sizes: hidden widths.
-        action_size: number of discrete actions, or the continuous action's length.
-        continuous: output a Gaussian's (mean, log_std) rather than logits.
-        init_log_std: the Gaussian's initial log-std (0: std 1).
-    """
+    """obs -> logits, or a Gaussian's (mean, log_std) when ``continuous``."""
 
     hidden_sizes: Sequence[int]
     action_size: int
@@ -75,19 +57,14 @@ class PolicyNetwork(nn.Module):
         out = MLP(self.hidden_sizes, self.action_size, out_std=0.01, name="mlp")(obs)
         if not self.continuous:
             return out
-        # A state-independent log-std, one free parameter per action dimension (RLlib's
-        # ``free_log_std=True``), broadcast over the batch.
+        # A state-independent log-std (RLlib's ``free_log_std=True``).
         log_std = self.param("log_std", nn.initializers.constant(self.init_log_std),
                              (self.action_size,))
         return jnp.concatenate([out, jnp.broadcast_to(log_std, out.shape)], axis=-1)
 
 
 class ValueNetwork(nn.Module):
-    """obs -> V(obs), with no layers shared with the policy.
-
-    Attributes:
-        hidden_sizes: hidden widths.
-    """
+    """obs -> V(obs), with no layers shared with the policy."""
 
     hidden_sizes: Sequence[int]
 
@@ -133,10 +110,7 @@ class Categorical:
 
 @dataclasses.dataclass(frozen=True)
 class DiagGaussian:
-    """A diagonal Gaussian over [action_size] actions, parametrised by (mean, log_std) [..., 2A].
-
-    Samples are unbounded, as RLlib's: the env clips or rescales them to its action range.
-    """
+    """A diagonal Gaussian, (mean, log_std) [..., 2A]; samples are unbounded, as RLlib's."""
 
     action_size: int
 
@@ -181,10 +155,7 @@ Distribution = Categorical | DiagGaussian
 
 @dataclasses.dataclass(frozen=True)
 class PPONetworks:
-    """The static parts of PPO's model: two Flax modules and the action distribution.
-
-    Parameters live outside, as ``{"policy": ..., "value": ...}`` (see :meth:`init`).
-    """
+    """The static parts of PPO's model; parameters live outside, ``{"policy", "value"}``."""
 
     policy: PolicyNetwork
     value: ValueNetwork
@@ -213,13 +184,8 @@ def make_networks(
     hidden_sizes: Sequence[int] = (512, 512),
     init_log_std: float = 0.0,
 ) -> PPONetworks:
-    """The separate policy and value networks of appendix A.2.2 and the matching distribution.
-
-    Args:
-        action_size: number of discrete actions, or the continuous action's length.
-        discrete: categorical policy if True, diagonal Gaussian otherwise.
-        hidden_sizes: hidden widths of each network.
-        init_log_std: the Gaussian's initial log-std.
+    """The separate policy and value networks of appendix A.2.2 and the matching
+    distribution (categorical if ``discrete``, else a diagonal Gaussian).
     """
     hidden = tuple(int(h) for h in hidden_sizes)
     dist = Categorical(action_size) if discrete else DiagGaussian(action_size)

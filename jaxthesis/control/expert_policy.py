@@ -1,26 +1,9 @@
 """The task-conditioned locomotion experts as small files: export, verify, load, act.
 
-A trained expert (:mod:`jaxthesis.control.experts`) is a PPO Gaussian policy, a tanh MLP on
-``[obs, goal features]`` standardised by the running statistics it trained with. Its file is
-one ``.npz`` holding, as float32 arrays,
-
-    layer_<i>_kernel, layer_<i>_bias   the MLP's Dense layers, input to output
-    log_std                            [A] the Gaussian's state-independent log-std
-    obs_mean, obs_std                  [D + k] the input standardisation (identity if unused)
-    meta                               uint8 JSON: suite, quality, returns, env steps, sha256
-
-where ``meta["sha256"]`` is the digest of every other array (name, dtype, shape and bytes, in
-name order). :func:`load_expert` refuses a missing file, one that is not a readable npz, one
-whose arrays do not match their digest, or one for another suite, with :class:`ExpertError`
-naming the file and what is wrong.
-
-The policy is pure jnp, so a dataset generator can jit and vmap it over tasks x episodes:
-
-    expert = load_expert("cheetah-velocity", "expert")
-    action = expert.apply(expert.params, obs, goal)            # [..., 20], [..., 1] -> [..., 6]
-    action = expert.apply(expert.params, obs, goal, key=key)   # sampled, std exp(log_std)
-
-Actions are clipped to the action space [-1, 1] (the env clips them the same way).
+An expert is a PPO Gaussian policy (tanh MLP on standardised ``[obs, goal features]``) in one
+``.npz`` of float32 ``layer_<i>_kernel``/``_bias``, ``log_std`` [A], ``obs_mean``/``obs_std`` and
+``meta`` (uint8 JSON, with the sha256 of the other arrays). The policy is pure jnp, so it jits
+and vmaps; actions are clipped to [-1, 1].
 """
 
 from __future__ import annotations
@@ -70,12 +53,8 @@ def _digest(arrays: dict[str, np.ndarray]) -> str:
 
 
 def policy_arrays(policy_params: Any, obs_mean: Any, obs_std: Any) -> dict[str, Any]:
-    """The file's arrays (as jnp or numpy, like the inputs) from a PPO policy's parameters.
-
-    Args:
-        policy_params: Flax params of a :class:`~jaxthesis.rl.networks.PolicyNetwork`,
-            ``{"params": {"mlp": {"Dense_<i>": {"kernel", "bias"}}, "log_std": [A]}}``.
-        obs_mean, obs_std: [D + k] the input standardisation (zeros and ones: none).
+    """The file's arrays from a :class:`~jaxthesis.rl.networks.PolicyNetwork`'s params and the
+    [D + k] input standardisation (zeros and ones: none).
     """
     tree = policy_params["params"]
     dense = tree["mlp"]
@@ -89,9 +68,9 @@ def policy_arrays(policy_params: Any, obs_mean: Any, obs_std: Any) -> dict[str, 
 
 def apply_policy(suite: str, params: dict[str, jax.Array], obs: jax.Array, goal: jax.Array, *,
                  key: jax.Array | None = None) -> jax.Array:
-    """The action for ``obs`` ([..., D]) on the task ``goal`` ([..., 1]): the Gaussian's mean,
-    or with ``key`` a sample; clipped to [-1, 1]. Same as the PPO policy it was exported from
-    (``tanh`` hidden layers on ``clip((x - mean) / std, -10, 10)``, x = [obs, features])."""
+    """The action for ``obs`` [..., D] on task ``goal`` [..., 1]: the mean, or with ``key`` a
+    sample, clipped to [-1, 1]; as the PPO policy it came from.
+    """
     x = jnp.concatenate([obs, GOAL_FEATURES[suite](goal)], axis=-1)
     x = jnp.clip((x - params["obs_mean"]) / params["obs_std"], -CLIP, CLIP)
     last = sum(1 for k in params if k.endswith("_kernel")) - 1
@@ -104,8 +83,7 @@ def apply_policy(suite: str, params: dict[str, jax.Array], obs: jax.Array, goal:
 
 
 def save_expert(path: str | Path, arrays: dict[str, Any], meta: dict) -> Path:
-    """Writes ``arrays`` (as float32) and ``meta`` (plus the format and digest) to ``path``,
-    atomically."""
+    """Writes ``arrays`` (float32) and ``meta`` (plus format and digest) to ``path``, atomically."""
     arrays = {k: np.asarray(jax.device_get(v), np.float32) for k, v in arrays.items()}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -119,13 +97,7 @@ def save_expert(path: str | Path, arrays: dict[str, Any], meta: dict) -> Path:
 
 @dataclasses.dataclass(frozen=True)
 class ExpertPolicy:
-    """A loaded expert: its parameters and the pure function that acts with them.
-
-    Attributes:
-        suite: the suite it was trained on.
-        params: the arrays of the file (jnp), ``apply``'s first argument.
-        meta: what the file says about itself (quality, mean return, env steps, ...).
-    """
+    """A loaded expert: ``suite``, ``params`` (``apply``'s first argument) and the file's ``meta``."""
 
     suite: str
     params: dict[str, jax.Array]
@@ -142,11 +114,8 @@ class ExpertPolicy:
 
 
 def load_expert_file(path: str | Path, *, suite: str | None = None) -> ExpertPolicy:
-    """Loads and verifies an expert file.
-
-    Raises:
-        ExpertError: if the file is missing, unreadable, fails its digest, or (with ``suite``)
-            was trained on another suite.
+    """Loads and verifies an expert file; ExpertError if it is missing, unreadable,
+    fails its digest, or is for another ``suite``.
     """
     path = Path(path)
     if not path.is_file():
@@ -170,11 +139,8 @@ def load_expert_file(path: str | Path, *, suite: str | None = None) -> ExpertPol
 
 
 def load_expert(suite: str, which: str = "expert") -> ExpertPolicy:
-    """The committed ``which`` (``"expert"`` or ``"medium"``) policy of ``suite``.
-
-    Raises:
-        ExpertError: for an unknown suite or quality, or a missing or corrupt file (the message
-            says how to produce one).
+    """The committed ``which`` (``"expert"`` or ``"medium"``) policy of ``suite``; ExpertError
+    (saying how to produce one) for an unknown suite or a missing or corrupt file.
     """
     if suite not in GOAL_FEATURES:
         raise ExpertError(f"suite: {suite!r} has no PPO expert; expected one of "

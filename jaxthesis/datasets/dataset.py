@@ -1,14 +1,7 @@
 """Loading a generated dataset, validated, and the normalised score of eq. (2.2).
 
-    ds = load_dataset("data/maze2d/expert")   # checks sizes, checksums, dtypes, shapes, ...
-    task = ds.task(1)                          # TaskData: arrays of one task
-    task.train_episodes().observations         # [100, 600, 4]
-    normalized_score(returns, task.random_return, task.expert_return)
-
-:func:`load_dataset` refuses (with :class:`~jaxthesis.datasets.storage.DatasetError` naming the
-file and the field) an incomplete dataset, a missing, truncated or corrupt file, and any array
-of the wrong dtype or shape, with non-finite values, or with inconsistent episode ends.
-:func:`verify` checks every file without raising, for ``jaxthesis data info``.
+:func:`load_dataset` refuses, naming the file and field, anything incomplete, truncated,
+corrupt, of the wrong dtype or shape, non-finite, or with inconsistent episode ends.
 """
 
 from __future__ import annotations
@@ -26,11 +19,7 @@ from jaxthesis.datasets.storage import DatasetError, Episodes
 
 
 def normalized_score(returns: Any, random_return: Any, expert_return: Any) -> Any:
-    """eq. (2.2): 100 (return - random) / (expert - random); works on floats and arrays.
-
-    Raises:
-        ValueError: if an expert return equals its random return (the score is undefined).
-    """
+    """eq. (2.2): 100 (return - random) / (expert - random); ValueError where expert == random."""
     span = np.asarray(expert_return) - np.asarray(random_return)
     if np.any(span == 0):
         raise ValueError("normalized_score: expert and random reference returns are equal")
@@ -42,14 +31,10 @@ class TaskData:
     """One task's trajectories and references.
 
     Attributes:
-        index: the task's index in its suite.
-        split: ``"train"`` or ``"test"``.
         param: [d] float32 task parameter.
-        episodes: all N episodes (training and prompt).
-        prompt: [N] bool, True for the Trajectory-DT prompt episodes.
-        expert_return: mean return of the expert on this task (the score's 100).
-        random_return: mean return of a uniform policy on this task (the score's 0).
-        record: the task's manifest entry (stats, checksum, settings).
+        episodes: all N episodes; ``prompt`` [N] marks the Trajectory-DT prompt ones.
+        expert_return, random_return: the task's 100 and 0 of the score.
+        record: the task's manifest entry.
     """
 
     index: int
@@ -76,13 +61,7 @@ class TaskData:
 
 @dataclasses.dataclass(frozen=True)
 class Dataset:
-    """A loaded dataset: its manifest and the tasks asked for.
-
-    Attributes:
-        path: the dataset directory.
-        manifest: the parsed ``dataset.json``.
-        tasks: the loaded tasks, by ascending index.
-    """
+    """A loaded dataset: ``path``, the parsed ``dataset.json`` ``manifest``, ``tasks`` by index."""
 
     path: Path
     manifest: dict[str, Any]
@@ -106,10 +85,7 @@ class Dataset:
 
     @property
     def dropped_indices(self) -> tuple[int, ...]:
-        """Tasks whose expert failed the suite's keep rule (``kept`` stat 0), ascending.
-
-        The Meta-World suites record ``kept`` per task (:mod:`jaxthesis.metaworld.collect`);
-        the other suites drop none."""
+        """Tasks whose expert failed the suite's keep rule (``kept`` 0, Meta-World only)."""
         return tuple(sorted(r["task"] for r in self.manifest["tasks"]
                             if not r.get("stats", {}).get("kept", 1)))
 
@@ -131,11 +107,8 @@ def _resolve(path: str | Path) -> Path:
 
 
 def read_manifest(path: str | Path) -> dict[str, Any]:
-    """The manifest of the dataset at ``path`` (its directory or its ``dataset.json``).
-
-    Raises:
-        DatasetError: if there is none (generation unfinished: say how to resume), or it is
-            unreadable or of another format.
+    """The manifest at ``path`` (the directory or its ``dataset.json``); DatasetError if
+    none (saying how to resume), unreadable or of another format.
     """
     root = _resolve(path)
     manifest_path = root / storage.MANIFEST
@@ -166,9 +139,9 @@ def _sizes(manifest: dict[str, Any]) -> dict[str, int]:
 
 
 def verify(path: str | Path, *, checksums: bool = True) -> list[tuple[str, str | None]]:
-    """(file name, None or what is wrong) for every task file, checked against the manifest's
-    size and SHA-256, or its size alone without ``checksums`` (a quick look that reads no
-    file); the manifest itself must be readable."""
+    """(file name, None or what is wrong) for every task file: size and SHA-256, or size
+    alone without ``checksums``.
+    """
     root = _resolve(path)
     manifest = read_manifest(root)
     task_dir = root / storage.TASK_DIR
@@ -182,13 +155,9 @@ def load_dataset(path: str | Path, *, tasks: Sequence[int] | None = None,
     """Loads (a subset of) a dataset, validating every file it reads.
 
     Args:
-        path: the dataset directory (``DATA_DIR/<suite>/<quality>``) or its ``dataset.json``.
+        path: ``DATA_DIR/<suite>/<quality>`` or its ``dataset.json``.
         tasks: task indices to load (default: all).
-        verify_checksums: check each file's size and SHA-256 against the manifest first.
-
-    Raises:
-        DatasetError: naming the file (and field) that is missing, truncated, corrupt or
-            invalid.
+        verify_checksums: check each file's size and SHA-256 first.
     """
     root = _resolve(path)
     manifest = read_manifest(root)
@@ -226,11 +195,7 @@ def load_dataset(path: str | Path, *, tasks: Sequence[int] | None = None,
 
 
 def summary_lines(path: str | Path) -> tuple[list[str], bool]:
-    """The ``jaxthesis data info`` report and whether every file checked out.
-
-    Raises:
-        DatasetError: if the manifest is missing or unreadable.
-    """
+    """The ``jaxthesis data info`` report and whether every file checked out."""
     root = _resolve(path)
     m = read_manifest(root)
     checks = verify(root)
@@ -268,8 +233,7 @@ def summary_lines(path: str | Path) -> tuple[list[str], bool]:
 
 
 def _reference_sources(recs: list[dict]) -> Counter:
-    """(manifest, created) -> how many tasks took their references from it
-    (``data make --references``)."""
+    """(manifest, created) -> how many tasks took their references from it."""
     return Counter((r["references_from"]["manifest"], r["references_from"]["created"])
                    for r in recs if "references_from" in r)
 

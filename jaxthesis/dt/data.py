@@ -1,17 +1,9 @@
 """A suite's offline data as padded device arrays, and the segment sampling of Algorithm 1.
 
-:func:`suite_data` turns a loaded :class:`~jaxthesis.datasets.dataset.Dataset` into
-:class:`SuiteData` (host arrays): normalised states, scaled returns-to-go, the Trajectory-DT
-prompt episodes, each task's target return and its reference returns. Everything the jitted
-training step reads is one :class:`Episodes` pytree of shape [tasks, episodes, T, ...] already
-on the device, and :func:`sample_segments` / :func:`sample_prompts` draw batches from it inside
-``jit`` (no host-side batching in the hot loop).
-
-Where the dissertation leaves the data open (state normalisation over the training tasks only,
-the return scale, segment sampling, trajectory-prompt crops, the target return, dropped
-Meta-World tasks), docs/chapter2.md's "Departures" says what we chose and why. With delayed
-rewards (table B.3) the whole return arrives at the last step, so every return-to-go of an
-episode is its total return.
+:func:`suite_data` builds host :class:`SuiteData`; training reads one :class:`Episodes` pytree
+[tasks, episodes, T, ...] on the device, sampled inside ``jit``. The choices the dissertation
+leaves open (normalisation, return scale, crops, target return) are docs/chapter2.md's
+"Departures". Delayed rewards (table B.3): every return-to-go is the episode's total.
 """
 
 from __future__ import annotations
@@ -34,13 +26,8 @@ TARGETS = ("auto", "dataset-max", "expert-mean")
 
 @struct.dataclass
 class Episodes:
-    """Padded episodes of several tasks.
-
-    Attributes:
-        states: [n, N, T, state_dim] normalised observations (zero after each episode's end).
-        actions: [n, N, T, act_dim].
-        returns: [n, N, T] returns-to-go divided by the return scale.
-        lengths: [n, N] int32 valid steps per episode (>= 1).
+    """Padded episodes of several tasks: ``states`` [n, N, T, state_dim] (normalised, zero
+    after the end), ``actions``, ``returns`` [n, N, T] (scaled returns-to-go), ``lengths`` [n, N].
     """
 
     states: jax.Array
@@ -58,18 +45,13 @@ class SuiteData:
     """Everything training and evaluation need from one dataset (host arrays).
 
     Attributes:
-        suite, quality: the dataset's names.
-        train_tasks, test_tasks: task indices (table B.6), less the dropped ones.
-        dropped_tasks: the dataset's tasks left out because their expert failed.
+        train_tasks, test_tasks: task indices (table B.6), less ``dropped_tasks``.
         params: [n_tasks, d] task parameters c.
-        train: the training tasks' training episodes, [n_train, N, T, ...].
-        prompts: every task's prompt episodes, [n_tasks, N_prompt, T, ...] (N_prompt may be 0).
-        state_mean, state_std: [state_dim] normalisation from the training tasks only.
-        return_scale: returns-to-go are divided by this.
+        train: [n_train, N, T, ...] the training tasks' episodes.
+        prompts: [n_tasks, N_prompt, T, ...] every task's prompt episodes.
+        state_mean, state_std: [state_dim] from the training tasks only.
         targets: [n_tasks] target return G_i (unscaled) of Algorithm 2.
         expert_returns, random_returns: [n_tasks] the 100 and 0 of eq. (2.2).
-        episode_length: T.
-        delayed: whether returns-to-go were built from delayed rewards.
     """
 
     suite: str
@@ -140,16 +122,14 @@ def resolve_target(target: str, quality: str) -> str:
 
 def suite_data(dataset: Dataset, *, return_scale: float | None = None, target: str = "auto",
                delayed: bool = False, train_episodes: int | None = None) -> SuiteData:
-    """Builds :class:`SuiteData` from a loaded dataset (every task loaded).
+    """Builds :class:`SuiteData` from a fully loaded dataset.
 
     Args:
-        dataset: from :func:`~jaxthesis.datasets.dataset.load_dataset`.
-        return_scale: divide returns-to-go by this (default :data:`RETURN_SCALES`, else the
-            largest |return| of the training episodes).
-        target: ``auto`` (``dataset-max`` for expert data, else ``expert-mean``),
-            ``dataset-max`` or ``expert-mean`` (module docstring).
-        delayed: build returns-to-go from delayed rewards (table B.3).
-        train_episodes: keep only each training task's first this many training episodes.
+        return_scale: default :data:`RETURN_SCALES`, else the training episodes' largest |return|.
+        target: ``auto`` (``dataset-max`` for expert data, else ``expert-mean``), ``dataset-max`` or
+            ``expert-mean`` (docs/chapter2.md).
+        delayed: returns-to-go from delayed rewards (table B.3).
+        train_episodes: keep only each training task's first this many episodes.
     """
     if target not in TARGETS:
         raise ValueError(f"target: {target!r}; expected one of {TARGETS}")
@@ -198,10 +178,8 @@ def suite_data(dataset: Dataset, *, return_scale: float | None = None, target: s
 
 def _window(episodes: Episodes, task: jax.Array, episode: jax.Array, start: jax.Array,
             steps: int) -> Segment:
-    """Left-padded windows of ``steps`` steps from ``start``, cut at each episode's end.
-
-    ``task``, ``episode``, ``start``: int arrays of one shape [...]; returns a Segment with
-    leading [...] and then [steps].
+    """Left-padded ``steps``-step windows from ``start``, cut at each episode's end; the
+    int arrays ``task``, ``episode``, ``start`` share a shape [...].
     """
     horizon = episodes.states.shape[2]
     length = episodes.lengths[task, episode]
@@ -219,11 +197,7 @@ def _window(episodes: Episodes, task: jax.Array, episode: jax.Array, start: jax.
 
 def sample_segments(episodes: Episodes, key: jax.Array, per_task: int,
                     context: int) -> tuple[Segment, jax.Array]:
-    """Algorithm 1's batch: ``per_task`` K-step segments from every task.
-
-    Returns:
-        (Segment [n * per_task, K, ...], task row [n * per_task] int32), task-major.
-    """
+    """Algorithm 1's batch: (Segment [n * per_task, K, ...], task row [n * per_task]), task-major."""
     n, n_episodes = episodes.lengths.shape
     key_episode, key_start = jax.random.split(key)
     logits = jnp.log(episodes.lengths.astype(jnp.float32))  # p ~ episode length

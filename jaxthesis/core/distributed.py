@@ -1,10 +1,7 @@
 """One program over many processes: JAX's multi-controller runtime (``jax.distributed``).
 
-A process joins a cluster given by ``JAXTHESIS_COORDINATOR`` (``HOST:PORT`` of process 0),
-``JAXTHESIS_NUM_PROCESSES`` and ``JAXTHESIS_PROCESS_ID``, or found by JAX itself under SLURM
-(``srun``) or Open MPI (``mpirun``). Without either it runs alone, as before. Once joined,
-``jax.devices()`` lists every process's devices, so the meshes of :mod:`jaxthesis.core.sharding`
-span them all.
+A process joins the cluster of ``JAXTHESIS_COORDINATOR``, ``JAXTHESIS_NUM_PROCESSES`` and
+``JAXTHESIS_PROCESS_ID``, or SLURM's / Open MPI's; else it runs alone.
 """
 
 from __future__ import annotations
@@ -28,8 +25,7 @@ ENV_NUM_PROCESSES = "JAXTHESIS_NUM_PROCESSES"
 ENV_PROCESS_ID = "JAXTHESIS_PROCESS_ID"
 ENV_FAULT_TIMEOUT = "JAXTHESIS_FAULT_TIMEOUT"
 
-# Seconds without a heartbeat after which a process counts as dead and the others stop (JAX's
-# heartbeat_timeout_seconds; its own default, 100 s, left a run going on for minutes).
+# Seconds without a heartbeat before the others stop (JAX's default, 100 s, ran on).
 FAULT_TIMEOUT_S = 20
 
 
@@ -59,12 +55,8 @@ SETTINGS = (("coordinator", "--coordinator", ENV_COORDINATOR),
 def cluster_from_args(coordinator: str | None = None, num_processes: str | None = None,
                       process_id: str | None = None, *,
                       environ: Mapping[str, str] = os.environ) -> Cluster:
-    """The :class:`Cluster` that the flags name, each flag left out read from its
-    ``JAXTHESIS_*`` variable; none of either: alone (or under srun or mpirun).
-
-    Raises:
-        ClusterError: naming the flag or variable that gave a bad value (or the one missing)
-            and what is allowed.
+    """The :class:`Cluster` the flags name (each missing flag read from its ``JAXTHESIS_*``
+    variable); ClusterError naming a bad or missing one.
     """
     given = {}
     for (field, flag, env), value in zip(SETTINGS, (coordinator, num_processes, process_id)):
@@ -106,10 +98,8 @@ def cluster_from_args(coordinator: str | None = None, num_processes: str | None 
 
 def fault_timeout_from_args(value: str | None = None, *,
                             environ: Mapping[str, str] = os.environ) -> int:
-    """``--fault-timeout`` (or ``JAXTHESIS_FAULT_TIMEOUT``), :data:`FAULT_TIMEOUT_S` if neither.
-
-    Raises:
-        ClusterError: naming the flag or variable, for a value that is not an integer >= 2.
+    """``--fault-timeout`` (or ``JAXTHESIS_FAULT_TIMEOUT``, else :data:`FAULT_TIMEOUT_S`);
+    ClusterError unless an integer >= 2.
     """
     name, text = ("--fault-timeout", value) if value is not None else (
         ENV_FAULT_TIMEOUT, environ.get(ENV_FAULT_TIMEOUT))
@@ -121,11 +111,7 @@ def fault_timeout_from_args(value: str | None = None, *,
 
 
 def cluster_from_env(environ: Mapping[str, str] = os.environ) -> Cluster:
-    """The :class:`Cluster` that ``JAXTHESIS_*`` variables name.
-
-    Raises:
-        ClusterError: naming the variable that is missing or not an integer in range.
-    """
+    """The :class:`Cluster` that ``JAXTHESIS_*`` variables name; ClusterError naming a bad one."""
     return cluster_from_args(environ=environ)
 
 
@@ -146,11 +132,8 @@ def _scheduler_launched(environ: Mapping[str, str]) -> bool:
 
 
 def _wait_for_coordinator(address: str, timeout_s: float) -> None:
-    """Returns once ``address`` accepts a TCP connection (JAX aborts the process, with no
-    Python error, when its coordinator can't be reached).
-
-    Raises:
-        ClusterError: naming the address, after ``timeout_s``.
+    """Returns once ``address`` accepts TCP (JAX aborts with no Python error when it
+    can't reach it); ClusterError after ``timeout_s``.
     """
     host, _, port = address.rpartition(":")
     deadline = time.monotonic() + timeout_s
@@ -170,13 +153,8 @@ def initialize(cluster: Cluster | None = None, *, timeout_s: int = 120,
                environ: Mapping[str, str] = os.environ) -> str | None:
     """Joins the cluster before any device is used; returns the line to print, None alone.
 
-    ``timeout_s`` bounds the wait for the coordinator; ``fault_timeout_s``, once running, how
-    long the others go on after a process stops answering (JAX's heartbeat: JAX then aborts
-    them, and :mod:`jaxthesis.core.supervisor` says why in one line).
-
-    Raises:
-        ClusterError: the coordinator can't be reached (naming its address) or the settings
-            are bad.
+    ``fault_timeout_s``: how long the others go on after a process stops answering (JAX's heartbeat).
+    ClusterError when the coordinator can't be reached or the settings are bad.
     """
     cluster = cluster_from_env(environ) if cluster is None else cluster
     if not joins(cluster, environ):
@@ -213,17 +191,17 @@ def joined() -> bool:
 
 
 def await_peer_fault(error: BaseException) -> None:
-    """Over several processes, an ``error`` that a peer's death explains (a collective or the
-    coordinator failing) waits for JAX to notice that death, within the fault timeout: JAX then
-    aborts this process and its supervisor names the peer. Any other error returns at once."""
+    """Over several processes, waits (within the fault timeout) for JAX to notice a peer's
+    death when ``error`` is what one looks like, so the supervisor names the peer; else returns.
+    """
     if joined() and _PEER_FAULT.search(str(error)):
         time.sleep(_fault_timeout_s + 5)
 
 
 def leave(code: int) -> None:
-    """Ends this process of several now with ``code``, its line printed: JAX's shutdown
-    would wait at a barrier for the others, which go on (or wait for this one) until the
-    fault timeout; alone, returns."""
+    """Ends this process of several now with ``code`` (JAX's shutdown would wait at a barrier
+    until the fault timeout); alone, returns.
+    """
     if not joined():
         return
     sys.stdout.flush()
@@ -235,10 +213,9 @@ _barriers = itertools.count()
 
 
 def barrier(name: str, *, timeout_s: int = 3600) -> None:
-    """Returns once every process got here (alone: at once). It waits on the coordination
-    service, not on a collective, whose set-up (gloo's) gives up after 30 s: a process far
-    behind the others, say one compiling what the others found in the compilation cache
-    (JAX caches only process 0's programs), would fail them."""
+    """Returns once every process got here, on the coordination service: a collective's set-up
+    (gloo) gives up after 30 s, failing a process that compiles what the others had cached.
+    """
     if not joined():
         return
     jax_distributed.global_state.client.wait_at_barrier(
@@ -254,8 +231,7 @@ _TEXT_BYTES = 4096  # one shape for every broadcast, so that its program compile
 
 
 def broadcast_text(text: str) -> str:
-    """Process 0's ``text`` on every process (alone: ``text``); every process must call it.
-    Longer than 4,096 UTF-8 bytes, it is cut there."""
+    """Process 0's ``text`` (cut at 4,096 UTF-8 bytes) on every process; all must call it."""
     if jax.process_count() == 1:
         return text
     data = text.encode()[:_TEXT_BYTES - 4]

@@ -1,21 +1,10 @@
 """Cheetah-Velocity and Ant-Direction datasets: the committed PPO experts, batched in MJX.
 
-Appendix B.2.3's SAC replay buffers are not obtainable, so the task-conditioned PPO experts of
-:mod:`jaxthesis.control.experts` stand in (table B.7's sizes, 200 steps an episode): ``expert``
-(told the goal through ``info["goal"]``, never the observation), ``medium`` (Cheetah only: the
-training snapshot nearest a score of 50, eq. 2.2) and ``random`` (uniform in [-1, 1]). The
-policies sample their Gaussian, as in training and as SAC's buffer did: from gym's reset noise
-alone a deterministic policy's episodes of a task would be near copies, so the stored returns
-and the expert reference are a little below the study's deterministic figures.
-
-Ant episodes terminate; the env is frozen once done (:class:`HaltAfterDone`) so that no NaN
-leaks into the zero padding. Per-task ``stats`` use the expert study's success rule, recomputed
-from the stored data: Ant-Direction's from the forward reward without the contact cost (at
-most 0.042 a step), which may understate the distance by up to 0.4 m of the 2 m needed.
-
-The experts come from ``jaxthesis/control/expert_params/`` or ``$JAXTHESIS_EXPERT_PARAMS`` (a
-run's ``expert_params``); the suite's generator version carries 12 hex digits of each file's
-digest, so a resumed generation refuses to mix in another expert's tasks.
+Appendix B.2.3's SAC buffers are not obtainable, so :mod:`jaxthesis.control.experts`'s PPO experts
+stand in (table B.7's sizes, 200 steps): ``expert`` (the goal through ``info["goal"]``),
+``medium`` (Cheetah: the snapshot nearest a score of 50) and ``random``. Policies sample their
+Gaussian, as SAC's buffer did, so episodes of a task differ. The generator version carries each
+file's digest, so a resumed generation refuses another expert's tasks.
 """
 
 from __future__ import annotations
@@ -53,22 +42,14 @@ OBSERVATION_SIZE = {"cheetah-velocity": cheetah.OBSERVATION_SIZE,
                     "ant-direction": ant.OBSERVATION_SIZE}
 ACTION_SIZE = {"cheetah-velocity": cheetah.ACTION_SIZE, "ant-direction": ant.ACTION_SIZE}
 TERMINATES = {"cheetah-velocity": False, "ant-direction": True}
-# Episodes per jitted batch by default; the batch is then evened out over the tasks. Maze2D's
-# measured numbers (maze2d module) set these; these suites' throughput is not measured yet.
+# Episodes per jitted batch by default, evened out over the tasks.
 EPISODES_PER_BATCH = {"cpu": 1024}
 EPISODES_PER_BATCH_ACCELERATOR = 8192
 
 
 @dataclasses.dataclass(frozen=True)
 class Experts:
-    """A suite's loaded policies.
-
-    Attributes:
-        suite: the suite.
-        directory: where the files were read.
-        expert: the expert policy.
-        medium: the medium policy (None: the suite has no medium quality, or no file).
-    """
+    """A suite's loaded policies: ``expert``, and ``medium`` (None when there is none), from ``directory``."""
 
     suite: str
     directory: Path
@@ -106,11 +87,8 @@ def _load(suite: str, which: str, directory: Path) -> expert_policy.ExpertPolicy
 
 
 def load_experts(suite: str, directory: str | Path | None = None) -> Experts:
-    """The expert (required) and, for Cheetah-Velocity, the medium policy if its file exists.
-
-    Raises:
-        DatasetError: if the expert file is missing or corrupt (or a file holds another
-            quality's policy); the message says which command makes one and where it goes.
+    """The expert (required) and, for Cheetah-Velocity, the medium policy if its file exists;
+    DatasetError, saying which command makes the file, if missing or corrupt.
     """
     if suite not in SUITES:
         raise ConfigError(f"suite: {suite!r}; expected one of {SUITES}")
@@ -131,8 +109,9 @@ def generator_version(experts: Experts) -> str:
 
 
 def policy_of(expert: expert_policy.ExpertPolicy) -> Policy:
-    """``expert`` as a rollout :class:`~jaxthesis.datasets.collect.Policy`: it keeps the task
-    parameter (the goal) as its state and samples its Gaussian each step."""
+    """``expert`` as a rollout :class:`~jaxthesis.datasets.collect.Policy`: the goal as state,
+    its Gaussian sampled each step.
+    """
     params = expert.params  # closure constants: one program per file, as for the maze expert
 
     def act(goal, obs, key):
@@ -142,11 +121,7 @@ def policy_of(expert: expert_policy.ExpertPolicy) -> Policy:
 
 
 class HaltAfterDone:
-    """``env`` frozen once its state is ``done``: later steps return that state unchanged.
-
-    The rollout masks those steps anyway; freezing keeps a terminated (possibly non-finite) ant
-    from feeding NaNs into the masked records (NaN x 0 is NaN).
-    """
+    """``env`` frozen once ``done``, so a terminated ant's NaNs never reach the masked records."""
 
     def __init__(self, env):
         self.env = env
@@ -191,16 +166,14 @@ def _control(episodes: Episodes) -> np.ndarray:
 
 
 def velocity_errors(episodes: Episodes, config: cheetah.CheetahConfig) -> np.ndarray:
-    """[N, T] Cheetah-Velocity's |v_x - v_goal| per step, from r = -w_v |v_x - v_goal| -
-    w_c ||a||^2 (zero on padding)."""
+    """[N, T] |v_x - v_goal| per step, from r = -w_v |v_x - v_goal| - w_c ||a||^2."""
     control = config.ctrl_cost_weight * _control(episodes)
     err = -(episodes.rewards.astype(np.float64) + control) / config.velocity_weight
     return np.where(_valid(episodes), err, 0.0)
 
 
 def cheetah_success(episodes: Episodes, config: cheetah.CheetahConfig) -> np.ndarray:
-    """[N] bool: the mean velocity error over the episode's second half (steps T // 2 on, as
-    the expert study's evaluation) is at most ``SUCCESS_VELOCITY_ERROR`` (0.2 m/s)."""
+    """[N] bool: mean velocity error over the second half at most ``SUCCESS_VELOCITY_ERROR``."""
     late = _valid(episodes) & (np.arange(episodes.rewards.shape[1]) >= episodes.rewards.shape[1]
                                // 2)[None, :]
     mean = (velocity_errors(episodes, config) * late).sum(1) / np.maximum(late.sum(1), 1)
@@ -208,9 +181,9 @@ def cheetah_success(episodes: Episodes, config: cheetah.CheetahConfig) -> np.nda
 
 
 def ant_progress(episodes: Episodes, config: ant.AntConfig) -> np.ndarray:
-    """[N] metres travelled along the goal direction: dt x the sum of the forward reward
-    v . (cos g, sin g) = r - survive + w_c ||a||^2 (+ the contact cost, left out: unknown from
-    the data, it is at most 0.042 a step, so this can understate the distance a little)."""
+    """[N] metres along the goal direction: dt x sum(r - survive + w_c ||a||^2); the contact
+    cost (at most 0.042 a step) is unknown from the data and left out.
+    """
     dt = config.timestep * config.frame_skip
     forward = (episodes.rewards.astype(np.float64) - config.survive_reward
                + config.ctrl_cost_weight * _control(episodes))
@@ -218,8 +191,7 @@ def ant_progress(episodes: Episodes, config: ant.AntConfig) -> np.ndarray:
 
 
 def ant_success(episodes: Episodes, config: ant.AntConfig) -> np.ndarray:
-    """[N] bool: the episode did not terminate and went ``SUCCESS_DISTANCE`` (2 m) along the
-    goal direction."""
+    """[N] bool: not terminated, and ``SUCCESS_DISTANCE`` along the goal direction."""
     return ~episodes.terminals.any(1) & (ant_progress(episodes, config) >= SUCCESS_DISTANCE)
 
 
@@ -241,13 +213,9 @@ def _stats_fn(suite: str, config):
 
 def make_collector(suite: str, experts: Experts, request: CollectRequest,
                    num_tasks: int) -> BatchedCollector:
-    """The batched collector for ``request`` over the suite's ``num_tasks`` tasks (the
-    registry binds ``suite`` and ``experts``); by default the fewest batches within the
-    episode budget, evened out over the tasks.
-
-    Raises:
-        ConfigError: for a quality the suite does not have.
-        DatasetError: for ``medium`` without a committed medium policy.
+    """The batched collector for ``request`` over ``num_tasks`` tasks: the fewest batches
+    within the episode budget. ConfigError for a quality the suite lacks; DatasetError for
+    ``medium`` without a medium file.
     """
     if request.quality not in QUALITIES[suite]:
         raise ConfigError(f"quality: {request.quality!r} is not available for {suite!r}; "

@@ -1,18 +1,9 @@
 """Meta-World's scripted experts fed the true target, and in-process episodes of one env.
 
-The scripted policies (``metaworld.policies.ENV_POLICY_MAP``) read the goal from ``obs[-3:]``,
-which ML1/ML10 set to zero. :func:`expert_action` therefore patches a copy of the observation
-with the env's true target before calling the policy; the zeroed observation is what the agent
-sees and what datasets store, the patched one never leaves this function.
-
-Expert episodes add Gaussian noise of std :data:`EXPERT_ACTION_NOISE` to the scripted action
-(then clip to [-1, 1]). Without it every episode of a task would be the same trajectory (a v3
-reset is deterministic and the script has no randomness), leaving 100 copies of one episode
-per task; at 0.1 the scripts still succeed about as often as without noise (measured in
-docs/chapter2.md). Random episodes draw actions uniformly from [-1, 1]^4.
-
-An episode succeeds when ``info["success"]`` is set on any of its steps (Meta-World's
-evaluation rule); Meta-World never terminates an episode, so it always runs to the time limit.
+The scripts read the goal from ``obs[-3:]``, which ML1/ML10 zero, so :func:`expert_action` patches
+a copy with the true target. Expert actions get N(0, :data:`EXPERT_ACTION_NOISE`^2) noise, else
+a task's 100 episodes would be one (v3 resets are deterministic). An episode succeeds when
+``info["success"]`` is ever set; episodes always run to the time limit.
 """
 
 from __future__ import annotations
@@ -38,12 +29,8 @@ def expert_policy(env_name: str) -> Any:
 
 
 def expert_action(policy: Any, obs: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """[4] float32: the scripted policy's action on ``obs`` with its goal set to ``target``.
-
-    Args:
-        policy: from :func:`expert_policy`.
-        obs: [39] the env's observation (goal zeroed or not; it is not modified).
-        target: [3] the true target position (:func:`jaxthesis.metaworld.tasks.true_target`).
+    """[4] float32: the script's action on ``obs`` [39] (not modified) with its goal set to
+    ``target`` [3] (:func:`jaxthesis.metaworld.tasks.true_target`).
     """
     patched = np.array(obs, np.float64)
     patched[tasks.GOAL_SLICE] = target
@@ -56,14 +43,8 @@ def expert_action(policy: Any, obs: np.ndarray, target: np.ndarray) -> np.ndarra
 
 @dataclasses.dataclass(frozen=True)
 class Episode:
-    """One episode of one env.
-
-    Attributes:
-        observations: [T, 39] float32 agent observations s_t (goal zeroed).
-        actions: [T, 4] float32 actions a_t.
-        rewards: [T] float32 rewards r_t.
-        successes: [T] bool ``info["success"]`` after each step.
-        final_observation: [39] float32, the observation after the last step.
+    """One episode of one env: ``observations`` [T, 39] (goal zeroed), ``actions`` [T, 4],
+    ``rewards`` [T], ``successes`` [T] bool, ``final_observation`` [39].
     """
 
     observations: np.ndarray
@@ -104,13 +85,8 @@ def uniform_random(env: Any, policy: Any, obs: np.ndarray,
 
 def run_episode(env: Any, act: ActFn, rng: np.random.Generator, *,
                 policy: Any = None) -> Episode:
-    """Resets ``env`` and runs one episode to its time limit (``env.max_path_length`` steps).
-
-    Args:
-        env: a tasked env (:func:`jaxthesis.metaworld.tasks.make_env`).
-        act: :func:`noisy_expert`'s function or :func:`uniform_random`.
-        rng: draws the action noise or the random actions.
-        policy: the scripted policy (:func:`expert_policy`) if ``act`` needs one.
+    """Resets ``env`` and runs one episode of ``env.max_path_length`` steps with ``act``
+    (:func:`noisy_expert`'s, with ``policy``, or :func:`uniform_random`); ``rng`` draws the noise.
     """
     horizon = int(env.max_path_length)
     obs_buf = np.zeros((horizon, tasks.OBSERVATION_SIZE), np.float32)

@@ -1,39 +1,10 @@
 """Ant-Direction (section 2.5.1): gym's ant running in a goal direction, in MJX.
 
-MACAW's and Prompt-DT's ``AntDirEnv`` (rlkit/oyster ``ant_dir.py`` on ``ant.xml``) with gym's
-``ant.xml`` (:mod:`jaxthesis.control.locomotion`: timestep 0.01, frame skip 5, dt = 0.05 s).
-Two departures (docs/chapter2.md): MuJoCo's semi-implicit Euler, as Brax's MJX ant,
-where gym's XML asks for RK4 (four forward passes a substep, ~6x slower in MJX;
-``integrator="RK4"`` restores it); and elliptic friction cones, since with pyramidal ones MJX's
-capsule-plane contact frame put it ~1 m/s off ``mj_step`` at the first foot contact (elliptic:
-~5e-3 over 0.6 s, ``tests/control/test_locomotion.py``).
-
-- **Reward**: ``v . (cos g, sin g) - 0.5 ||a||^2 - contact cost + 1``, with v the torso's planar
-  velocity over the action (oyster: the displacement of ``get_body_com("torso")`` over dt) and
-  the contact cost ``0.5e-3 * sum(clip(cfrc_ext, -1, 1)^2)`` over every body's 6 external force
-  numbers, as oyster and gym's Ant-v2 compute it.
-- **Contact forces**: MJX provides them. ``cfrc_ext`` is filled only by
-  ``mj_rnePostConstraint``, which MuJoCo >= 2.0 calls only when a sensor needs it (that is why
-  gym's Ant-v2 contact cost silently became 0 on mujoco 2.x); here
-  :func:`mujoco.mjx.rne_postconstraint` runs after the frame skip, on the data of the last
-  substep, as MuJoCo 1.5's ``mj_step`` did. No substitute is needed; the term is small (at most
-  0.5e-3 x 84 = 0.042 per step, since each number is clipped to [-1, 1]) and ``contact_cost``
-  in the config can switch it off.
-- **Termination**: when torso z (``qpos[2]``) leaves [0.2, 1.0] or the state is not finite
-  (oyster's ``notdone``); the step that terminates still pays its reward, survival included.
-  Episodes last 200 actions.
-- **Observation** (27 numbers): ``qpos[2:]`` (13: torso z, torso quaternion, 8 joint angles)
-  and ``qvel`` (14); no contact forces (MACAW's and Prompt-DT's 27-dimensional ant).
-- **Tasks**: 50 directions in radians. The test set is Prompt-DT's five, 0.245, 1.778, 0.904,
-  3.569 and 4.142; the 45 training directions are drawn as
-  ``np.round(np.random.default_rng(0).uniform(0, 2 pi, 45), 3)`` (the original tasks were
-  uniform draws too, but their values are unpublished). All 50 are sorted ascending, so the
-  test tasks are indices 4, 8, 11, 25 and 33; the nearest training direction to a test one is
-  0.012 rad away (0.257 next to 0.245). The goal is ``state.info["goal"]`` ([1], never
-  observed).
-
-Returns: a policy that stands still scores ~200 (the survival bonus); running at 1 m/s in the
-goal direction adds ~200 more.
+MACAW's / Prompt-DT's ``AntDirEnv`` (oyster ``ant_dir.py``) on gym's ``ant.xml``, with Euler and
+elliptic cones (docs/chapter2.md). Reward ``v . (cos g, sin g) - 0.5 ||a||^2 - contact + 1``, the
+contact cost ``0.5e-3 sum(clip(cfrc_ext, -1, 1)^2)`` from :func:`mujoco.mjx.rne_postconstraint`.
+Terminates when torso z leaves [0.2, 1.0]; 200 actions. Observation [27]: ``qpos[2:]``, ``qvel``.
+Tasks: 50 directions, Prompt-DT's 5 test ones and 45 seeded draws, sorted; goal in ``info["goal"]``.
 """
 
 from __future__ import annotations
@@ -148,8 +119,7 @@ class AntDirection(LocomotionEnv):
 
     def _get_reward(self, before: mjx.Data, after: mjx.Data, action: jax.Array,
                     goal: jax.Array) -> dict[str, jax.Array]:
-        """Raw terms: ``forward`` = v . (cos g, sin g), ``control`` = ||a||^2, ``contact`` =
-        sum(clip(cfrc_ext, -1, 1)^2), ``survive`` = 1."""
+        """Raw terms: ``forward`` v . (cos g, sin g), ``control`` ||a||^2, ``contact``, ``survive`` 1."""
         velocity = self._planar_velocity(before, after)
         contact = (jnp.sum(jnp.square(jnp.clip(cfrc_ext(after), -1.0, 1.0)))
                    if self._config.contact_cost_weight else jnp.zeros(()))
@@ -173,15 +143,13 @@ class AntDirection(LocomotionEnv):
 
 
 def goal_features(goal: jax.Array) -> jax.Array:
-    """What a task-conditioned expert sees of the goal: the unit direction (cos g, sin g),
-    [..., 1] -> [..., 2]."""
+    """The expert's view of the goal: (cos g, sin g), [..., 1] -> [..., 2]."""
     goal = jnp.asarray(goal, jnp.float32)
     return jnp.concatenate([jnp.cos(goal), jnp.sin(goal)], axis=-1)
 
 
 def is_unhealthy(qpos: jax.Array, qvel: jax.Array, z_low: float, z_high: float) -> jax.Array:
-    """1.0 where the torso z (``qpos[..., 2]``) is outside [z_low, z_high] or any number is not
-    finite (oyster: ``not (isfinite(state).all() and 0.2 <= state[2] <= 1.0)``)."""
+    """1.0 where torso z is outside [z_low, z_high] or a number is not finite (oyster's ``notdone``)."""
     z = qpos[..., 2]
     finite = jnp.all(jnp.isfinite(qpos), axis=-1) & jnp.all(jnp.isfinite(qvel), axis=-1)
     healthy = finite & (z >= z_low) & (z <= z_high)

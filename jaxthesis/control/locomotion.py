@@ -1,16 +1,10 @@
 """What Cheetah-Velocity and Ant-Direction share: gym's MuJoCo models stepped in MJX.
 
-gym's ``half_cheetah.xml`` and ``ant.xml`` (copied verbatim from gymnasium 1.4.0, MIT licence,
-(c) 2016 OpenAI and 2022 Farama Foundation) at timestep 0.01 and frame skip 5, dt = 0.05 s, as
-MACAW's and Prompt-DT's envs. :class:`LocomotionEnv` holds the common machinery; a task gives
-its observation, reward terms, termination and goal. Reset is gym's ``reset_model``; a step
-clips the action to [-1, 1] (gym's control cost squares the unclipped action: the same inside
-the action space) and runs ``frame_skip`` MJX steps in a ``fori_loop``. After a step ``xpos``
-is MuJoCo's, the kinematics from before the last substep's integration, which gym's
-``get_body_com`` reads too. The solver caps default to 4 and 8 (Playground's locomotion
-settings, against MuJoCo's 100 and 50): under ``vmap`` an MJX while-loop runs until every env
-has converged. The goal is ``state.info["goal"]`` ([1], never observed), set by
-``reset(key, params=goal)``, so a suite's tasks share one program.
+gym's ``half_cheetah.xml`` and ``ant.xml`` (verbatim from gymnasium 1.4.0, MIT licence, (c) 2016
+OpenAI and 2022 Farama Foundation) at dt = 0.01 x 5. Reset is gym's ``reset_model``; a step clips
+the action and runs ``frame_skip`` MJX steps. Solver caps 4 / 8 (Playground's): under ``vmap`` an
+MJX while-loop runs until every env converges. The goal is ``info["goal"]``, set by
+``reset(key, params=goal)``.
 """
 
 from __future__ import annotations
@@ -42,8 +36,7 @@ CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCon
 
 def load_model(name: str, *, timestep: float, solver_iterations: int, ls_iterations: int,
                integrator: str | None = None, cone: str | None = None) -> mujoco.MjModel:
-    """gym's model ``name`` with the task's timestep, solver caps and (optionally) integrator
-    and friction cone."""
+    """gym's model ``name`` with the task's timestep, solver caps, integrator and cone."""
     model = mujoco.MjModel.from_xml_string(asset_xml(name))
     model.opt.timestep = timestep
     model.opt.iterations = solver_iterations
@@ -56,8 +49,7 @@ def load_model(name: str, *, timestep: float, solver_iterations: int, ls_iterati
 
 
 def cfrc_ext(data: mjx.Data) -> jax.Array:
-    """[nbody, 6] external (contact) forces on each body; ``Data.cfrc_ext`` moved to
-    ``Data._impl`` in MJX 3.3 (the old name still works there but warns)."""
+    """[nbody, 6] external forces; ``Data._impl`` since MJX 3.3 (the old name warns)."""
     impl = getattr(data, "_impl", None)
     return impl.cfrc_ext if impl is not None and hasattr(impl, "cfrc_ext") else data.cfrc_ext
 
@@ -65,11 +57,8 @@ def cfrc_ext(data: mjx.Data) -> jax.Array:
 class LocomotionEnv(Env):
     """A gym locomotion model as a contextual MJX task; one unbatched env.
 
-    Subclasses set ``xml``, ``torso`` (the body name), ``observation_size``, ``action_size``
-    and implement :meth:`_get_obs`, :meth:`_get_reward`, :meth:`_get_termination`,
-    :meth:`goal_features`, :meth:`default_params` and :meth:`reward_scales`. The config must
-    have ``timestep``, ``frame_skip``, ``solver_iterations``, ``ls_iterations`` and
-    ``reset_noise_scale`` fields (and ``integrator`` and ``cone``, optionally).
+    Subclasses set ``xml``, ``torso``, ``observation_size``, ``action_size`` and the ``_get_*`` hooks;
+    the config has ``timestep``, ``frame_skip``, solver and ``reset_noise_scale`` fields.
     """
 
     discrete = False
@@ -82,8 +71,7 @@ class LocomotionEnv(Env):
             self.xml, timestep=config.timestep, solver_iterations=config.solver_iterations,
             ls_iterations=config.ls_iterations, integrator=getattr(config, "integrator", None),
             cone=getattr(config, "cone", None))
-        # this process's own device: mjx's default, jax.devices()[0], is process 0's when the
-        # run spans several processes (jaxthesis.core.distributed); alone, the same device
+        # this process's own device (mjx's default is process 0's over several processes)
         device = jax.local_devices()[0]
         self._mjx_model = mjx.put_model(self._mj_model, device=device)
         self._data0 = mjx.make_data(self._mjx_model, device=device)
@@ -149,12 +137,8 @@ class LocomotionEnv(Env):
 
     # --- reset / step -----------------------------------------------------------------------
     def reset(self, key: jax.Array, *, params: jax.Array | None = None) -> State:
-        """A fresh episode: gym's reset noise around ``qpos0``, at rest up to 0.1 N(0, 1).
-
-        Args:
-            key: PRNG key of the initial state.
-            params: [1] the task parameter (goal velocity or direction); default
-                :meth:`default_params`.
+        """A fresh episode on task ``params`` [1] (default :meth:`default_params`): gym's
+        reset noise around ``qpos0``.
         """
         goal = self.default_params() if params is None else jnp.asarray(params, jnp.float32)
         goal = jnp.reshape(goal, (1,))

@@ -1,13 +1,9 @@
 """D4RL's waypoint expert for Maze2D as a pure jnp policy, usable inside a jitted rollout.
 
-D4RL's ``WaypointController`` (appendix B.2.3's Maze2D demonstrations): Q-iteration on the grid
-(50 sweeps, discount 0.99, five moves: stay, -y, +y, -x, +x, ties in that order) gives each
-cell's greedy successor on a shortest path; the controller steers to the current waypoint cell
-with ``a = clip(10 (waypoint - pos) - vel, -1, 1)`` and moves on within 0.1 of it, and steers to
-the goal itself within 0.1 of the goal. Here the plan is a [R, C, 2] successor table computed
-in jnp from the goal (so it vmaps over tasks), and the bookkeeping a small
-:class:`WaypointState`; following the table visits exactly D4RL's path. Its two departures
-(a dropped velocity test, centred waypoint noise) are in docs/chapter2.md.
+D4RL's ``WaypointController``: Q-iteration on the grid gives each cell's greedy successor; the
+controller steers with ``a = clip(10 (waypoint - pos) - vel, -1, 1)`` and moves on within 0.1.
+The successor table is computed in jnp from the goal, so it vmaps over tasks, and visits D4RL's
+path; the departures are in docs/chapter2.md.
 """
 
 from __future__ import annotations
@@ -27,17 +23,8 @@ MOVES = np.array([[0, 0], [0, -1], [0, 1], [-1, 0], [1, 0]], np.int32)
 
 def successor_cells(wall: np.ndarray, goal_cell: jax.Array, *, iterations: int = 50,
                     discount: float = 0.99) -> jax.Array:
-    """Q-iteration on the grid: the greedy next cell towards ``goal_cell`` from every cell.
-
-    Args:
-        wall: [R, C] bool wall mask (static).
-        goal_cell: [2] int32 (row, col).
-        iterations: value-iteration sweeps (D4RL: 50; the medium maze needs ~15).
-        discount: gamma (D4RL: 0.99).
-
-    Returns:
-        [R, C, 2] int32: the cell that the greedy move leads to (the goal maps to itself,
-        walls to themselves).
+    """[R, C, 2] int32: the greedy next cell towards ``goal_cell`` from every cell (goal and
+    walls map to themselves), by Q-iteration on ``wall`` [R, C] (D4RL: 50 sweeps, gamma 0.99).
     """
     n_r, n_c = wall.shape
     rows, cols = np.meshgrid(np.arange(n_r), np.arange(n_c), indexing="ij")
@@ -66,14 +53,8 @@ def successor_cells(wall: np.ndarray, goal_cell: jax.Array, *, iterations: int =
 
 @struct.dataclass
 class WaypointState:
-    """The controller's bookkeeping for one episode (batch dims lead under vmap).
-
-    Attributes:
-        successor: [R, C, 2] int32 greedy successor table for this goal.
-        goal: [2] float32 goal cell.
-        cell: [2] int32 the current waypoint's cell.
-        waypoint: [2] float32 the current waypoint (cell + jitter, or the goal itself).
-        key: PRNG key for the next waypoint's jitter.
+    """One episode's bookkeeping: ``successor`` [R, C, 2], ``goal`` [2], the waypoint's ``cell``
+    [2], ``waypoint`` [2] (cell + jitter, or the goal) and the jitter ``key``.
     """
 
     successor: jax.Array
@@ -109,8 +90,7 @@ class WaypointExpert:
         return jnp.clip(cell, 0, jnp.array([n_r - 1, n_c - 1]))
 
     def init(self, obs: jax.Array, goal: jax.Array, key: jax.Array) -> WaypointState:
-        """Plans towards ``goal`` ([2] cell) from ``obs`` ([4]); the first waypoint is the
-        successor of the start's cell (D4RL's first waypoint)."""
+        """Plans towards ``goal`` [2] from ``obs`` [4]; the first waypoint is the start cell's successor."""
         goal = jnp.asarray(goal, jnp.float32)
         succ = successor_cells(self._wall(), goal.astype(jnp.int32),
                                iterations=self.q_iterations, discount=self.discount)
@@ -121,15 +101,8 @@ class WaypointExpert:
                              waypoint=self._waypoint(cell, goal, key_wp), key=key)
 
     def act(self, state: WaypointState, obs: jax.Array) -> tuple[jax.Array, WaypointState]:
-        """One control: ``a = clip(10 (waypoint - pos) - vel, -1, 1)``, then advance the
-        waypoint if it is within the threshold.
-
-        Args:
-            state: the controller state from :meth:`init` or the previous call.
-            obs: [4] (x, y, vx, vy).
-
-        Returns:
-            ([2] action in [-1, 1], the updated state).
+        """([2] action, state): ``clip(10 (waypoint - pos) - vel, -1, 1)`` for ``obs`` [4] (x, y,
+        vx, vy), then the next waypoint if within the threshold.
         """
         pos, vel = obs[:2], obs[2:4]
         solved = jnp.linalg.norm(pos - state.goal) < self.solve_threshold
@@ -145,10 +118,7 @@ class WaypointExpert:
 
 
 def shortest_path_lengths(layout: tuple[str, ...], goal: tuple[int, int]) -> np.ndarray:
-    """[R, C] grid distance (moves) to ``goal`` by breadth-first search; -1 on walls.
-
-    A plain reference for :func:`successor_cells` (tests) and for choosing far starts.
-    """
+    """[R, C] BFS distance to ``goal``, -1 on walls: a reference for :func:`successor_cells`."""
     wall = wall_mask(layout)
     dist = np.full(wall.shape, -1, np.int64)
     dist[goal] = 0

@@ -1,17 +1,10 @@
 """The pushing tasks as PPO trains them: the reward variant as an array, episodes that carry
 their task and running bounds, and the time limit left to the trainer.
 
-``reset(key, params=EnvParams(task, reward))`` puts the task's numbers and the variant's index
-(:data:`~jaxthesis.pushing.rewards.REWARD_VARIANTS`, whose table gives each one's weight) in the
-env state, so ``jax.vmap`` over stacked ``EnvParams`` trains a figure's variants and
-configurations as one program; ``reset_from`` starts the next episode with the running bounds
-carried over. Every variant's weight comes from the one physics step (a few scalar operations
-each). The robot-energy bounds are a second :class:`~jaxthesis.pushing.cost.RunningCosts` in
-``info["energy_bounds"]``, reduced over ``batch_axis`` as the pushing-cost bounds are.
-
-``done`` is success only: the step limit is the trainer's truncation (:mod:`jaxthesis.rl.wrappers`),
-which bootstraps the value at the 400th step; the wrapped env's own limit is the same, so its
-``alpha`` metric still appears on every episode's last step.
+``reset(key, params=EnvParams(task, reward))`` puts the task and the variant's index
+(:data:`~jaxthesis.pushing.rewards.REWARD_VARIANTS`) in the state, so a figure's variants vmap as
+one program; :func:`variant_weight` weights each from the one physics step. Robot-energy bounds:
+``info["energy_bounds"]``. ``done`` is success only: the trainer truncates at step 400.
 """
 
 from __future__ import annotations
@@ -32,11 +25,8 @@ REWARD_INDEX = {name: i for i, name in enumerate(rewards_lib.REWARD_VARIANTS)}
 
 @struct.dataclass
 class EnvParams:
-    """What a training member varies in its env, as arrays (stack them for ``vmap``).
-
-    Attributes:
-        task: the task numbers (frictions, masses, the mass task's configuration).
-        reward: int32 [], index into :data:`~jaxthesis.pushing.rewards.REWARD_VARIANTS`.
+    """What a member varies in its env, as arrays: the ``task`` numbers and the ``reward``
+    variant's int32 index.
     """
 
     task: PushParams
@@ -46,9 +36,8 @@ class EnvParams:
 class TrainingEnv:
     """A pushing task with the reward variant in its state; see the module docstring.
 
-    Args:
-        env: the task, built with ``reward="physics"`` (its running bounds then cover the
-            pushing cost) and, for batched training, a ``batch_axis``.
+    ``env`` is built with ``reward="physics"`` (its bounds then cover the pushing cost) and, for
+    batched training, a ``batch_axis``.
     """
 
     discrete: bool
@@ -104,9 +93,9 @@ class TrainingEnv:
 
     def reset_in_direction(self, key: jax.Array, direction: jax.Array, *,
                            params: EnvParams) -> State:
-        """Mass task: a fresh episode facing ``direction`` (0-3, table A.3) instead of a random
-        one, for evaluating every direction of a configuration. The poses are those that
-        ``reset`` draws for that direction."""
+        """Mass task: a fresh episode facing ``direction`` (0-3, table A.3),
+        with the poses ``reset`` draws for it.
+        """
         if not self._is_mass:
             raise ValueError("reset_in_direction is for the mass task")
         state = self.reset(key, params=params)
@@ -164,21 +153,17 @@ def variant_weight(
     fixed_step: float,
     fixed_episode: float,
 ) -> jax.Array:
-    """The cost weight of reward variant ``variant`` (the table in the module docstring).
+    """The cost weight of reward variant ``variant`` [] int32.
 
     Args:
-        variant: int32 [], index into :data:`~jaxthesis.pushing.rewards.REWARD_VARIANTS`.
-        is_mass: the mass task (weights c(tau) of R) rather than friction (c(t) of r_p).
-        metrics: the physics-variant step's metrics: ``cost`` E(t), ``cost_normalized`` c(t)
-            under the running bounds, ``episode_cost_normalized`` c(tau) (on success steps),
-            ``robot_energy`` (eq. 1.21).
-        info: the step's info: ``episode_cost`` E(tau) and ``episode_energy`` so far.
-        energy_bounds: the robot-energy running bounds, already covering this step.
+        is_mass: weight c(tau) of R (mass) rather than c(t) of r_p (friction).
+        metrics: the physics step's ``cost``, ``cost_normalized``, ``episode_cost_normalized``
+            and ``robot_energy`` (eq. 1.21); ``info``: ``episode_cost``, ``episode_energy``.
+        energy_bounds: the robot-energy bounds, covering this step.
         fixed_step, fixed_episode: E_max (eq. 1.22) and E_max H_max.
 
     Returns:
-        [] the weight: friction, of r_p (1 for basic); mass, c(tau) in R (1 - c(tau)) (0 for
-        basic).
+        [] friction: the weight of r_p (1 basic); mass: c(tau) in R (1 - c(tau)) (0 basic).
     """
     if is_mass:
         weights = [

@@ -1,16 +1,8 @@
 """Exact C-step reachability from the transition matrix (section 3.3.2, appendix C.1).
 
-Matrices are indexed ``[y, x]``: row y is the preceding state, column x the subsequent one, so
-each row of a conditional is a distribution over x. Everything is float64 numpy.
-
-Two forms of P(X | Y):
-
-* :func:`c_step_reachability` is eq. (3.5)/(C.6), ``(1/C) sum_{t=1}^C P^t``, which holds for
-  ``C << T``;
-* :func:`finite_chain` is the exact finite-T form of eq. (C.5) for chains started from an
-  initial distribution rho, in expectation over walks: the occupancy counts n(S_t = y) of
-  eq. (C.5) become N (rho P^t)_y. It also returns the marginals P_X and P_Y (eq. C.2), which
-  are the negative distributions of section 3.4.3.
+Matrices are float64 numpy indexed ``[y, x]`` (row y precedes column x). :func:`c_step_reachability`
+is eq. (3.5)/(C.6), valid for C << T; :func:`finite_chain` is eq. (C.5)'s exact finite-T form for
+chains from rho (counts n(S_t = y) become N (rho P^t)_y), with the marginals P_X, P_Y of eq. (C.2).
 """
 
 from __future__ import annotations
@@ -34,13 +26,8 @@ def c_step_reachability(transition: np.ndarray, C: int) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class FiniteChain:
-    """The exact pair statistics of T-step chains with look-ahead C (appendix C.1).
-
-    Attributes:
-        joint: [F, F] P(X = x, Y = y), indexed [y, x] (eq. C.4); sums to one.
-        conditional: [F, F] P(X = x | Y = y) (eq. C.5); rows of unvisited y are zero.
-        p_x: [F] the marginal of X.
-        p_y: [F] the marginal of Y (eq. C.2).
+    """The exact pair statistics of T-step chains with look-ahead C (appendix C.1):
+    ``joint`` [F, F] (eq. C.4), ``conditional`` [F, F] (eq. C.5; unvisited rows zero), ``p_x``, ``p_y`` [F].
     """
 
     joint: np.ndarray
@@ -50,10 +37,8 @@ class FiniteChain:
 
 
 def finite_chain(transition: np.ndarray, rho: np.ndarray, C: int, T: int) -> FiniteChain:
-    """Eq. (C.4)-(C.5) for chains S_0..S_T with S_0 ~ rho, in expectation over chains.
-
-    Y ranges over S_0..S_{T-1} and X over the up to C states after it, so a pair with Y = S_t
-    has min(C, T - t) partners: the second sums of (C.4) and (C.5).
+    """Eq. (C.4)-(C.5) for chains S_0..S_T, S_0 ~ rho, in expectation; Y = S_t has min(C, T - t)
+    partners.
     """
     if not 1 <= C < T:
         raise ValueError(f"C: {C} must satisfy 1 <= C < T = {T}")
@@ -105,11 +90,9 @@ def optimal_score(chain: FiniteChain, negative: np.ndarray, K: float) -> np.ndar
 
 
 def symmetrized(chain: FiniteChain) -> FiniteChain:
-    """The pair statistics of the undirected variant (section 3.4.2, eq. 3.13).
-
-    Its pairs are the forward pairs and their reverses, each with probability 1/2, so the joint
-    is (J + J^T) / 2 and both marginals are (P_X + P_Y) / 2. Its conditional is the weighted
-    average of P(x | y) and P(y | x) that eq. (3.13) writes as a plain average.
+    """The pair statistics of the undirected variant (section 3.4.2, eq. 3.13): joint
+    (J + J^T) / 2, both marginals (P_X + P_Y) / 2; the conditional is the weighted average that eq.
+    (3.13) writes as a plain one.
     """
     joint = 0.5 * (chain.joint + chain.joint.T)
     marginal = joint.sum(0)
@@ -119,8 +102,7 @@ def symmetrized(chain: FiniteChain) -> FiniteChain:
 
 
 def blocked(transition: np.ndarray, cell: int) -> np.ndarray:
-    """[F-1, F-1] the chain with ``cell`` turned into a wall: a move into it leaves the agent
-    where it is, so its probability joins the diagonal; ``cell``'s row and column go."""
+    """[F-1, F-1] the chain with ``cell`` a wall: moves into it stay put (the diagonal)."""
     keep = np.arange(len(transition)) != cell
     out = transition[np.ix_(keep, keep)].copy()
     out[np.diag_indices(len(out))] += transition[keep, cell]
@@ -128,12 +110,10 @@ def blocked(transition: np.ndarray, cell: int) -> np.ndarray:
 
 
 def crossing_drop(transition: np.ndarray, C: int) -> np.ndarray:
-    """[F] the C-step reachability that crosses each cell (the annotations' check, issue 52).
+    """[F] the C-step reachability that crosses each cell (issue 52's check).
 
-    For cell c: the reachability (eq. 3.5) between the other cells that is lost when c becomes
-    a wall, sum over u, v != c of max(R[u, v] - R_c[u, v], 0), divided by F - 1 (the mean over
-    starts u). A doorway or passage cell carries the reachability between the regions it joins;
-    a room cell, around which walks detour, or a dead end, which nothing crosses, carries little.
+    For c: sum over u, v != c of max(R[u, v] - R_c[u, v], 0) / (F - 1), R_c with c a wall; large for
+    doorways, small for room cells and dead ends.
     """
     base = c_step_reachability(transition, C)
     num = len(transition)

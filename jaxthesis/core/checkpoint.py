@@ -1,14 +1,8 @@
 """Orbax checkpoints of a whole train state, verified on restore.
 
-Orbax writes each step atomically, so a run killed mid-save leaves no half-visible step. On top
-of that, every finished step gets a SHA-256 manifest of its files; a step whose files no longer
-match it (truncated, edited, bit rot) is refused with :class:`CheckpointError` rather than
-silently restored, and a step without a manifest (a save cut short) is ignored, and replaced
-when the resumed run saves that step again.
-
-Over several processes (:mod:`jaxthesis.core.distributed`) each process writes the pieces of
-the arrays its devices hold and process 0 the manifest; a step restores on any number of
-processes and devices, laid out as the template passed to :meth:`Checkpointer.restore`.
+Every finished step gets a SHA-256 manifest of its files: a step that no longer matches it is
+refused with :class:`CheckpointError`, one without (a save cut short) ignored. Over several
+processes each writes its own pieces and process 0 the manifest.
 """
 
 from __future__ import annotations
@@ -37,12 +31,7 @@ def _digest(step_dir: Path) -> str:
 
 
 class Checkpointer:
-    """Saves and restores train-state pytrees under ``directory/<step>``.
-
-    Args:
-        directory: where the steps live (created if missing).
-        max_to_keep: how many of the newest steps to keep.
-    """
+    """Saves and restores train-state pytrees under ``directory/<step>``, keeping ``max_to_keep``."""
 
     def __init__(self, directory: str | os.PathLike, *, max_to_keep: int = 2):
         self.directory = Path(directory).absolute()
@@ -55,12 +44,9 @@ class Checkpointer:
         return self.directory / f"{step}.sha256"
 
     def save(self, step: int, state: Any) -> None:
-        """Writes ``state`` as ``step`` and blocks until it is on disk with its manifest; a
-        ``step`` already there (one whose manifest a kill cut short) is replaced.
-
-        Over several processes every one calls this: each writes its own pieces of the arrays
-        (orbax's multi-process save), and process 0, once orbax has committed the step, the
-        manifest."""
+        """Writes ``state`` as ``step`` (replacing one a kill cut short) and blocks until it and
+        its manifest are on disk; every process calls it.
+        """
         main = jax.process_index() == 0
         if step in self._manager.all_steps():
             self._manager.delete(step)
@@ -82,11 +68,8 @@ class Checkpointer:
         return max(steps) if steps else None
 
     def restore(self, step: int, like: Any) -> Any:
-        """Restores ``step`` into the structure, shapes and dtypes of ``like``.
-
-        Raises:
-            CheckpointError: if the step is missing, its files changed since they were written,
-                or it holds a different structure.
+        """Restores ``step`` into the structure, shapes and dtypes of ``like``;
+        CheckpointError if missing, changed since written, or of another structure.
         """
         step_dir = self.directory / str(step)
         manifest = self._manifest(step)
@@ -114,13 +97,8 @@ class Checkpointer:
 
 @dataclasses.dataclass(frozen=True)
 class NonEmptyLeaves:
-    """A pytree's structure with its zero-size leaves, so that the state can travel as the
-    list of its other leaves: orbax refuses to save zero-size arrays, and ``mjx.Data`` has
-    several (``act``, ``mocap_pos``, ``ten_J``, ... of a model without them).
-
-    Attributes:
-        treedef: the whole tree's structure.
-        empty: (index, shape, dtype) of each zero-size leaf.
+    """A pytree's structure and its zero-size leaves (``empty``: index, shape, dtype), so the
+    state travels as its other leaves: orbax refuses zero-size arrays, and ``mjx.Data`` has some.
     """
 
     treedef: Any

@@ -1,23 +1,9 @@
 """One process of a multi-process run, watched: the one line that says why it stopped.
 
-JAX's distributed runtime stops a process whose peer died from C++: when the coordinator (process
-0) goes away the others abort at once, and when another process stops sending heartbeats the
-others abort once ``heartbeat_timeout_seconds`` have passed, each with a fatal log line and a
-C++ stack trace (exit 134). Neither reaches Python (jaxlib 0.10.2 cannot call a Python
-``missed_heartbeat_callback``: it aborts with ``std::bad_cast``), so the line has to come from
-outside. A command that joins several processes therefore runs as two: this supervisor, which
-starts nothing of JAX, and its worker, the same command line with :data:`ENV_WORKER` set. The
-worker's Python output (our lines, the progress bar) goes straight to the terminal; its C++
-output (file descriptor 2) comes through the supervisor, which forwards it but for the error
-and fatal blocks. When the worker ends:
-
-- by itself (exit 0, 1, 2, 130): its own line was the last word; the supervisor exits alike.
-- aborted by JAX, or killed by a signal: the supervisor prints the one line, naming the
-  process that stopped answering as JAX's fatal message names it, and that ``--resume``
-  continues from the last checkpoint; exit 1.
-
-The worker dies with its supervisor (``PR_SET_PDEATHSIG``), and a SIGTERM (``scancel``) is
-passed on to it.
+JAX aborts a process whose peer died from C++ (exit 134), out of Python's reach (jaxlib's Python
+``missed_heartbeat_callback`` aborts with ``std::bad_cast``). So a joining command runs as this
+supervisor and a worker (:data:`ENV_WORKER` set), whose C++ stderr passes through here; when the
+worker is aborted or killed, this prints the line naming the peer and ``--resume``.
 """
 
 from __future__ import annotations
@@ -33,8 +19,7 @@ from collections.abc import Sequence
 ENV_WORKER = "JAXTHESIS_WORKER"  # set in the worker: it joins the cluster itself
 ENV_PYTHON_STDERR = "JAXTHESIS_PYTHON_STDERR_FD"  # the worker's Python stderr, the terminal's
 
-# An abseil log line, ``E1225 10:43:23.582326   11637 file.cc:1549] ...``; the runtime's
-# account of a fault (from these files, or any fatal line) is held back with its next lines.
+# An abseil log line; a fault's account is held back with its next lines.
 _LOG = re.compile(r"^([IWEF])\d{4} \d\d:\d\d:\d\d\.\d+ +\d+ (\S+):\d+\] ")
 _FAULT_FILES = re.compile(r"^(coordination_service\w*|preemption\w*|client)\.(cc|h)$")
 _FATAL = "Terminating process because the JAX distributed service detected fatal errors"
@@ -47,8 +32,7 @@ def is_worker() -> bool:
 
 
 def use_terminal_stderr() -> None:
-    """In a worker, points Python's ``sys.stderr`` at the terminal's (the supervisor passed
-    it), leaving file descriptor 2, where C++ logs, to the supervisor."""
+    """In a worker, ``sys.stderr`` to the terminal's; fd 2 (C++ logs) stays the supervisor's."""
     fd = os.environ.get(ENV_PYTHON_STDERR)
     if is_worker() and fd:
         sys.stderr = os.fdopen(int(fd), "w", buffering=1, closefd=False)
@@ -62,8 +46,7 @@ def _die_with_parent() -> None:  # in the worker, before it execs
 
 
 def who_stopped(log: str) -> str | None:
-    """The process that JAX's fatal message says stopped answering, in words; None if the log
-    holds no such message."""
+    """The process that JAX's fatal message says stopped answering; None if none."""
     if _FATAL not in log:
         return None
     found = _UNHEALTHY.search(log)
@@ -90,14 +73,8 @@ def stop_line(prefix: str, log: str, returncode: int, process: str, out: str) ->
 
 
 def supervise(argv: Sequence[str], *, prefix: str, process: str, out: str) -> int:
-    """Runs ``python -m jaxthesis.cli argv`` as this process's worker and returns the exit
-    code to leave with, having printed the one line if the worker did not.
-
-    Args:
-        argv: the command line, as this process got it.
-        prefix: ``jaxthesis STUDY``, the line's start.
-        process: this process in words (``process 1 of 2``).
-        out: the run directory, for the line's ``--resume --out``.
+    """Runs ``python -m jaxthesis.cli argv`` as the worker and returns the exit code, having
+    printed the one line (``prefix``, ``process``, ``out``) if the worker did not.
     """
     terminal = os.dup(2)
     env = dict(os.environ, **{ENV_WORKER: "1", ENV_PYTHON_STDERR: str(terminal)})

@@ -1,22 +1,10 @@
 """Reproducing chapter 2's tables: run every cell's study, write Markdown and CSV.
 
-    paths = reproduce("2.1", out="runs/tables", data_dir="data")
-
-A table is a list of :class:`Cell` (suite, method, learned prompt length, data quality, delayed
-rewards, which split it reports) with its row and column labels. Each method of a suite,
-quality, reward setting and prompt length is one ``jaxthesis dt`` run, its seeds vmapped (cells
-that differ only in the split they report share it); each run lives in ``out/<run name>/`` and
-is skipped when finished, resumed when interrupted. One run per method, not every method in one
-union program: members then pay only for their own prompt tokens (the union program took 1.8x
-as long on the CPU, ``benchmarks/RESULTS.md``), need a fifth of the memory, and each run's
-checkpoint (about 25 MB for 3 seeds) is small enough to carry between device sessions.
-Every value is the mean +/- std over the run's seeds of the normalised score (eq. 2.2) at the
-last iteration. Its 100 is each task's mean expert return, as the dissertation's text defines
-it (``score_reference="expert-mean"``); the author's code divides by each task's highest
-expert-dataset return instead (``prompt_dt``'s ``compute_max_return_random_return``), and
-``"dataset-max"`` rescores every run that way from its stored per-task scores and references,
-for a like-for-like comparison with the dissertation's numbers. ``2.2`` is computed from ``2.1``'s
-runs; ``fig2.2`` draws ``2.1``'s curves, one PNG per suite with every method.
+Each method of a suite, quality, reward setting and prompt length is one ``jaxthesis dt`` run in
+``out/<run name>/``, its seeds vmapped, skipped when finished and resumed when interrupted (one
+run per method, not a union program: docs/chapter2.md says why). A value is the mean +/- std over
+seeds of eq. (2.2)'s score at the last iteration, 100 at the expert mean (the text) or, with
+``dataset-max``, the highest expert-dataset return (the author's code).
 """
 
 from __future__ import annotations
@@ -57,10 +45,8 @@ SCORE_REFERENCES = ("expert-mean", "dataset-max")
 REFERENCE_WORDS = {"expert-mean": "100 at each task's mean expert return",
                    "dataset-max": "100 at each task's highest dataset return, as the author's "
                                   "code scores"}
-# Gradient pieces per step (DTConfig.microbatches) of a suite's table runs, so that the largest
-# run (one method x 3 seeds) fits one 80 GB card. From XLA:CPU's buffer assignment
-# (benchmarks/dt_memory.py, RESULTS.md): ML10's Task-Learned-DT needs 166 GiB as one batch;
-# every other suite's runs fit whole.
+# Gradient pieces per step of a suite's table runs, so each fits one 80 GB card
+# (benchmarks/dt_memory.py; docs/chapter2.md: ML10's Task-Learned-DT needs 166 GiB whole).
 MICROBATCHES = {"ml10": 4}
 
 
@@ -137,9 +123,9 @@ def _score(run: RunDir, cell: Cell, reference: str) -> dict | None:
 
 
 def dataset_max_scores(metrics: dict, split: str) -> dict[str, float]:
-    """Each member's eq. (2.2) score on ``split`` (mean over its tasks) with 100 at the task's
-    highest dataset return, the run's target return, from the per-task scores of
-    ``metrics.json`` (100 at the expert mean)."""
+    """Each member's eq. (2.2) score on ``split`` with 100 at each task's highest dataset
+    return, rescored from ``metrics.json``'s per-task scores.
+    """
     reference = metrics["reference"]
     rows = np.asarray(metrics[f"{split}_tasks"])
     expert, random, top = (np.asarray(reference[k], np.float64)[rows]
@@ -169,17 +155,15 @@ def check_score_reference(reference: str, table: str, configs: dict[tuple, DTCon
                           f"dataset-max); {', '.join(other)} store only the expert mean")
 
 
-# Fields in which a finished run may differ from what a table asks and still be reused: where
-# its datasets lived, how its steps were split over pieces or devices (the same gradient), and
-# how often it evaluated the seen tasks (its last point, which a table reports, has both splits).
+# Fields a finished run may differ in and still be reused: data paths, piece/device
+# splits, how often it evaluated the seen tasks.
 REUSE_IGNORES = (*SAVE_FIELDS, "data_dir", "microbatches", "data_parallel", "train_eval_every")
 
 
 def check_existing_runs(out: Path, configs: dict[tuple, DTConfig]) -> None:
-    """Refuses, before any work, a run in ``out`` that trained otherwise than the table asks
-    (another length, seeds or learning rate, say): a finished one would be reused as it is (but
-    for :data:`REUSE_IGNORES`), an unfinished one could not be resumed; and a folder with a
-    ``metrics.json`` but no ``config.json``, which is no run."""
+    """Refuses, before any work, a run in ``out`` that trained otherwise than the table
+    asks (but for :data:`REUSE_IGNORES`), and a folder with ``metrics.json`` but no ``config.json``.
+    """
     for key, config in configs.items():
         run = RunDir(out / run_name(key))
         finished = run.metrics.exists()
@@ -208,9 +192,9 @@ def stored_config(run: RunDir) -> DTConfig:
 
 
 def training_scale(runs: list[RunDir]) -> str:
-    """One sentence on how long the runs trained, against table B.9's length, and in which
-    precision if not the paper's, so that a table from shortened runs cannot pass for the
-    paper's."""
+    """One sentence on the runs' length against table B.9's, and their precision if not
+    the paper's, so that a shortened table cannot pass for the paper's.
+    """
     if not runs:
         return "No run has finished yet."
     configs = [stored_config(run) for run in runs]
@@ -233,8 +217,7 @@ def training_scale(runs: list[RunDir]) -> str:
 
 def _write(path: Path, title: str, rows: list[str], columns: list[str],
            values: dict[tuple[str, str], str], scale: str, reference: str) -> None:
-    """Markdown with each cell as "ours (dissertation)" below a line on the training scale, and
-    CSV with a dissertation column after each of ours."""
+    """Markdown ("ours (dissertation)" per cell, under the training scale) and CSV."""
     paper = paper_numbers.paper_table(title)
     first = "Problem" if title != "B.2" else "Quality"
     lines = [f"Table {title} (normalised score, {REFERENCE_WORDS[reference]}; mean ± std over "
@@ -255,8 +238,7 @@ def _write(path: Path, title: str, rows: list[str], columns: list[str],
 
 def _cell_values(table: str, table_cells: list[Cell], rows: list[str],
                  scores: dict[Cell, dict]) -> tuple[list[str], dict[tuple[str, str], str]]:
-    """The table's columns and its cells' text by (row, column): mean ± std, or for table 2.2
-    the differences of the methods' means."""
+    """The columns and each (row, column)'s text: mean ± std, or table 2.2's differences."""
     if table != "2.2":
         columns = list(dict.fromkeys(c.column for c in table_cells))
         return columns, {(c.row, c.column): f"{s['mean']:.2f} ± {s['std']:.2f}"
@@ -274,8 +256,7 @@ def _cell_values(table: str, table_cells: list[Cell], rows: list[str],
 
 
 def _figure_2_2(out: Path, configs: dict[tuple, DTConfig]) -> list[Path]:
-    """Figure 2.2, one PNG per suite: the finished runs' curves and, dashed, the unfinished
-    ones' so far."""
+    """Figure 2.2, one PNG per suite; unfinished runs' curves dashed."""
     from jaxthesis.dt import figures
 
     drawn = {}  # key -> (run, its curves), every run with at least one point
@@ -309,30 +290,20 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
               overrides: dict[str, Any] | None = None, progress_only: bool = False,
               score_reference: str = "expert-mean", suites: Sequence[str] | None = None,
               methods: Sequence[str] | None = None) -> list[Path]:
-    """Runs (or resumes, or reuses) every run of ``table`` and writes it.
+    """Runs (or resumes, or reuses) every run of ``table`` and writes it; returns the files.
 
     Args:
         table: one of :data:`TABLES`.
-        out: directory for the runs and the table files.
-        data_dir: where the datasets live.
+        out, data_dir: the runs' and table files' directory, the datasets'.
         overrides: :class:`DTConfig` fields for every run (e.g. ``iterations``, ``seeds``).
-        progress_only: only write the table from the runs already finished (figure 2.2
-            draws the unfinished runs' evaluation points too, dashed, with or without it).
-        score_reference: eq. (2.2)'s 100, one of :data:`SCORE_REFERENCES`; ``dataset-max``
-            writes ``table_<name>_dataset_max.md`` / ``.csv``.
-        suites: train only these suites' runs (rows, say, one device session at a time); the
-            other rows come from their finished runs as they are, as with ``progress_only``.
-        methods: train only these methods' runs (of ``suites``' rows), the others likewise.
-
-    Returns:
-        The files written.
+        progress_only: only write the table from the runs already finished.
+        score_reference: eq. (2.2)'s 100 (:data:`SCORE_REFERENCES`); ``dataset-max`` writes
+            ``table_<name>_dataset_max.md`` / ``.csv``.
+        suites, methods: train only these runs; the others come from their finished runs.
 
     Raises:
-        ConfigError: before any work, if one of ``suites`` or ``methods`` has no cell in
-            ``table``.
-        RunDirError: before any work, if a run in ``out`` that this call would train or reuse
-            (``suites``' runs; none with ``progress_only``) trained with other settings than the
-            table's (and ``overrides``).
+        ConfigError, RunDirError: before any work, for a suite or method without a cell, or a run
+            in ``out`` trained with other settings.
     """
     table_cells = cells(table)
     _check_chosen(table, table_cells, suites=suites, methods=methods)

@@ -20,11 +20,8 @@ def spearman(learned: np.ndarray, target: np.ndarray, mask: np.ndarray) -> float
 def asymmetry_sign_agreement(
     learned: np.ndarray, target: np.ndarray, *, threshold: float = 1.0
 ) -> tuple[float, int]:
-    """Share of clearly asymmetric pairs whose learned asymmetry has the true sign.
-
-    A pair {u, v} is clearly asymmetric when its true asymmetry target[u, v] - target[v, u]
-    (a log-ratio, -inf where a direction is impossible) is at least ``threshold`` nats in size;
-    pairs unreachable both ways are skipped. Returns (agreement, number of such pairs).
+    """(share, count) of clearly asymmetric pairs whose learned asymmetry has the
+    true sign: |target[u, v] - target[v, u]| >= ``threshold`` nats; pairs unreachable both ways skipped.
     """
     upper = np.triu(np.ones_like(target, bool), k=1)
     forward, backward = target, target.T
@@ -42,15 +39,9 @@ def asymmetry_sign_agreement(
 def subgoal_scores(
     predicted: np.ndarray, annotated: np.ndarray, *, tolerance: int = 1
 ) -> dict[str, float]:
-    """Precision, recall and F1 of predicted subgoal cells against annotated ones.
+    """Precision, recall and F1 of ``predicted`` [P, 2] against ``annotated`` [A, 2] cells.
 
-    A predicted cell is right if an annotated cell lies within ``tolerance`` cells of it
-    (Chebyshev distance); an annotated cell is found if a predicted one lies that close. At the
-    default tolerance of one cell a room cell beside (or diagonal to) a doorway counts as the
-    doorway; ``tolerance=0`` asks for the annotated cells themselves.
-
-    Args:
-        predicted: [P, 2] (row, col) cells; annotated: [A, 2].
+    A match lies within ``tolerance`` cells (Chebyshev): at 1 a cell beside a doorway counts as it.
     """
     predicted = np.asarray(predicted).reshape(-1, 2)
     annotated = np.asarray(annotated).reshape(-1, 2)
@@ -64,8 +55,9 @@ def subgoal_scores(
 
 
 def betweenness_subgoals(layout: gridworld.Layout, count: int) -> np.ndarray:
-    """The baseline: the ``count`` cells of highest betweenness centrality on the true directed
-    transition graph, as [count, 2] (row, col). It is told how many bottlenecks to find."""
+    """The baseline: the ``count`` cells of highest betweenness on the true directed
+    graph, [count, 2]; it is told how many bottlenecks to find.
+    """
     table = gridworld.next_cell_table(layout)
     graph = nx.DiGraph()
     graph.add_nodes_from(range(len(table)))
@@ -81,18 +73,9 @@ def planning_scores(
 ) -> dict[str, float]:
     """Plans from ``start`` to each goal with :func:`analysis.plan` and checks every hop.
 
-    A hop u -> v is feasible if the true shortest path from u to v takes at most C moves (what
-    C-step reachability can promise). A plan succeeds if it reaches the goal by feasible hops;
-    its length is the sum of its hops' true shortest lengths, compared with the true shortest
-    path from start to goal.
-
-    Once C reaches the distance from start to goal, a planner that knows nothing and jumps
-    straight to the goal succeeds too (at C = 64 on every layout here), so the scores come with
-    ``direct_success``, that planner's success: planning tells something only where it is low.
-
-    Returns:
-        success (share of goals), length_ratio (mean over successful plans; >= 1, nan if none),
-        direct_success (share of goals within C moves of the start).
+    A hop is feasible if its true shortest path takes at most C moves; ``length_ratio`` is the
+    plans' true length over the shortest (>= 1, nan if none). ``direct_success`` is the share of
+    goals within C moves of the start, which a planner that knows nothing reaches too.
     """
     ratios, successes = [], 0
     for goal in goals:

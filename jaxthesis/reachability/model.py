@@ -1,15 +1,8 @@
 """The two encoders phi and psi and their cosine similarity (section 3.4.2, eq. 3.10-3.13).
 
-phi embeds a state in its role as the preceding state Y (an outgoing vertex), psi as the
-subsequent state X (an incoming vertex); the score is f(x, y) = s(psi(x), phi(y)) / tau with the
-cosine similarity s of eq. (3.11). The symmetric variant (eq. 3.13) uses phi for both roles.
-
-Why a temperature tau: a cosine lies in [-1, 1], but the Bayes-optimal score of eq. (3.14),
-log P(x|y) / (K P_n(x)), spans several nats (about 4 on Four Rooms at C = 1, and -inf where
-x is unreachable). With tau = 1 (the dissertation's plain cosine) the logits cannot reach the
-optimum, the classifier saturates and the score's ranking degrades; tau < 1 (fixed or learned)
-widens the logit range to [-1/tau, 1/tau]. The distance d_r and the figures always use the
-plain cosine s, whatever tau is.
+f(x, y) = s(psi(x), phi(y)) / tau with s the cosine of eq. (3.11); the symmetric variant (eq. 3.13)
+uses phi for both. Why tau: a cosine lies in [-1, 1] but eq. (3.14)'s optimum spans several
+nats, so tau = 1 saturates; d_r and the figures always use the plain cosine.
 """
 
 from __future__ import annotations
@@ -20,14 +13,7 @@ import jax.numpy as jnp
 
 
 class Encoder(nn.Module):
-    """A ReLU MLP from a state's input features (its normalised (row, col) by default) to
-    R^features.
-
-    Attributes:
-        hidden: width of each hidden layer.
-        layers: number of hidden layers ("2-layer MLP", section 3.8).
-        features: embedding size (64 in section 3.8).
-    """
+    """A ReLU MLP (``layers`` x ``hidden``, section 3.8) from a state's features to R^features."""
 
     hidden: int = 256
     layers: int = 2
@@ -42,12 +28,7 @@ class Encoder(nn.Module):
 
 
 class ReachabilityEncoders(nn.Module):
-    """phi and psi (or phi alone when ``symmetric``), returning unit-norm embeddings.
-
-    Attributes:
-        hidden, layers, features: as in :class:`Encoder`.
-        symmetric: use the single encoder of eq. (3.13).
-    """
+    """phi and psi (phi alone when ``symmetric``, eq. 3.13), unit-norm embeddings."""
 
     hidden: int = 256
     layers: int = 2

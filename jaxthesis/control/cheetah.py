@@ -1,24 +1,9 @@
 """Cheetah-Velocity (section 2.5.1): gym's half-cheetah running at a goal velocity, in MJX.
 
-MACAW's and Prompt-DT's ``HalfCheetahVelEnv`` (rlkit/oyster ``half_cheetah_vel.py``) on gym's
-``half_cheetah.xml`` (:mod:`jaxthesis.control.locomotion`: timestep 0.01, frame skip 5, so
-dt = 0.05 s):
-
-- **Reward**: ``-|v_x - v_goal| - 0.05 ||a||^2`` with ``v_x = (qpos'[0] - qpos[0]) / dt``, the
-  root slider's displacement over the action (oyster: ``forward_vel = (xposafter -
-  xposbefore) / self.dt``, ``ctrl_cost = 0.5 * 1e-1 * sum(a^2)``).
-- **Termination**: never (``done`` stays 0); episodes last ``episode_length`` = 200 actions
-  (MACAW's and Prompt-DT's horizon), enforced by the rollout or the training wrapper.
-- **Observation** (20 numbers): ``qpos[1:]`` (8: root z, root pitch, six joint angles),
-  ``qvel`` (9) and the torso's position (3; oyster's ``get_body_com("torso")``, which reads
-  MuJoCo's ``xpos``, the body frame's origin, as of the start of the last substep: see the
-  locomotion module). The root x position is left out, so the task is translation invariant.
-- **Tasks**: 40 goal velocities ``linspace(0.075, 3, 40)`` m/s; tasks 2, 7, 15, 23 and 26 are
-  the test tasks (MACAW's and Prompt-DT's split, table B.6), the other 35 train. The goal is
-  ``state.info["goal"]`` ([1], never observed).
-
-Returns: standing still scores ``-200 v_goal`` over 200 steps (-15 to -600); a policy that
-tracks the goal exactly at rest-level control scores close to 0.
+MACAW's / Prompt-DT's ``HalfCheetahVelEnv`` (oyster ``half_cheetah_vel.py``). Reward
+``-|v_x - v_goal| - 0.05 ||a||^2``, v_x the root slider's displacement / dt; never terminates
+(200 actions). Observation [20]: ``qpos[1:]``, ``qvel``, torso position (no root x). Tasks: 40
+goals ``linspace(0.075, 3, 40)`` m/s, test tasks 2, 7, 15, 23, 26 (table B.6); ``info["goal"]``.
 """
 
 from __future__ import annotations

@@ -1,19 +1,8 @@
 """The contextual control suites of chapter 2 by name: their envs, configs and task splits.
 
-    env = make_env("maze2d")                  # a Maze2D with default_config()
-    suite = task_suite("maze2d")              # params [26, 2], train (21) / test (5) indices
-
-Registered: ``maze2d`` (:mod:`jaxthesis.control.maze2d`), ``cheetah-velocity``
-(:mod:`jaxthesis.control.cheetah`: gym's half-cheetah in MJX, 40 goal velocities
-``linspace(0.075, 3, 40)``, test tasks 2, 7, 15, 23, 26) and ``ant-direction``
-(:mod:`jaxthesis.control.ant`: gym's ant in MJX, 50 directions of which 0.245, 1.778, 0.904,
-3.569 and 4.142 rad are the test tasks). Each env keeps its task parameter in
-``state.info["goal"]``. Another suite slots in by adding one entry to ``_SUITES`` (a config
-factory, an env class taking the config, and a task-suite factory).
-
-Meta-World ML1/ML10 are not MJX tasks: they live in ``jaxthesis.metaworld`` with their own
-  :class:`~jaxthesis.control.suite.TaskSuite` and join the dataset registry
-  (:mod:`jaxthesis.datasets.registry`) as CPU suites.
+``maze2d``, ``cheetah-velocity`` and ``ant-direction``; each env keeps its task parameter in
+``state.info["goal"]``. A suite is one ``_SUITES`` entry (config factory, env class, task-suite
+factory). Meta-World joins the dataset registry as CPU suites instead.
 """
 
 from __future__ import annotations
@@ -61,20 +50,12 @@ def _entry(name: str):
 
 
 def get_default_config(name: str) -> Any:
-    """The default config of suite ``name``.
-
-    Raises:
-        ConfigError: for an unknown name, listing the valid ones.
-    """
+    """The default config of suite ``name``; ConfigError listing the valid names."""
     return _entry(name)[0]()
 
 
 def make_env(name: str, **overrides: Any) -> Any:
-    """Builds suite ``name``'s env with config fields replaced by ``overrides``.
-
-    Raises:
-        ConfigError: naming the unknown suite, the unknown field or the bad value.
-    """
+    """Suite ``name``'s env with config ``overrides``; ConfigError naming a bad suite, field or value."""
     config = get_default_config(name)
     fields = {f.name for f in dataclasses.fields(config)}
     unknown = sorted(set(overrides) - fields)

@@ -9,14 +9,8 @@ from jaxthesis.pushing.cost import band_fraction
 
 
 def segment_lengths(path: jax.Array, valid: jax.Array | None = None) -> jax.Array:
-    """d(p_t, p_{t+1}) of eq. (1.20).
-
-    Args:
-        path: [..., H + 1, 2] box-centre x-y positions p_0 ... p_H.
-        valid: [..., H] optional mask of the segments inside the episode.
-
-    Returns:
-        [..., H] segment lengths (0 where not valid).
+    """[..., H] d(p_t, p_{t+1}) of eq. (1.20) from ``path`` [..., H + 1, 2] box-centre x-y
+    positions; 0 where the optional ``valid`` [..., H] is off.
     """
     lengths = jnp.linalg.norm(path[..., 1:, :] - path[..., :-1, :], axis=-1)
     if valid is not None:
@@ -32,25 +26,17 @@ def path_length(path: jax.Array, valid: jax.Array | None = None) -> jax.Array:
 def low_band_length(
     path: jax.Array, valid: jax.Array | None = None, *, boundary_y: float = 0.0
 ) -> jax.Array:
-    """l(tau_low): the path length on the low-friction band y < boundary_y.
-
-    A segment that crosses the boundary is split where it crosses (the same rule as the
-    cost's :func:`~jaxthesis.pushing.cost.segment_mu`).
+    """l(tau_low): the path length on y < boundary_y, a crossing segment split where it
+    crosses (as :func:`~jaxthesis.pushing.cost.segment_mu`).
     """
     frac = band_fraction(path[..., :-1, 1], path[..., 1:, 1], boundary_y)
     return jnp.sum(frac * segment_lengths(path, valid), axis=-1)
 
 
 def alpha(path: jax.Array, valid: jax.Array | None = None, *, boundary_y: float = 0.0) -> jax.Array:
-    """alpha(tau) = l(tau_low) / l(tau), eq. (1.19); 0 for a box that never moved.
+    """[...] alpha(tau) = l(tau_low) / l(tau) in [0, 1], eq. (1.19); 0 for a box that never moved.
 
-    Args:
-        path: [..., H + 1, 2] box-centre x-y positions.
-        valid: [..., H] optional mask of the segments inside the episode.
-        boundary_y: the band boundary (table A.4: y = 0, low friction below).
-
-    Returns:
-        [...] the share of the box's path on the low-friction band, in [0, 1].
+    Shapes as :func:`segment_lengths`; ``boundary_y``: table A.4's y = 0, low friction below.
     """
     total = path_length(path, valid)
     low = low_band_length(path, valid, boundary_y=boundary_y)

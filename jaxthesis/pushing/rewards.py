@@ -1,18 +1,9 @@
 """The reward functions of section 1.5 as named terms (MuJoCo Playground style).
 
-A task's terms are exclusive indicators in the dissertation's case order ("succeed, else
-collides, else pushes, else otherwise"); the reward is ``sum(scales[k] * terms[k])``. The
-variants (figures 1.3 and 1.5) set the weight of the push term (friction) or the success term:
-
-=================== ============================== =======================================
-variant             friction: weight of r_p, c(t)  mass: c(tau) in R (1 - c(tau))
-=================== ============================== =======================================
-basic               1 (eq. 1.15)                   0 (eq. 1.17)
-physics             running bounds (eq. 1.10-1.11) running bounds (eq. 1.12-1.14)
-physics-fixed-bound E / E_max (eq. 1.22)           E(tau) / (E_max H_max)
-robot-energy        robot energy (eq. 1.21),       robot episode energy, running bounds
-                    running bounds
-=================== ============================== =======================================
+Terms are exclusive indicators in the dissertation's order ("succeed, else collides, else
+pushes, else otherwise"); reward ``sum(scales[k] * terms[k])``. Variant weights (figures 1.3,
+1.5) of r_p (friction) / of R (1 - c(tau)) (mass): basic 1 / 0 (eqs. 1.15, 1.17); physics running
+bounds (1.10-1.14); physics-fixed-bound E / E_max (1.22); robot-energy the robot's energy (1.21).
 """
 
 from __future__ import annotations

@@ -3,10 +3,8 @@
     J = E_{(x+, y) ~ P(X, Y)} log sigma(f(x+, y))
         + K E_{y ~ P_Y} E_{x- ~ P_n} log(1 - sigma(f(x-, y)))
 
-The loss is -J. K enters as the weight of the negative term: with a fixed number M of negatives
-per positive, the negative expectation is their mean, so the Bayes optimum is still
-exp f = P(x|y) / (K P_n(x)) (eq. 3.7, appendix C.2) while K stays a traced float that a sweep
-can vmap over (and need not be an integer).
+The loss is -J. K weights the mean over M negatives, so the optimum is still
+exp f = P(x|y) / (K P_n(x)) (eq. 3.7) and K is a traced float a sweep can vmap.
 """
 
 from __future__ import annotations
@@ -16,16 +14,7 @@ import jax.numpy as jnp
 
 
 def binary_nce_loss(f_pos: jax.Array, f_neg: jax.Array, K: jax.Array) -> jax.Array:
-    """-J of eq. (3.6).
-
-    Args:
-        f_pos: [B] scores of the positive pairs.
-        f_neg: [B, M] scores of each positive's y against M negatives.
-        K: the negative-to-positive ratio (scalar).
-
-    Returns:
-        The scalar loss.
-    """
+    """-J of eq. (3.6) from ``f_pos`` [B], ``f_neg`` [B, M] and the scalar ratio ``K``."""
     positive = jnp.mean(jax.nn.log_sigmoid(f_pos))
     negative = jnp.mean(jax.nn.log_sigmoid(-f_neg))  # log(1 - sigma(f)) = log sigma(-f)
     return -(positive + K * negative)

@@ -1,17 +1,12 @@
 """RLlib's PPO loss and its adaptive KL coefficient, as pure functions on arrays.
 
-The dissertation trained with RLlib's PPO (tables A.5-A.7), whose loss per minibatch is
-
     L = mean_i[ -min(r_i A_i, clip(r_i, 1 - eps, 1 + eps) A_i)          clipped surrogate
                 + c_vf * clip((V(s_i) - G_i)^2, 0, vf_clip)             clipped value loss
                 - c_ent * H(pi(.|s_i)) ]                                entropy bonus
         + beta * mean_i KL(pi_old(.|s_i) || pi(.|s_i))                  adaptive KL penalty
 
-with r_i = pi(a_i|s_i) / pi_old(a_i|s_i), eps = 0.3 (table A.6: 0.3-0.35), c_vf = 1,
-vf_clip = 10, c_ent = 0 (table A.5) and beta from 0.2 or 0.3 (table A.6). RLlib changed the
-value clip (1.11, ray-project/ray#22171) and the KL that beta adapts from (late 2021) within its
-1.x releases, and the dissertation does not name its release: both are options of
-:class:`jaxthesis.rl.ppo.PPOConfig` (``value_clip``, ``kl_from``; docs/chapter1.md).
+with r_i = pi(a_i|s_i) / pi_old(a_i|s_i) (tables A.5-A.6). RLlib's value clip and KL changed
+within 1.x: both are :class:`jaxthesis.rl.ppo.PPOConfig` options (docs/chapter1.md).
 """
 
 from __future__ import annotations
@@ -62,9 +57,8 @@ def ppo_loss(
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """The module docstring's L on one minibatch of [N] arrays -> (loss, metrics).
 
-    ``kl`` and ``entropy`` are per sample; ``old_values`` given, the value loss is
-    :func:`value_loss_around_old`, else :func:`clipped_value_loss`. ``clip_fraction`` is the
-    share of ratios outside [1 - eps, 1 + eps].
+    With ``old_values`` the value loss is :func:`value_loss_around_old`, else
+    :func:`clipped_value_loss`.
     """
     surrogate = clipped_surrogate_loss(log_prob, old_log_prob, advantages, clip_param)
     vf_loss = (clipped_value_loss(values, value_targets, vf_clip_param) if old_values is None

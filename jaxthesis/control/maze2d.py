@@ -1,16 +1,9 @@
 """Maze2D-medium (appendix B.1.1) as an MJX task: a point mass navigating D4RL's medium maze.
 
-D4RL's ``maze_model.point_maze``: a 0.1-radius sphere on two slide joints, no gravity, Euler at
-0.01 s, one control per step, the joint velocity clipped to +/-5 before each step; frictionless
-walls merged into 13 boxes, and no floor (without gravity it exerts no force). The observation
-``[x, y, vx, vy]`` is in grid coordinates (x the row, y the column; cell (r, c) spans [r - 0.5,
-r + 0.5] x [c - 0.5, c + 0.5]). The departures from D4RL's walls are in docs/chapter2.md.
-
-The task parameter c is the goal cell, ``state.info["goal"]`` (never observed), so all 26 tasks
-share one program. Reset draws a uniform free cell plus D4RL's ``reset_model`` noise; the reward
-is D4RL's sparse one (1 within 0.5 of the goal after the step); the episode never terminates and
-lasts ``config.episode_length`` = 600 steps. Tasks 0-25 are the free cells in row-major order;
-1, 6, 10, 12 and 25 are the test tasks (appendix B.2.2).
+D4RL's ``point_maze`` in grid coordinates (x the row, y the column): a sphere on two slide
+joints, no gravity, Euler at 0.01 s, velocity clipped to +/-5. The goal cell is ``info["goal"]``,
+so all 26 tasks share a program; reward 1 within 0.5 of the goal; 600 steps, no termination.
+Test tasks 1, 6, 10, 12, 25 (appendix B.2.2); departures: docs/chapter2.md.
 """
 
 from __future__ import annotations
@@ -89,11 +82,7 @@ def default_config() -> Maze2DConfig:
 
 # --- layout ---------------------------------------------------------------------------------
 def wall_mask(layout: tuple[str, ...]) -> np.ndarray:
-    """[R, C] bool, True on wall cells ('#').
-
-    Raises:
-        ConfigError: if the rows differ in length or hold a character other than '#', 'O', 'G'.
-    """
+    """[R, C] bool, True on '#'; ConfigError for ragged rows or a character not '#', 'O', 'G'."""
     if len({len(row) for row in layout}) != 1:
         raise ConfigError(f"layout: rows differ in length: {[len(r) for r in layout]}")
     bad = sorted({ch for row in layout for ch in row} - set("#OG"))
@@ -108,12 +97,7 @@ def free_cells(layout: tuple[str, ...] = MEDIUM_MAZE) -> np.ndarray:
 
 
 def wall_boxes(layout: tuple[str, ...]) -> list[tuple[int, int, int, int]]:
-    """Greedy decomposition of the wall cells into disjoint rectangles.
-
-    Returns:
-        (row0, col0, n_rows, n_cols) per rectangle: each run of wall cells along a row is
-        grown downwards while every cell below it is an uncovered wall.
-    """
+    """(row0, col0, n_rows, n_cols) rectangles covering the walls: each row run grown down."""
     wall = wall_mask(layout)
     covered = np.zeros_like(wall)
     boxes = []
@@ -167,10 +151,8 @@ def maze_xml(layout: tuple[str, ...], config: Maze2DConfig) -> str:
 
 # --- the task -------------------------------------------------------------------------------
 class Maze2D(Env):
-    """The point-mass maze; one (unbatched) env, vmap over keys and goals.
-
-    ``reset(key, params=goal)`` takes the task parameter, a [2] float32 goal cell (default: the
-    layout's 'G' cell); ``reset_from(state, key)`` starts the next episode on the same goal.
+    """The point-mass maze; one unbatched env. ``reset(key, params=goal)`` takes a [2] goal cell
+    (default 'G'); ``reset_from(state, key)`` keeps the goal.
     """
 
     discrete = False
@@ -181,8 +163,7 @@ class Maze2D(Env):
         self._layout = tuple(layout)
         self._free = free_cells(self._layout)
         self._mj_model = mujoco.MjModel.from_xml_string(maze_xml(self._layout, self._config))
-        # this process's own device: mjx's default, jax.devices()[0], is process 0's when the
-        # run spans several processes (jaxthesis.core.distributed); alone, the same device
+        # this process's own device (mjx's default is process 0's over several processes)
         device = jax.local_devices()[0]
         self._mjx_model = mjx.put_model(self._mj_model, device=device)
         self._data0 = mjx.make_data(self._mjx_model, device=device)
@@ -233,11 +214,8 @@ class Maze2D(Env):
 
     # --- reset / step -----------------------------------------------------------------------
     def reset(self, key: jax.Array, *, params: jax.Array | None = None) -> State:
-        """A fresh episode: random free cell + U(+/-0.1) position, 0.1 N(0, 1) velocity.
-
-        Args:
-            key: PRNG key of the initial state.
-            params: [2] goal cell (row, col), the task parameter; default the 'G' cell.
+        """A fresh episode on goal ``params`` [2]: a random free cell + U(+/-0.1), velocity
+        0.1 N(0, 1).
         """
         cfg = self._config
         goal = self.default_params() if params is None else jnp.asarray(params, jnp.float32)

@@ -1,15 +1,9 @@
 """The dataset suites by name: what each generates and how (``jaxthesis data make SUITE``).
 
-A :class:`DatasetSuite` gives a suite's tasks, qualities, table B.7 sizes, episode length,
-shapes and collector: ``batched`` (MJX: one jitted rollout over tasks x episodes) or
-``process`` (CPU: a module-level ``collect_task`` mapped over tasks in a spawned pool).
-Registered: ``maze2d``, ``cheetah-velocity`` and ``ant-direction`` (batched; the last two roll
-out the committed PPO experts, :mod:`jaxthesis.datasets.locomotion`), ``toy-reach`` (the CPU
-template) and the Meta-World suites ``ml1-reach``, ``ml1-push``, ``ml1-pick-place`` and ``ml10``
-(process; Meta-World's scripted policy fed the true target, plus N(0, 0.1^2) action noise;
-every task is stored, and its ``kept`` stat says whether its expert succeeded). Listing the
-names needs neither Meta-World nor the expert files; building an entry refuses, before any
-directory is made, when they are missing, naming the command that produces them.
+A :class:`DatasetSuite`'s collector is ``batched`` (MJX: one jitted rollout over tasks x
+episodes: ``maze2d``, ``cheetah-velocity``, ``ant-direction``) or ``process`` (CPU: a module-level
+``collect_task`` over a spawned pool: ``toy-reach`` and the Meta-World suites). Listing names
+needs neither Meta-World nor the expert files.
 """
 
 from __future__ import annotations
@@ -30,17 +24,12 @@ class DatasetSuite:
     """How to generate one suite's datasets.
 
     Attributes:
-        name: the registry name.
-        task_suite: builds the suite's tasks and split.
-        qualities: the qualities it can generate.
-        trajectories_per_task: table B.7's default size.
-        prompt_trajectories: table B.7's prompt trajectories per task (5).
+        trajectories_per_task, prompt_trajectories: table B.7's sizes.
         episode_length: the time limit T.
-        observation_size, action_size: the stored arrays' last dimensions.
-        generator_version: bumped whenever the same settings would produce different data.
+        generator_version: bumped whenever the same settings would produce other data.
         backend: ``"batched"`` or ``"process"`` (module docstring).
-        make_collector: batched suites: ``(request, num_tasks) -> BatchedCollector``.
-        collect_task: process suites: ``(task, param, request) -> TaskRollouts``.
+        make_collector: batched: ``(request, num_tasks) -> BatchedCollector``.
+        collect_task: process: ``(task, param, request) -> TaskRollouts``.
     """
 
     name: str
@@ -129,11 +118,7 @@ QUALITIES = ("expert", "medium", "random")
 
 
 def get_suite(name: str) -> DatasetSuite:
-    """The dataset suite ``name``.
-
-    Raises:
-        ConfigError: for an unknown name, listing the valid ones.
-    """
+    """The dataset suite ``name``; ConfigError listing the valid ones."""
     if name not in _SUITES:
         raise ConfigError(f"suite: {name!r} is not a dataset suite; expected one of "
                           f"{', '.join(repr(n) for n in SUITE_NAMES)}")

@@ -1,11 +1,8 @@
 """The on-disk layout of an offline dataset, written atomically and read back validated.
 
-    DATA_DIR/<suite>/<quality>/
-      dataset.json             the manifest; written last, so its presence marks completion
-      tasks/task_007.npz       task 7's trajectories, D4RL's field names, [N, T, ...] padded
-      tasks/task_007.json      task 7's record, written after its .npz: the task is complete
-
-Every field, and why not Minari: docs/chapter2.md, "The dataset format".
+``DATA_DIR/<suite>/<quality>/``: ``dataset.json`` (written last: marks completion),
+``tasks/task_007.npz`` (D4RL's field names, [N, T, ...] padded) and ``tasks/task_007.json``
+(after its .npz). Every field, and why not Minari: docs/chapter2.md, "The dataset format".
 """
 
 from __future__ import annotations
@@ -47,16 +44,9 @@ class DatasetError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class Episodes:
-    """N episodes of one task, padded to T steps (the ``task_XXX.npz`` fields but the last two).
-
-    Attributes:
-        observations: [N, T, obs] float32.
-        actions: [N, T, act] float32.
-        rewards: [N, T] float32.
-        terminals: [N, T] bool.
-        timeouts: [N, T] bool.
-        lengths: [N] int32.
-        final_observations: [N, obs] float32.
+    """N episodes of one task, padded to T steps: ``observations`` [N, T, obs], ``actions``
+    [N, T, act], ``rewards`` [N, T], ``terminals`` / ``timeouts`` [N, T] bool, ``lengths`` [N] int32,
+    ``final_observations`` [N, obs].
     """
 
     observations: np.ndarray
@@ -92,11 +82,7 @@ def sha256_of(path: Path) -> str:
 
 def write_task_file(path: Path, episodes: Episodes, *, prompt: np.ndarray,
                     task_param: np.ndarray) -> dict[str, Any]:
-    """Writes one task's ``.npz`` atomically (temporary file, fsync, rename).
-
-    Returns:
-        ``{"file", "bytes", "sha256"}`` of the written file.
-    """
+    """Writes one task's ``.npz`` atomically; returns ``{"file", "bytes", "sha256"}``."""
     arrays = {f.name: getattr(episodes, f.name) for f in dataclasses.fields(Episodes)}
     arrays["prompt"] = prompt
     arrays["task_param"] = task_param
@@ -126,15 +112,8 @@ def check_file(path: Path, *, size: int, sha256: str | None) -> str | None:
 
 
 def read_task_file(path: Path, *, sizes: dict[str, int]) -> dict[str, np.ndarray]:
-    """Loads and validates one task's ``.npz`` (no checksum here: see :func:`check_file`).
-
-    Args:
-        path: the ``task_XXX.npz``.
-        sizes: the expected ``T``, ``obs``, ``act``, ``d`` and, if known, ``N``.
-
-    Raises:
-        DatasetError: naming the file and field that is missing, of the wrong dtype or shape,
-            non-finite, or inconsistent (lengths, end-of-episode flags, padding).
+    """Loads and validates one task's ``.npz`` against ``sizes`` (``T``, ``obs``, ``act``,
+    ``d``, maybe ``N``); DatasetError naming the file and field at fault (no checksum here).
     """
     try:
         with np.load(path, allow_pickle=False) as npz:

@@ -1,23 +1,10 @@
 """A pushing task behind Brax's ``Env`` API, so that ``brax.training.agents.ppo.train`` trains
-on the same MJX scene (the peer of ``benchmarks/pushing_throughput.py``).
+on the same MJX scene.
 
-Brax's PPO has no discrete policy, so the task must be built with
-``action_space="continuous"`` (two wheel velocities in [-1, 1] x v). Brax's ``State`` names the
-physics ``pipeline_state``; here it holds the whole pushing :class:`~jaxthesis.pushing.env.State`
-(``mjx.Data`` *and* the episode's info), because Brax's ``AutoResetWrapper`` resets an episode
-by replaying the cached first ``pipeline_state``: holding the info there resets its counters
-and accumulators with it. Two consequences, both Brax's design:
-
-- a reset replays the env's first episode rather than drawing a fresh one (no effect on the
-  friction task, whose start is fixed; each mass-task env keeps its first direction);
-- the running cost bounds would be replayed too, so :class:`BraxPushEnv` keeps them in Brax's
-  ``info`` (which auto-reset leaves alone) and puts them back before every step. Brax vmaps
-  without an axis name, so each env keeps its own bounds (build the task without
-  ``batch_axis``).
-
-An episode that reaches the step limit is not done here: Brax's ``EpisodeWrapper`` ends it and
-marks it truncated (its value bootstrapped), which it does only for an episode the env itself
-has not ended.
+Needs ``action_space="continuous"`` (Brax's PPO has no discrete policy). ``pipeline_state`` holds
+the whole pushing State, because Brax's ``AutoResetWrapper`` replays the first one: a reset
+replays the first episode, and the running bounds live in Brax's ``info`` instead, per env
+(no ``batch_axis``). Brax's ``EpisodeWrapper`` truncates at the step limit.
 """
 
 from __future__ import annotations
@@ -30,11 +17,7 @@ from jaxthesis.pushing.env import PushEnv, State
 
 
 class BraxPushEnv(BraxEnv):
-    """``env`` (continuous actions, no batch axis) as a Brax env.
-
-    Args:
-        env: a pushing task built with ``action_space="continuous"`` and ``batch_axis=None``.
-    """
+    """``env`` (``action_space="continuous"``, ``batch_axis=None``) as a Brax env."""
 
     def __init__(self, env: PushEnv):
         if env.discrete:

@@ -1,21 +1,9 @@
 """Gridworld layouts (section 3.8, figure 3.1) and their exact transitions.
 
-Each layout is an ASCII map kept here in the code:
-
-    #   wall                    .   free cell
-    S   the start state s_0     D   an annotated bottleneck (a free cell)
-    > < ^ v   a one-way door: a free cell that can be entered only by moving in the arrow's
-              direction (it can be left in any direction); it is also a bottleneck.
-
-States are cells; the policy is uniform over five actions (left, right, up, down, stay), and a
-move into a wall, off the map, or against a one-way door leaves the agent where it is.
-
-The dissertation's figure 3.1 is not available here, so Dumbbell, Wide door, Flask and Nail are
-our own drawings of what their names and section 3.8 describe ("rooms", "long passages",
-"doorways"). Four Rooms is the standard 13x13 map of Sutton, Precup and Singh (1999), whose
-doorways in (row, col) are (3, 6), (6, 2), (7, 9) and (10, 6). ``one_way`` is the directed test
-bed: two rooms joined by two one-way doors of opposite directions, so that every cell still
-reaches every other but C-step reachability is asymmetric near the doors.
+ASCII maps: ``#`` wall, ``.`` free, ``S`` start, ``D`` annotated bottleneck, ``> < ^ v`` one-way
+doors (entered only in the arrow's direction; bottlenecks too). The policy is uniform over
+left, right, up, down, stay; a blocked move stays put. Four Rooms is Sutton, Precup and Singh's
+(1999); the other maps are our drawings of section 3.8's names (docs/chapter3.md).
 """
 
 from __future__ import annotations
@@ -112,13 +100,8 @@ class LayoutError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class Layout:
-    """A parsed gridworld map.
-
-    Attributes:
-        name: the registry name.
-        rows: the map, one string per row.
-        start: the start cell (row, col).
-        bottlenecks: the annotated bottleneck cells (row, col), one-way doors included.
+    """A parsed gridworld map: ``name``, ``rows``, ``start`` (row, col) and the annotated
+    ``bottlenecks``, one-way doors included.
     """
 
     name: str
@@ -145,11 +128,7 @@ class Layout:
         return any(ch in _ARROWS for row in self.rows for ch in row)
 
     def with_start(self, start: tuple[int, int]) -> Layout:
-        """The same layout started from ``start``.
-
-        Raises:
-            LayoutError: if ``start`` is off the map or in a wall.
-        """
+        """The same layout started from ``start``; LayoutError if off the map or a wall."""
         r, c = start
         h, w = self.shape
         if not (0 <= r < h and 0 <= c < w) or not self.free[r, c]:
@@ -173,11 +152,8 @@ class Layout:
 
 
 def parse_layout(name: str, text: str) -> Layout:
-    """Parses an ASCII map (see the module docstring).
-
-    Raises:
-        LayoutError: if the map is not rectangular, has an unknown character, or lacks
-            exactly one start 'S'.
+    """Parses an ASCII map (see the module docstring); LayoutError if not rectangular, with
+    an unknown character, or without exactly one 'S'.
     """
     rows = tuple(line.strip() for line in text.strip().splitlines() if line.strip())
     if not rows or any(len(r) != len(rows[0]) for r in rows):
@@ -194,11 +170,7 @@ def parse_layout(name: str, text: str) -> Layout:
 
 
 def get_layout(name: str) -> Layout:
-    """The registered layout ``name``.
-
-    Raises:
-        LayoutError: naming the valid layouts.
-    """
+    """The registered layout ``name``; LayoutError naming the valid ones."""
     if name not in _MAPS:
         raise LayoutError(f"layout: {name!r} is unknown; expected one of {', '.join(_MAPS)}")
     return parse_layout(name, _MAPS[name])

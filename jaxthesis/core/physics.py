@@ -1,15 +1,8 @@
 """One MJX physics step at full float32 matmul precision, for every MJX scene of the project.
 
-On Ampere and later GPUs, JAX's default precision runs float32 products in TF32, and MJX's
-solver is built from them: MuJoCo Playground's training failed until they were full float32
-(google-deepmind/mujoco_playground#86), and our H100 pushing runs tipped boxes that CPU runs did
-not (docs/chapter1.md, "Departures"). So :func:`step` traces ``mjx.step`` under
-``jax.default_matmul_precision("highest")``; networks keep the default, and the pushing config's
-``matmul_precision="default"`` brings XLA's choice back.
-
-:func:`step` also silences NumPy's "overflow encountered in cast" while it traces (MJX's box-box
-collision writes float64's max, its "no contact" distance, into float32), and this module
-imports ``mjx`` without its "Failed to import warp" notice: every module takes ``mjx`` from here.
+TF32 products broke MJX's solver (google-deepmind/mujoco_playground#86; our H100 runs tipped
+boxes: docs/chapter1.md), so :func:`step` traces under ``"highest"``. It also silences NumPy's
+cast overflow (MJX's no-contact distance), and ``mjx`` imports here without its warp notice.
 """
 
 from __future__ import annotations

@@ -1,11 +1,9 @@
 """Run directories (DESIGN.md, "Runs") and :func:`run_chunks`, the host-side driver that runs a
 trainer's jitted chunks with progress, curves and checkpoints.
 
-Every randomness lives in the state, so a run resumed from chunk k's checkpoint ends where an
-uninterrupted one would. Every fault a user can cause ends in one of this module's errors, which
-the CLI prints as one line. Over several processes (:mod:`jaxthesis.core.distributed`) every
-process runs the driver alike and process 0 alone writes the run directory but for each
-process's pieces of the checkpoints; the directory must be on a file system every host sees.
+Every randomness lives in the state, so a resumed run ends where an uninterrupted one would;
+every user fault ends in one of this module's one-line errors. Over several processes process 0
+alone writes the run directory (but each process's checkpoint pieces).
 """
 
 from __future__ import annotations
@@ -73,13 +71,8 @@ def mean_std_over_seeds(groups: Sequence[str], scores: Sequence[dict],
                         finite_only: bool = False) -> dict[str, dict[str, dict]]:
     """Per group (first-seen order) and score name: the mean and std of its members' scores.
 
-    Args:
-        groups: member i's group, the setting its seeds share.
-        scores: member i's flat dict of scores.
-        names: the scores to aggregate, where a group's first member has them; default all
-            of the first member's.
-        finite_only: over the finite values only (pushing: a member with no successful
-            episode has no cost), counting ``members`` and ``finite``; else ``seeds``.
+    ``names`` default to the first member's; ``finite_only`` averages the finite values (pushing: a
+    member with no success has no cost), counting ``members`` and ``finite``, else ``seeds``.
     """
     out: dict[str, dict[str, dict]] = {}
     for group in dict.fromkeys(groups):
@@ -272,10 +265,9 @@ def config_difference(run: RunDir, config: Any, *,
 
 def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -> RunDir:
     """Creates ``out`` (default ``runs/<study>-<timestamp>``), or with ``resume`` reopens the
-    run there, whose config must equal ``config`` but for :data:`SAVE_FIELDS`; writes
-    ``config.json``. Over several processes process 0 does it and every process gets its path
-    or the same :class:`RunDirError` (a run there without ``resume``, none with it, another
-    config, an unwritable ``out``, another process holding it)."""
+    run there (config equal but for :data:`SAVE_FIELDS`); writes ``config.json``. Every process gets
+    the path or the same :class:`RunDirError`.
+    """
     if jax.process_count() == 1:
         return _prepare_run_dir(out, study, config, resume=resume)
     message, error = "", None
@@ -350,10 +342,9 @@ def _truncate_curves(path: Path, last_chunk: int) -> None:
 
 
 def non_finite_members(tree: Any, members: int | None) -> list[int]:
-    """Indices of the members (the first ``members`` entries of the leading axis of ``tree``'s
-    leaves; a sharded sweep pads that axis beyond them) with a non-finite float anywhere in
-    ``tree``; with ``members`` None (a single run), ``[0]`` if any float is non-finite. One
-    compiled program and one transfer, also when the members live on several processes."""
+    """Indices of the real members (the first ``members`` of the leading axis) with a
+    non-finite float in ``tree``; ``members`` None: ``[0]`` if any. One program, one transfer.
+    """
     floats = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
     if not floats:
         return []
@@ -409,22 +400,14 @@ def run_chunks(*, state: Any, chunk: Callable[[Any], tuple[Any, Any]], num_chunk
 
     Args:
         state: the initial state, also the restore template when ``resume`` is set.
-        checkpoint_every: save every this many chunks, and after the last.
         summarize: a chunk's metrics -> the flat dict of its ``metrics.jsonl`` row.
-        after_chunk: called as ``after_chunk(chunk_index, state)`` after each chunk.
-        to_saved, from_saved: the running state -> what a checkpoint holds, and back (e.g. a
-            sharded sweep without its padding, :mod:`jaxthesis.core.sharding`).
-        finite: the running state -> the part that must stay finite (the parameters), checked
-            after every chunk before it is logged or saved.
-        members: the labels along ``finite``'s leading axis (a sweep); None for a single run.
+        after_chunk: ``after_chunk(chunk_index, state)`` after each chunk.
+        to_saved, from_saved: the running state -> what a checkpoint holds, and back.
+        finite: the running state -> what must stay finite, checked after every chunk.
+        members: the labels along ``finite``'s leading axis; None for a single run.
 
-    Every process calls this alike (chunks, gathers and saves are collectives); process 0
-    alone shows progress and writes ``metrics.jsonl``.
-
-    Raises:
-        NonFiniteError: naming the chunk and members; the checkpoints hold the chunks before.
-        Interrupted: on Ctrl-C, naming the checkpoint kept.
-        WriteError: if the run's files cannot be written; the checkpoints before are kept.
+    Every process calls this alike; process 0 alone shows progress and writes ``metrics.jsonl``.
+    Raises NonFiniteError, Interrupted or WriteError, the earlier checkpoints kept.
     """
     checkpointer = Checkpointer(run.checkpoints)
     state, start = _restored(checkpointer, state, resume, to_saved, from_saved)

@@ -7,19 +7,10 @@ import jax.numpy as jnp
 
 
 def action_loss(predicted: jax.Array, target: jax.Array, mask: jax.Array) -> jax.Array:
-    """Mean squared action error over the valid steps of a batch of segments.
+    """Mean squared action error over the valid steps, [B, K, act_dim] x 2 and mask [B, K] -> [].
 
-    eq. (2.4) sums ||pi(a_j | ...) - a_j||^2 over a segment's K steps; like the reference DT
-    code we average it over the valid (non-padding) steps of the batch and the action
-    dimensions, a constant rescaling that AdamW's step size absorbs.
-
-    Args:
-        predicted: [B, K, act_dim] predicted actions.
-        target: [B, K, act_dim] dataset actions.
-        mask: [B, K] bool, True on valid steps.
-
-    Returns:
-        A float32 scalar (0 when nothing is valid).
+    eq. (2.4) sums over a segment's K steps; like the reference DT code we average over the valid
+    steps and action dimensions (a rescaling AdamW absorbs). 0 when nothing is valid.
     """
     return squared_error_sum(predicted, target, mask) / jnp.maximum(
         error_count(mask, predicted.shape[-1]), 1.0)

@@ -1,17 +1,10 @@
 """Datasets of the Meta-World suites: ``collect_task`` for the CPU process pool, and the rule
 that drops tasks whose expert fails.
 
-A task's collection builds its CPU env in the worker and runs 500-step episodes: the dataset's
-(table B.7: 100 + 5 prompt) by the noisy scripted expert fed the true target
-(:mod:`jaxthesis.metaworld.experts`), storing the agent's goal-zeroed observation, and, unless
-taken from an earlier generation, ``reference_episodes`` of that expert and of the uniform
-policy (eq. 2.2's 100 and 0). Stream s (0 dataset, 1 expert, 2 random reference) of task t
-draws from ``default_rng(SeedSequence([seed, t, s]))``. Episodes never terminate.
-
-A task is kept when its expert succeeds on at least :data:`KEEP_MIN_SUCCESS` of the reference
-episodes; every task is still stored under its index, and the decision transformer leaves the
-dropped ones (``Dataset.dropped_indices``) out of training and evaluation (docs/chapter2.md
-lists the rates and what was dropped).
+A task's 500-step episodes: the dataset's by the noisy scripted expert (goal-zeroed
+observations stored) and the expert and uniform references; stream s of task t draws from
+``default_rng(SeedSequence([seed, t, s]))``. A task is kept when its expert succeeds on at least
+:data:`KEEP_MIN_SUCCESS` of the references; all are stored (docs/chapter2.md lists the drops).
 """
 
 from __future__ import annotations
@@ -47,17 +40,9 @@ def _episodes(runs: list[experts.Episode], horizon: int) -> Episodes:
 
 def collect_task(suite: str, task: int, param: np.ndarray,
                  request: CollectRequest) -> TaskRollouts:
-    """One task's dataset and reference episodes (runs in a pool worker).
-
-    Args:
-        suite: ``ml1-reach``, ``ml1-push``, ``ml1-pick-place`` or ``ml10``.
-        task: the task index.
-        param: [3] its target position (checked against the env's).
-        request: sizes, time limit, seed; quality must be ``"expert"``.
-
-    Raises:
-        ConfigError: for an unknown suite, task or quality.
-        RuntimeError: if ``param`` is not the env's target (a stale task table).
+    """One task's dataset and reference episodes (in a pool worker); ``param`` [3] is checked
+    against the env's target. ConfigError for an unknown suite, task or quality; RuntimeError for
+    a stale task table.
     """
     start = time.perf_counter()
     if request.quality not in QUALITIES:

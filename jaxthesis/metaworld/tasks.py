@@ -1,17 +1,9 @@
 """Meta-World ML1 (reach, push, pick-place) and ML10 as contextual task suites (section 2.5).
 
-Task index i of an ML1 suite is ``metaworld.ML1("<problem>-v3", seed=0).train_tasks[i]`` (50
-tasks, 5 held out); of ``ml10``, task i % 50 of meta-task i // 50 in :data:`ML10_META_TASKS`
-(500, 50 held out). Meta-World 3.0 has only the v3 successors of table B.8's v2 environments,
-so the scores are not on exactly the dissertation's. An index always names the same goal (the
-benchmark seeds NumPy's global RNG), and a v3 reset of a set task is deterministic. Each
-problem's test tasks are ``sorted(default_rng([SPLIT_SEED, k]).choice(50, 5, replace=False))``
-with k from :data:`SPLIT_STREAMS` (the tests pin them).
-
-The task parameter is the target position, for ML10 too ("the same task parameter as ML1",
-section 2.5), so the policy must tell the skills apart from the observation: 39 numbers whose
-3 goal numbers ML1/ML10 zero; only the scripted experts see the target. Meta-World is optional:
-this module imports without it, and whatever needs it says how to install it.
+Task i of ML1 is ``metaworld.ML1("<problem>-v3", seed=0).train_tasks[i]``; of ``ml10``, task i % 50
+of meta-task i // 50. v3 stands in for table B.8's v2. Test tasks: ``sorted(default_rng(
+[SPLIT_SEED, k]).choice(50, 5, replace=False))``. The task parameter is the target position,
+which the observation zeroes; only the scripted experts see it.
 """
 
 from __future__ import annotations
@@ -59,11 +51,7 @@ def import_metaworld() -> Any:
 
 
 def num_tasks(suite: str) -> int:
-    """Tasks in ``suite`` (50, or 500 for ``ml10``).
-
-    Raises:
-        ConfigError: for an unknown suite, listing the valid ones.
-    """
+    """Tasks in ``suite`` (50, or 500 for ``ml10``); ConfigError listing the valid suites."""
     check_suite(suite)
     return TASKS_PER_PROBLEM * (len(ML10_META_TASKS) if suite == "ml10" else 1)
 
@@ -75,11 +63,7 @@ def check_suite(suite: str) -> None:
 
 
 def check_task(suite: str, index: int) -> int:
-    """``index`` as an int, if it names a task of ``suite``.
-
-    Raises:
-        ConfigError: for an unknown suite or an index outside 0..num_tasks - 1.
-    """
+    """``index`` as an int if it names a task of ``suite``, else ConfigError."""
     n = num_tasks(suite)
     integer = isinstance(index, int | np.integer) and not isinstance(index, bool)
     if not integer or not 0 <= int(index) < n:
@@ -122,8 +106,7 @@ def split(suite: str) -> tuple[tuple[int, ...], tuple[int, ...]]:
 
 @functools.cache
 def _benchmark_tasks(suite: str) -> tuple[Any, ...]:
-    """Every Meta-World ``Task`` of ``suite``, in index order (built once per process: about
-    2 s for an ML1 problem, 10 s for ML10)."""
+    """Every Meta-World ``Task`` of ``suite`` in index order, built once per process."""
     metaworld = import_metaworld()
     if suite == "ml10":
         tasks = metaworld.ML10(seed=TASK_SEED).train_tasks

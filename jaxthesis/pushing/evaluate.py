@@ -1,14 +1,9 @@
 """Evaluating trained pushing agents (section 1.6): jitted episodes, then per-member scores.
 
-:func:`make_evaluate` builds ``evaluate(policy_params, env_params, key) -> Episodes`` for one
-member: ``eval_episodes`` episodes of at most ``episode_length`` actions, run side by side as
-one batch (the mass task cycles them through its four directions, so every direction of a
-configuration is scored), recording each box's path. vmap it over a run's members.
-
-:func:`score` turns one member's episodes into the figures of section 1.6: success rate, the
-successful episodes' raw physical cost E(tau) (eq. 1.13), alpha(tau) of every episode (eq.
-1.19-1.20, friction task) and, for the mass task, how many of the four directions the policy
-pushes the heavy box in (figure 1.7).
+:func:`make_evaluate` runs one member's episodes side by side (the mass task cycles its four
+directions), recording each box's path; :func:`score` gives section 1.6's figures: success,
+E(tau) of the successes (eq. 1.13), alpha(tau) (eq. 1.19-1.20) and the heavy-box directions
+(figure 1.7).
 """
 
 from __future__ import annotations
@@ -34,13 +29,10 @@ class Episodes:
     """One member's evaluation episodes, [E] leading (stacked: [M, E]).
 
     Attributes:
-        success: [E] 1.0 where the episode succeeded.
-        steps: [E] int32 actions taken (to success, or the step limit).
+        success, steps: [E] success flag and actions taken.
         cost: [E] raw physical cost E(tau) in J, summed over boxes (eq. 1.13).
-        light_pushed, heavy_pushed: [E] 1.0 where the success pushed that box out (mass task).
-        direction: [E] int32 facing direction (mass task; 0 for friction).
-        poses: [E, H + 1, K + 1, 3] the planar pose (x, y, yaw) of the robot (index 0) and of
-            each box after each action; frozen after the episode ends.
+        light_pushed, heavy_pushed, direction: [E] the mass task's (0 for friction).
+        poses: [E, H + 1, K + 1, 3] (x, y, yaw) of the robot then each box, frozen at the end.
     """
 
     success: jax.Array
@@ -65,8 +57,7 @@ class _Carry:
 
 
 def planar_poses(env: TrainingEnv, obs: jax.Array) -> jax.Array:
-    """[E, 6 (K + 1)] observations (position and Euler angles per body) -> [E, K + 1, 3]
-    planar poses (x, y, yaw), the robot first."""
+    """[E, 6 (K + 1)] observations -> [E, K + 1, 3] planar poses (x, y, yaw), robot first."""
     bodies = obs.reshape(obs.shape[0], env.num_boxes + 1, 6)
     return jnp.concatenate([bodies[..., :2], bodies[..., 5:6]], axis=-1)
 
@@ -90,12 +81,7 @@ def make_evaluate(env: TrainingEnv, networks: PPONetworks, *, episodes: int,
                   ) -> Callable[[dict, EnvParams, jax.Array], Episodes]:
     """``evaluate(policy_params, env_params, key) -> Episodes`` for one member; pure.
 
-    Args:
-        env: the training env (its envs step under ``env.batch_axis``).
-        networks: the member's networks; ``policy_params`` are its ``{"policy", "value"}``.
-        episodes: E, episodes per member.
-        episode_length: H, the step limit.
-        deterministic: act with the policy's mode rather than sampling.
+    ``episodes`` E of at most ``episode_length`` H steps; ``deterministic`` acts with the mode.
     """
     axis = env.batch_axis
     step = jax.vmap(env.step, axis_name=axis)

@@ -1,12 +1,8 @@
 """The environment API that the PPO trainer consumes: Brax's, with a flag for discrete actions.
 
-A pure, unbatched ``reset(key) -> State`` and ``step(state, action) -> State``. The wrappers and
-the trainer never name :class:`State`'s physics field, so a Brax env (``pipeline_state``) runs
-through them unchanged. As in Brax and Playground, ``done`` marks termination only (the time
-limit is :mod:`jaxthesis.rl.wrappers`' ``truncation``), ``reset`` and ``step`` return the same
-pytree structure (auto-reset selects leaf by leaf), and ``metrics`` holds the named reward terms.
-Optional: ``reset(key, params=...)`` takes a task's numbers as arrays (tasks then share one
-program), and ``reset_from(state, key)`` starts the next episode carrying over what persists.
+Pure, unbatched ``reset(key)`` / ``step(state, action)``; ``done`` is termination only (the time
+limit is the wrappers' ``truncation``), and reset and step return one pytree structure. Optional:
+``reset(key, params=...)`` (tasks share one program) and ``reset_from(state, key)``.
 """
 
 from __future__ import annotations
@@ -20,10 +16,9 @@ from flax import struct
 
 @struct.dataclass
 class State:
-    """One environment's state (batched: a leading [B] on every leaf): ``data`` the physics
-    (an ``mjx.Data``, any pytree for a toy task), ``obs`` [obs_size], the float32 scalars
-    ``reward`` of the step that led here and ``done`` (1.0: it terminated the episode), named
-    scalar ``metrics`` and unobserved ``info`` (targets, counters, keys)."""
+    """One env's state (batched: a leading [B]): physics ``data``, ``obs`` [obs_size], float32
+    ``reward`` and ``done``, named scalar ``metrics`` and unobserved ``info``.
+    """
 
     data: Any
     obs: jax.Array

@@ -1,13 +1,8 @@
 """``jaxthesis dt``: train prompt methods on a suite, evaluate them zero-shot, write the run.
 
-The run directory (DESIGN.md): ``config.json``; ``metrics.jsonl``, one line per evaluation
-point (every ``eval_every`` iterations: each member's loss and normalised scores on the test
-and the training tasks, per task too), the curves of figures 2.2 and B.1; ``metrics.json``, the
-final scores (the last evaluation point) per member and, per method, mean and std over seeds;
-``checkpoints/`` after every evaluation point (``--resume`` continues from the newest and ends
-where an uninterrupted run would); ``figures/curves.png``.
-
-Scores: eq. (2.2) per task on the mean return of its episodes, then the mean over tasks.
+DESIGN.md's run directory: ``metrics.jsonl`` one line per evaluation point (loss, scores per
+split and task: figures 2.2, B.1), ``metrics.json`` the last point's and per method mean and std
+over seeds, ``checkpoints/`` at every point. Scores: eq. (2.2) per task, then the mean over tasks.
 """
 
 from __future__ import annotations
@@ -74,9 +69,8 @@ from jaxthesis.dt.train import (
 )
 
 EVAL_SEED = 1_000_003  # every evaluation point of every member sees the same starts
-# Meta-World envs alive at once: about 20 MB of memory each (2026-12-24, mujoco 3.3.7), and
-# ML10's seen tasks alone are 450 tasks x 20 episodes = 9,000 envs a member. A run's evaluator
-# keeps its last wave's envs (up to ~20 GB) in its workers through training, for the next point.
+# Meta-World envs alive at once (about 20 MB each: docs/chapter2.md); the evaluator keeps
+# its last wave's envs through training.
 MAX_EVAL_ENVS = 1000
 
 
@@ -218,10 +212,9 @@ def _evaluation_program(suite: str, mcfg: ModelConfig, settings: EvalSettings):
 
 
 def eval_waves(members: int, episodes: int, max_envs: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """How ``members`` x ``episodes`` Meta-World episodes run in VectorEnvs of at most
-    ``max_envs`` envs: (member indices, episode indices) per wave, each wave running those
-    episodes for those members at once (whole members per wave while they fit, else even
-    pieces of one member's episodes)."""
+    """(member indices, episode indices) per wave of at most ``max_envs`` Meta-World envs:
+    whole members while they fit, else even pieces of one member's episodes.
+    """
     if episodes <= max_envs:
         groups = np.array_split(np.arange(members), -(-members // (max_envs // episodes)))
         return [(group, np.arange(episodes)) for group in groups]
@@ -230,10 +223,9 @@ def eval_waves(members: int, episodes: int, max_envs: int) -> list[tuple[np.ndar
 
 
 class Evaluator:
-    """Scores every member on the test (and training) tasks: jitted for MJX suites, a host loop
-    over ``jaxthesis.metaworld``'s VectorEnv for Meta-World (one set of worker processes for
-    every evaluation of the run, re-tasked per wave of :func:`eval_waves`; :meth:`close`
-    stops them)."""
+    """Scores every member on the test (and training) tasks: jitted for MJX suites, else one
+    set of VectorEnv workers for the whole run, re-tasked per wave (:meth:`close` stops them).
+    """
 
     def __init__(self, config: DTConfig, data: SuiteData, mcfg: ModelConfig, *,
                  max_envs: int = MAX_EVAL_ENVS):
@@ -293,9 +285,9 @@ class Evaluator:
         return out.reshape(count, m, e)
 
     def splits_at(self, iteration: int) -> tuple[str, ...]:
-        """The splits scored at ``iteration``: the training tasks only every
-        ``train_eval_every`` iterations when that is set (on MJX suites they are stepped
-        anyway, in the one program, and only their scores are left out)."""
+        """The splits scored at ``iteration``: training tasks only every
+        ``train_eval_every`` iterations, when set.
+        """
         every = self.config.train_eval_every
         return tuple(split for split in self.splits
                      if split == "test" or every is None or iteration % every == 0)
@@ -365,10 +357,9 @@ def load_checked_data(config: DTConfig) -> SuiteData:
 
 def placement(config: DTConfig, settings: TrainSettings
               ) -> tuple[TrainSettings, Callable, Callable]:
-    """The settings, ``place(state)`` and ``to_saved(state)`` (what a checkpoint holds) of the
-    run's layout: with ``data_parallel`` one batch split over the devices and every member on
-    each, otherwise the members sharded, over every process's devices, each process saving
-    its own members' pieces (:func:`jaxthesis.core.sharding.real_members`)."""
+    """The settings, ``place(state)`` and ``to_saved(state)`` of the run's layout:
+    ``data_parallel`` splits one batch over the devices, else the members are sharded.
+    """
     count = len(members_of(config))
     if config.data_parallel:
         mesh = batch_mesh()

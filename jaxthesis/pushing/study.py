@@ -1,25 +1,10 @@
 """``jaxthesis pushing``: train a run's members, evaluate them, write the run directory.
 
-Besides DESIGN.md's run files (``config.json``, ``metrics.json``, ``metrics.jsonl``,
-``figures/``, ``checkpoints/``), the directory holds the evaluation episodes as arrays, their
-first axis the members in ``metrics.json["member_order"]``:
-
-    box_paths.npy      [M, E, H + 1, K, 2] each box's centre x-y after each action
-    episode_poses.npy  [M, H + 1, K + 1, 3] each member's first evaluation episode: the planar
-                       pose (x, y, yaw) of the robot, then each box, after each action
-    eval_steps.npy     [M, E] actions each episode took (the path is frozen after them)
-    eval_success.npy   [M, E] 1.0 where the episode succeeded
-
-``metrics.json`` holds every member's scores (:func:`jaxthesis.pushing.evaluate.score`), the
-running cost bounds each member ended with, and, per group (a reward variant with its KL and
-clip), the mean and standard deviation over seeds or configurations, the pooled alpha
-histogram of the successful episodes (friction) and the heavy-box histogram over
-configurations (mass).
-
-:func:`merge_runs` joins finished runs of one sweep's disjoint parts (say the basic and
-physics-aware agents, trained in separate device sessions) into the run directory that the
-whole sweep would have written: each member trains alone in the vmapped program (its PRNG key
-is its seed's), so a part's members are the whole run's.
+Besides DESIGN.md's run files, the evaluation episodes as arrays, members first (in
+``metrics.json["member_order"]``): ``box_paths.npy`` [M, E, H + 1, K, 2], ``episode_poses.npy``
+[M, H + 1, K + 1, 3] (each member's first episode), ``eval_steps.npy`` and ``eval_success.npy``
+[M, E]. :func:`merge_runs` joins finished parts of one sweep into the whole sweep's run (each
+member trains alone in the vmapped program, so a part's members are the whole run's).
 """
 
 from __future__ import annotations
@@ -81,12 +66,9 @@ def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: Trai
                   members: list[Member], after_chunk=None):
     """Trains every member as one vmapped program, chunk by chunk; returns the final state.
 
-    Members are sharded over every visible device, those of every process of a cluster
-    included (padded to a multiple of their count, :mod:`jaxthesis.core.sharding`);
-    checkpoints hold the real members only, left on the mesh (each process writes its own
-    pieces), so a run restores on any device and process count. ``after_chunk(index,
-    state)``, if given, is called after each chunk (live plots, tests) with the padded,
-    sharded state.
+    Members are sharded over every device of every process (padded, :mod:`jaxthesis.core.sharding`);
+    checkpoints hold the real members, so a run restores on any layout. ``after_chunk(index,
+    state)`` sees the padded, sharded state.
     """
     mesh = member_mesh()
     count = len(members)
@@ -168,11 +150,8 @@ def episode_arrays(episodes: Episodes) -> dict[str, np.ndarray]:
 
 def success_alphas(members: list[Member], success: np.ndarray, scores: list[dict],
                    group: str) -> np.ndarray:
-    """alpha(tau) of a group's successful evaluation episodes (``success`` [M, E]), pooled
-    over its members.
-
-    Figure 1.6 counts these only: a failed episode's box often never leaves the slippery band
-    (alpha 1), which would read as the preference the figure is there to show.
+    """alpha(tau) of a group's successful episodes (``success`` [M, E]), pooled: figure 1.6
+    counts only these, as a failed box often never leaves the slippery band (alpha 1).
     """
     success = np.asarray(success) > 0
     return np.concatenate([np.asarray(s["alpha"])[success[i]]
@@ -368,18 +347,10 @@ def _write_merged_curves(run: RunDir, curves: list[list[dict]], sizes: list[int]
 def merge_runs(parts: list[str], out: str) -> RunDir:
     """Joins finished runs of one sweep's disjoint parts into ``out``, as the whole sweep's run.
 
-    The parts must share every config field but :data:`PART_FIELDS` (and how often they
-    saved, :data:`jaxthesis.core.run.SAVE_FIELDS`: the first part's is kept), and their members
-    together must be exactly the members of the config whose reward variants, seeds and
-    configurations are the parts' unions (in the order of ``REWARD_VARIANTS``, then sorted;
-    that config is ``out/config.json``). Members come in that config's order, whatever the
-    order of ``parts``; ``metrics.jsonl`` rows join chunk by chunk; ``metrics.json`` and the
-    figures are recomputed from the parts' scores and arrays, and name the parts under
-    ``merged_from``. Checkpoints are not merged: resume the parts, not the merged run.
-
-    Raises:
-        RunDirError: if a part is missing or unfinished, the parts differ in another field or
-            in their chunks, share a member, or do not make up one sweep; or ``out`` holds a run.
+    The parts share every field but :data:`PART_FIELDS` (and :data:`jaxthesis.core.run.SAVE_FIELDS`),
+    and their members make up the config of the parts' unions (``out/config.json``), in its order.
+    Curves join chunk by chunk; ``metrics.json`` and the figures are recomputed, naming the parts
+    under ``merged_from``; checkpoints are not merged. RunDirError for parts that do not fit.
     """
     if len(parts) < 2:
         raise RunDirError(f"merge: give two or more runs to merge, got {len(parts)}")

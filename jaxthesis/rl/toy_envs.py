@@ -1,19 +1,9 @@
 """A tiny pure-JAX task for testing PPO: a point on a line that must reach a goal.
 
-The point starts at x_0 ~ U[-1, 1] and the goal g at a distance drawn from U[0.2, 1] on either
-side (kept inside [-1, 1]). Each action moves the point by ``step_size`` times a velocity u in
-[-1, 1], clipped to the track [-1, 1]:
-
-- discrete (:class:`PointGoal` with ``discrete=True``): three actions, u in {-1, 0, +1};
-- continuous: one float, clipped to [-1, 1] (the Gaussian policy's samples are unbounded).
-
-Reaching the goal (|g - x| < ``goal_radius``) terminates the episode; there is no time limit
-here (the training wrapper adds it as a truncation). The reward is a named dict of terms, each
-scaled by the config (Playground's layout): ``distance`` = -|g - x| after the move, a dense
-shaping, and ``goal`` = 1 on the step that reaches it. A random policy drifts around its start
-and collects about -0.6 per step; a good one walks straight there: at a 30-step limit that is
-about -18 for random play against about -2 for the optimum, a margin a broken learner misses.
-The observation is (x, g - x).
+x_0 ~ U[-1, 1], the goal g 0.2-1 away; an action moves the point by ``step_size`` u, u in
+{-1, 0, +1} (discrete) or [-1, 1]. Reaching |g - x| < ``goal_radius`` terminates. Terms:
+``distance`` -|g - x| and ``goal`` 1. At a 30-step limit random play gets about -18, the optimum
+about -2: a margin a broken learner misses. Observation (x, g - x).
 """
 
 from __future__ import annotations

@@ -1,15 +1,9 @@
 """The training wrapper: an episode-length limit, auto-reset with fresh randomness, and vmap.
 
-:func:`wrap_for_training` turns a pure unbatched env (:mod:`jaxthesis.rl.env`) into ``num_envs``
-that never stop: a step that ends an episode (terminated, or truncated at ``episode_length``)
-returns the next episode's first observation from a fresh ``reset`` (issue 3; Brax's
-``AutoResetWrapper`` replays a cached state), and keeps what the learner needs of the one that
-ended: ``info['truncation']``, ``info['final_obs']`` (for GAE's bootstrap), and
-``metrics['episode_return']`` / ``['episode_length']`` up to this step. Every step runs
-``reset`` for every env and selects leaf by leaf (under ``vmap`` a branch runs both sides
-anyway). ``reset(key, params=...)`` gives every env the same params, and the env's
-``reset_from(state, key)``, where it has one, keeps what persists across episodes;
-``axis_name`` (default the env's ``batch_axis``) lets an env reduce over the batch.
+A step that ends an episode returns the next episode's first observation from a fresh ``reset``
+(Brax's ``AutoResetWrapper`` replays a cached state), keeping ``info['truncation']``,
+``info['final_obs']`` (GAE's bootstrap) and ``metrics['episode_return'/'episode_length']``. Every
+step runs ``reset`` and selects leaf by leaf (under ``vmap`` a branch runs both sides anyway).
 """
 
 from __future__ import annotations
@@ -31,13 +25,8 @@ def _without(d: dict, keys: tuple[str, ...]) -> dict:
 
 
 class TrainingWrapper:
-    """A batch of ``num_envs`` auto-resetting copies of ``env`` with a time limit.
-
-    Attributes:
-        env: the wrapped unbatched env.
-        episode_length: actions per episode before truncation.
-        num_envs: batch size B of every state leaf.
-        axis_name: the vmap axis name of the batch (None: unnamed).
+    """A batch of ``num_envs`` auto-resetting copies of ``env``, truncated at
+    ``episode_length``; ``axis_name`` names the batch's vmap axis.
     """
 
     def __init__(self, env: Any, *, episode_length: int, num_envs: int,

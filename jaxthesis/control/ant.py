@@ -119,7 +119,7 @@ class AntDirection(LocomotionEnv):
 
     def _get_reward(self, before: mjx.Data, after: mjx.Data, action: jax.Array,
                     goal: jax.Array) -> dict[str, jax.Array]:
-        """Raw terms: ``forward`` v . (cos g, sin g), ``control`` ||a||^2, ``contact``, ``survive`` 1."""
+        """``forward`` v . (cos g, sin g), ``control`` ||a||^2, ``contact``, ``survive``."""
         velocity = self._planar_velocity(before, after)
         contact = (jnp.sum(jnp.square(jnp.clip(cfrc_ext(after), -1.0, 1.0)))
                    if self._config.contact_cost_weight else jnp.zeros(()))
@@ -149,7 +149,7 @@ def goal_features(goal: jax.Array) -> jax.Array:
 
 
 def is_unhealthy(qpos: jax.Array, qvel: jax.Array, z_low: float, z_high: float) -> jax.Array:
-    """1.0 where torso z is outside [z_low, z_high] or a number is not finite (oyster's ``notdone``)."""
+    """1.0 where torso z leaves [z_low, z_high] or a number is not finite (oyster's ``notdone``)."""
     z = qpos[..., 2]
     finite = jnp.all(jnp.isfinite(qpos), axis=-1) & jnp.all(jnp.isfinite(qvel), axis=-1)
     healthy = finite & (z >= z_low) & (z <= z_high)

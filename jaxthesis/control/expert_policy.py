@@ -97,7 +97,7 @@ def save_expert(path: str | Path, arrays: dict[str, Any], meta: dict) -> Path:
 
 @dataclasses.dataclass(frozen=True)
 class ExpertPolicy:
-    """A loaded expert: ``suite``, ``params`` (``apply``'s first argument) and the file's ``meta``."""
+    """A loaded expert: ``suite``, ``params`` (``apply``'s first argument) and ``meta``."""
 
     suite: str
     params: dict[str, jax.Array]

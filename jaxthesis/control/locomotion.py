@@ -57,8 +57,8 @@ def cfrc_ext(data: mjx.Data) -> jax.Array:
 class LocomotionEnv(Env):
     """A gym locomotion model as a contextual MJX task; one unbatched env.
 
-    Subclasses set ``xml``, ``torso``, ``observation_size``, ``action_size`` and the ``_get_*`` hooks;
-    the config has ``timestep``, ``frame_skip``, solver and ``reset_noise_scale`` fields.
+    Subclasses set ``xml``, ``torso``, ``observation_size``, ``action_size`` and the ``_get_*``
+    hooks; the config has ``timestep``, ``frame_skip``, solver and ``reset_noise_scale`` fields.
     """
 
     discrete = False

@@ -90,7 +90,7 @@ class WaypointExpert:
         return jnp.clip(cell, 0, jnp.array([n_r - 1, n_c - 1]))
 
     def init(self, obs: jax.Array, goal: jax.Array, key: jax.Array) -> WaypointState:
-        """Plans towards ``goal`` [2] from ``obs`` [4]; the first waypoint is the start cell's successor."""
+        """Plans towards ``goal`` [2] from ``obs`` [4]; first waypoint: the start's successor."""
         goal = jnp.asarray(goal, jnp.float32)
         succ = successor_cells(self._wall(), goal.astype(jnp.int32),
                                iterations=self.q_iterations, discount=self.discount)

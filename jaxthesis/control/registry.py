@@ -55,7 +55,7 @@ def get_default_config(name: str) -> Any:
 
 
 def make_env(name: str, **overrides: Any) -> Any:
-    """Suite ``name``'s env with config ``overrides``; ConfigError naming a bad suite, field or value."""
+    """Suite ``name``'s env with config ``overrides``; ConfigError names a bad suite or field."""
     config = get_default_config(name)
     fields = {f.name for f in dataclasses.fields(config)}
     unknown = sorted(set(overrides) - fields)

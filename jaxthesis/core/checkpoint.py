@@ -31,7 +31,7 @@ def _digest(step_dir: Path) -> str:
 
 
 class Checkpointer:
-    """Saves and restores train-state pytrees under ``directory/<step>``, keeping ``max_to_keep``."""
+    """Saves and restores train-state pytrees under ``directory/<step>`` (``max_to_keep``)."""
 
     def __init__(self, directory: str | os.PathLike, *, max_to_keep: int = 2):
         self.directory = Path(directory).absolute()

@@ -153,8 +153,8 @@ def initialize(cluster: Cluster | None = None, *, timeout_s: int = 120,
                environ: Mapping[str, str] = os.environ) -> str | None:
     """Joins the cluster before any device is used; returns the line to print, None alone.
 
-    ``fault_timeout_s``: how long the others go on after a process stops answering (JAX's heartbeat).
-    ClusterError when the coordinator can't be reached or the settings are bad.
+    ``fault_timeout_s``: how long the others go on after a process stops answering (JAX's
+    heartbeat). ClusterError when the coordinator can't be reached or the settings are bad.
     """
     cluster = cluster_from_env(environ) if cluster is None else cluster
     if not joins(cluster, environ):

@@ -81,8 +81,8 @@ def stream_keys(seed: int, task: int, stream: int, n: int) -> jax.Array:
 def make_batched_rollout(env: Any, policies: Sequence[Policy], episode_length: int):
     """``jit(vmap(episode))(keys [B], params [B, d], which [B]) -> dict``.
 
-    ``which`` picks each episode's policy. Keys: ``observations`` [B, T, obs], ``actions``, ``rewards``,
-    ``terminals``, ``alive`` [B, T] and ``final_observations`` [B, obs].
+    ``which`` picks each episode's policy. Keys: ``observations`` [B, T, obs], ``actions``,
+    ``rewards``, ``terminals``, ``alive`` [B, T] and ``final_observations`` [B, obs].
     """
     policies = tuple(policies)
 

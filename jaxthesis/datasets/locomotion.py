@@ -49,7 +49,7 @@ EPISODES_PER_BATCH_ACCELERATOR = 8192
 
 @dataclasses.dataclass(frozen=True)
 class Experts:
-    """A suite's loaded policies: ``expert``, and ``medium`` (None when there is none), from ``directory``."""
+    """A suite's loaded policies from ``directory``: ``expert``, and ``medium`` (or None)."""
 
     suite: str
     directory: Path

@@ -45,8 +45,8 @@ class DatasetError(ValueError):
 @dataclasses.dataclass(frozen=True)
 class Episodes:
     """N episodes of one task, padded to T steps: ``observations`` [N, T, obs], ``actions``
-    [N, T, act], ``rewards`` [N, T], ``terminals`` / ``timeouts`` [N, T] bool, ``lengths`` [N] int32,
-    ``final_observations`` [N, obs].
+    [N, T, act], ``rewards`` [N, T], ``terminals`` / ``timeouts`` [N, T] bool, ``lengths`` [N]
+    int32, ``final_observations`` [N, obs].
     """
 
     observations: np.ndarray

@@ -197,7 +197,7 @@ def _window(episodes: Episodes, task: jax.Array, episode: jax.Array, start: jax.
 
 def sample_segments(episodes: Episodes, key: jax.Array, per_task: int,
                     context: int) -> tuple[Segment, jax.Array]:
-    """Algorithm 1's batch: (Segment [n * per_task, K, ...], task row [n * per_task]), task-major."""
+    """Algorithm 1's batch: (Segment [n * per_task, K, ...], task row [n * per_task])."""
     n, n_episodes = episodes.lengths.shape
     key_episode, key_start = jax.random.split(key)
     logits = jnp.log(episodes.lengths.astype(jnp.float32))  # p ~ episode length

@@ -5,7 +5,8 @@ as the original DT's ``get_action``), subtracts r_{t+1} / scale from the return-
 delayed rewards) and appends (a_t, R_{t+1}, s_{t+1}). :func:`make_evaluate` runs MJX suites as one
 ``lax.scan``; :func:`evaluate_vector` a host loop over a ``VectorEnv`` (``reset(seed) -> obs
 [N, obs]``, ``step(actions) -> (obs, reward, done, success)``, ``close()``). Episode e of row i
-uses ``k = fold_in(fold_in(key, i), e)``: reset from ``fold_in(k, 0)``, prompt from ``fold_in(k, 1)``.
+uses ``k = fold_in(fold_in(key, i), e)``: reset from ``fold_in(k, 0)``, prompt from
+``fold_in(k, 1)``.
 """
 
 from __future__ import annotations
@@ -70,7 +71,8 @@ class EvalTasks:
 @struct.dataclass
 class EvalResult:
     """Per task row and episode, [M, E]: ``returns`` (what eq. 2.2 normalises), ``lengths``,
-    ``success`` (1.0 where the env's ``success`` was ever on) and, if asked, ``actions`` [M, E, T, act].
+    ``success`` (1.0 where the env's ``success`` was ever on) and, if asked,
+    ``actions`` [M, E, T, act].
     """
 
     returns: jax.Array
@@ -109,7 +111,7 @@ def push(context: Segment, action: jax.Array, state: jax.Array, target: jax.Arra
 
 
 def make_policy(config: ModelConfig) -> Callable:
-    """``act(params, switch, context [B, K], prompt [B]) -> actions [B, act_dim]`` at the last step."""
+    """``act(params, switch, context [B, K], prompt [B]) -> actions [B, act_dim]``, last step."""
     model = DecisionTransformer(config)
 
     def act(params, switch, context: Segment, prompt: PromptInputs) -> jax.Array:

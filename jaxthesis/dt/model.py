@@ -381,8 +381,8 @@ class DecisionTransformer(nn.Module):
         """Actions [B, K, act_dim] in [-1, 1]; step t reads the prompt,
         R_<=t, s_<=t, a_<t.
 
-        Two streams: the shared tokens once per group, and each sequence's own tokens reading them as a
-        prefix (Prompt-DT's ``[prompt, segment]`` without copying the prefix).
+        Two streams: the shared tokens once per group, and each sequence's own tokens reading them
+        as a prefix (Prompt-DT's ``[prompt, segment]`` without copying the prefix).
         """
         cfg = self.config
         b, k = segment.mask.shape

@@ -258,9 +258,9 @@ def scene_xml(*, boxes: Sequence[BoxSpec], bands: Sequence[Band],
 class Scene:
     """A compiled scene: the MuJoCo model (host), its MJX copy, and the indices tasks need.
 
-    ``mjx_model`` is a closure constant of the env, never traced (some fields are numpy). qpos / qvel
-    addresses of the free joints and wheels, body and geom ids to classify contacts, ``box_size``
-    [K, 3] (its footprint feeds eq. 1.7) and ``n_substeps`` per action.
+    ``mjx_model`` is a closure constant of the env, never traced (some fields are numpy). qpos /
+    qvel addresses of the free joints and wheels, body and geom ids to classify contacts,
+    ``box_size`` [K, 3] (its footprint feeds eq. 1.7) and ``n_substeps`` per action.
     """
 
     mj_model: mujoco.MjModel

@@ -347,10 +347,11 @@ def _write_merged_curves(run: RunDir, curves: list[list[dict]], sizes: list[int]
 def merge_runs(parts: list[str], out: str) -> RunDir:
     """Joins finished runs of one sweep's disjoint parts into ``out``, as the whole sweep's run.
 
-    The parts share every field but :data:`PART_FIELDS` (and :data:`jaxthesis.core.run.SAVE_FIELDS`),
-    and their members make up the config of the parts' unions (``out/config.json``), in its order.
-    Curves join chunk by chunk; ``metrics.json`` and the figures are recomputed, naming the parts
-    under ``merged_from``; checkpoints are not merged. RunDirError for parts that do not fit.
+    The parts share every field but :data:`PART_FIELDS` (and
+    :data:`jaxthesis.core.run.SAVE_FIELDS`), and their members make up the config of the parts'
+    unions (``out/config.json``), in its order. Curves join chunk by chunk; ``metrics.json`` and
+    the figures are recomputed, naming the parts under ``merged_from``; checkpoints are not merged.
+    RunDirError for parts that do not fit.
     """
     if len(parts) < 2:
         raise RunDirError(f"merge: give two or more runs to merge, got {len(parts)}")

@@ -27,7 +27,7 @@ def c_step_reachability(transition: np.ndarray, C: int) -> np.ndarray:
 @dataclasses.dataclass(frozen=True)
 class FiniteChain:
     """The exact pair statistics of T-step chains with look-ahead C (appendix C.1):
-    ``joint`` [F, F] (eq. C.4), ``conditional`` [F, F] (eq. C.5; unvisited rows zero), ``p_x``, ``p_y`` [F].
+    ``joint`` [F, F] (eq. C.4), ``conditional`` [F, F] (C.5; unvisited rows 0), ``p_x``, ``p_y``.
     """
 
     joint: np.ndarray

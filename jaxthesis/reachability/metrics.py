@@ -20,9 +20,8 @@ def spearman(learned: np.ndarray, target: np.ndarray, mask: np.ndarray) -> float
 def asymmetry_sign_agreement(
     learned: np.ndarray, target: np.ndarray, *, threshold: float = 1.0
 ) -> tuple[float, int]:
-    """(share, count) of clearly asymmetric pairs whose learned asymmetry has the
-    true sign: |target[u, v] - target[v, u]| >= ``threshold`` nats; pairs unreachable both ways skipped.
-    """
+    """(share, count) of clearly asymmetric pairs whose learned asymmetry has the true sign:
+    |target[u, v] - target[v, u]| >= ``threshold`` nats; pairs unreachable both ways skipped."""
     upper = np.triu(np.ones_like(target, bool), k=1)
     forward, backward = target, target.T
     both_impossible = ~np.isfinite(forward) & ~np.isfinite(backward)

@@ -83,7 +83,7 @@ def sample_negatives(
     *,
     symmetric: bool = False,
 ) -> jax.Array:
-    """[*shape] negatives x^- ~ P_n(X); ``negative`` indexes ``NEGATIVE_DISTRIBUTIONS`` (P_X, P_Y, U)."""
+    """[*shape] negatives x^- ~ P_n(X); ``negative`` indexes ``NEGATIVE_DISTRIBUTIONS``."""
     key_pair, key_uniform = jax.random.split(key)
     size = 1
     for dim in shape:

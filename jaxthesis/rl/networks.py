@@ -20,7 +20,7 @@ _LOG_2PI = math.log(2 * math.pi)
 
 
 def normc_init(std: float = 1.0) -> nn.initializers.Initializer:
-    """RLlib's ``normc_initializer``: N(0, 1), each output column ([in, out]) scaled to norm ``std``."""
+    """RLlib's ``normc_initializer``: N(0, 1), each output column ([in, out]) of norm ``std``."""
 
     def init(key: jax.Array, shape: Sequence[int], dtype=jnp.float32) -> jax.Array:
         w = jax.random.normal(key, shape, dtype)
@@ -30,7 +30,7 @@ def normc_init(std: float = 1.0) -> nn.initializers.Initializer:
 
 
 class MLP(nn.Module):
-    """tanh ``hidden_sizes`` layers and a linear ``out_size`` output with normc scale ``out_std``."""
+    """tanh ``hidden_sizes`` layers, then a linear ``out_size`` output (normc scale ``out_std``)."""
 
     hidden_sizes: Sequence[int]
     out_size: int

@@ -49,7 +49,8 @@ def test_docstring_and_comment_density():
     words = sum(f[0] for f in files)
     code = sum(f[1] for f in files)
     density = words / code
-    worst = sorted(files, key=lambda f: -f[0] / max(f[1], 1))[:10]
+    # worst offenders: the most lines over the budget of their own code
+    worst = sorted(files, key=lambda f: MAX_DENSITY * f[1] - f[0])[:10]
     report = "; ".join(f"{p} {w / max(c, 1):.2f} ({w}/{c})" for w, c, p in worst)
     assert density <= MAX_DENSITY, (
         f"{words} docstring+comment lines / {code} code lines = {density:.3f} > {MAX_DENSITY}; "

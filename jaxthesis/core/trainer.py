@@ -1,8 +1,7 @@
 """The trainer convention shared by every study: ``make_train(config) -> Trainer``.
 
-``trainer(*inputs)`` is the whole run as one pure function, so ``jax.jit(jax.vmap(trainer))``
-trains seeds and sweep members as one program; :func:`jaxthesis.core.run.run_chunks` runs its
-``chunk`` one call at a time instead, for progress and checkpoints.
+``jax.jit(jax.vmap(trainer))`` trains seeds and sweep members as one program;
+:func:`jaxthesis.core.run.run_chunks` runs its ``chunk`` one call at a time instead.
 """
 
 from __future__ import annotations

@@ -1,9 +1,7 @@
 """The physical pushing cost of section 1.4, pure ``jnp`` and vectorised over any batch shape.
 
-Where section 1.4.1 leaves the cost open (how Delta x and theta are measured, mu across a band
-boundary, tipped and several boxes, eq. (1.22)'s Delta t), docs/chapter1.md's "Departures" says
-what we chose and why. The running bounds of eq. (1.11) and (1.14) are :class:`CostBounds`,
-carried in the env states (``jaxthesis.pushing.env``) and reduced over the vectorised envs.
+The choices section 1.4.1 leaves open are docs/chapter1.md's "Departures"; the running bounds of
+eqs. (1.11), (1.14) are :class:`CostBounds`, carried in the env states.
 """
 
 from __future__ import annotations
@@ -34,9 +32,9 @@ def wrap_angle(angle: jax.Array) -> jax.Array:
 
 
 def vertical_rotation(quat0: jax.Array, quat1: jax.Array) -> jax.Array:
-    """[...] the twist about +z of q1 q0^-1 (swing-twist), wrapped to [-pi, pi), from [..., 4]
-    (w, x, y, z) unit quaternions: an upright box's yaw change, 0 for tipping over, and defined
-    where Euler yaw is not (a box on its side)."""
+    """[...] the twist about +z of q1 q0^-1 (swing-twist) in [-pi, pi), from [..., 4] (w, x, y, z)
+    quaternions: defined where Euler yaw is not (a box on its side).
+    """
     w0, x0, y0, z0 = jnp.moveaxis(quat0, -1, 0)
     w1, x1, y1, z1 = jnp.moveaxis(quat1, -1, 0)
     w = w1 * w0 + x1 * x0 + y1 * y0 + z1 * z0  # (q1 q0^-1).w
@@ -59,8 +57,7 @@ def rotation_cost(theta: jax.Array, *, mass: jax.Array, mu: jax.Array, size_x: j
 
 
 def tilt_cos(quat: jax.Array) -> jax.Array:
-    """[...] cos of the angle between a body's z axis and the vertical (1 upright, 0 on its
-    side), from [..., 4] (w, x, y, z) quaternions."""
+    """[...] cos of the angle from a body's z axis to the vertical, of [..., 4] quaternions."""
     x, y = quat[..., 1], quat[..., 2]
     return 1 - 2 * (x * x + y * y)
 

@@ -147,31 +147,19 @@ def _study_options(name: str):
 def _table(args: argparse.Namespace) -> None:
     from jaxthesis.dt import tables
 
-    overrides = {k: v for k, v in (("iterations", args.iterations),
-                                   ("eval_every", args.eval_every),
-                                   ("train_eval_every", args.train_eval_every),
-                                   ("microbatches", args.microbatches),
-                                   ("compute_dtype", args.compute_dtype),
-                                   ("seeds", tuple(args.seeds) if args.seeds else None))
-                 if v is not None}
-    for path in tables.reproduce(args.name, out=args.out, data_dir=args.data_dir,
-                                 overrides=overrides, progress_only=args.progress_only,
-                                 score_reference=args.score_reference, suites=args.suites,
-                                 methods=args.methods):
+    config = config_lib.from_args(tables.TableConfig, args)
+    for path in tables.reproduce(args.name, out=config.out, data_dir=config.data_dir,
+                                 overrides=config.overrides(),
+                                 progress_only=config.progress_only,
+                                 score_reference=config.score_reference, suites=config.suites,
+                                 methods=config.methods):
         print(path.resolve())
 
 
 def _data_make(args: argparse.Namespace) -> None:
-    from jaxthesis.datasets.generate import MakeConfig, generate
+    from jaxthesis.datasets.generate import MakeConfig, make
 
-    config = config_lib.from_args(MakeConfig, args)
-    report = generate(args.suite, config.quality, config.trajectories_per_task,
-                      config.data_dir, config.seed,
-                      prompt_trajectories=config.prompt_trajectories,
-                      reference_episodes=config.reference_episodes,
-                      episode_length=config.episode_length, workers=config.workers,
-                      tasks_per_batch=config.tasks_per_batch, only_tasks=config.tasks,
-                      references=config.references)
+    report = make(args.suite, config_lib.from_args(MakeConfig, args))
     print(f"dataset: {report.path.resolve()} ({len(report.generated)} tasks generated, "
           f"{len(report.skipped)} already complete"
           + (f", {len(report.remaining)} still to generate: rerun without --tasks to finish it)"
@@ -205,44 +193,11 @@ def _add_pushing_merge(merge: argparse.ArgumentParser) -> None:
 
 
 def _add_table(table: argparse.ArgumentParser) -> None:
-    from jaxthesis.dt.model import COMPUTE_DTYPES
-    from jaxthesis.dt.tables import SCORE_REFERENCES, TABLES
+    from jaxthesis.dt.tables import TABLES, TableConfig
 
     table.add_argument("name", metavar="NAME", choices=TABLES,
                        help=f"one of {', '.join(TABLES)}")
-    table.add_argument("--out", default="runs/tables", help="runs and table files go here")
-    table.add_argument("--data-dir", default="data", help="where the datasets live")
-    table.add_argument("--iterations", type=int, default=None,
-                       help="training iterations of every run (default: the paper's)")
-    table.add_argument("--eval-every", type=int, default=None,
-                       help="evaluate every this many iterations (default: 500; it must divide "
-                            "--iterations)")
-    table.add_argument("--train-eval-every", type=int, default=None,
-                       help="evaluate the seen training tasks only every this many iterations "
-                            "(default: at every evaluation)")
-    table.add_argument("--seeds", type=int, nargs="+", default=None,
-                       help="seeds of every run (default: 1 6 8)")
-    table.add_argument("--microbatches", type=int, default=None,
-                       help="gradient pieces per step of every run (default: per suite, sized "
-                            "for one 80 GB card; more pieces, less memory, same gradient)")
-    table.add_argument("--compute-dtype", default=None, choices=COMPUTE_DTYPES,
-                       help="activations' dtype of every run (default: the paper's float32; "
-                            "bfloat16 mixed precision is faster and not the paper's)")
-    table.add_argument("--score-reference", default="expert-mean",
-                       choices=SCORE_REFERENCES,
-                       help="eq. (2.2)'s 100: each task's mean expert return (the text), or its "
-                            "highest dataset return (the author's code)")
-    table.add_argument("--suites", nargs="+", default=None, metavar="SUITE",
-                       help="train only these suites' runs (rows); the other rows come from "
-                            "their finished runs as they are, as with --progress-only (default: "
-                            "all of the table's suites)")
-    table.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
-                       help="train only these methods' runs (of --suites' rows), the others "
-                            "likewise (default: all of the table's methods)")
-    table.add_argument("--progress-only", action="store_true",
-                       help="only write the table from the runs already finished, as they "
-                            "are (without it a finished run that trained otherwise than the "
-                            "table asks is refused)")
+    config_lib.add_arguments(table, TableConfig)
     table.set_defaults(handler=_table)
 
 

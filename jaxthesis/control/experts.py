@@ -58,6 +58,7 @@ from jaxthesis.core.run import (
     write_json,
 )
 from jaxthesis.core.sharding import batch_mesh
+from jaxthesis.core.trainer import Trainer
 from jaxthesis.rl import ppo
 from jaxthesis.rl.env import Env, State
 
@@ -294,16 +295,24 @@ def _block(tree):
     return jax.block_until_ready(tree)
 
 
-def _make_chunk(config: ExpertConfig, run: RunDir, trainer, layout: NonEmptyLeaves,
-                evaluate, eval_key: jax.Array):
-    """``kept -> (kept, metrics)``: a timed training chunk and, on evaluation chunks, the
-    evaluation and its snapshot in ``snapshots/``."""
+def chunk_program(trainer: Trainer, layout: NonEmptyLeaves):
+    """The jitted training chunk on ``layout``'s packed leaves: ``chunk(kept) -> (kept,
+    metrics)``."""
 
     @jax.jit
     def train_chunk(kept: list) -> tuple[list, dict]:
         state, metrics = trainer.chunk(layout.unpack(kept))
         return layout.pack(state), metrics
 
+    return train_chunk
+
+
+def _make_chunk(config: ExpertConfig, run: RunDir, trainer, layout: NonEmptyLeaves,
+                evaluate, eval_key: jax.Array):
+    """``kept -> (kept, metrics)``: a timed training chunk and, on evaluation chunks, the
+    evaluation and its snapshot in ``snapshots/``."""
+
+    train_chunk = chunk_program(trainer, layout)
     batch = config.ppo_config().train_batch_size * config.iterations_per_chunk
 
     def chunk(kept: list) -> tuple[list, dict]:

@@ -16,6 +16,7 @@ import argparse
 import dataclasses
 import json
 import math
+import numbers
 import types
 import typing
 from collections.abc import Sequence
@@ -40,7 +41,8 @@ def param(
     """Declares a config field with its help text and its allowed values.
 
     Args:
-        default: the default value (a tuple for list-valued sweep fields).
+        default: the default value (a tuple for list-valued sweep fields);
+            ``dataclasses.MISSING`` for a field the caller must give.
         help: one line for ``--help``.
         choices: the allowed values, if the field is an enumeration.
         low, high: the allowed numeric range; ``None`` leaves that side open.
@@ -102,10 +104,10 @@ def _element_type(field_type: Any) -> tuple[type, bool]:
 def _check_value(name: str, value: Any, elem_type: type, meta: dict) -> None:
     if elem_type is bool:
         ok_type = isinstance(value, bool)
-    elif elem_type is int:
-        ok_type = isinstance(value, int) and not isinstance(value, bool)
+    elif elem_type is int:  # numpy's integers too (sizes read off arrays)
+        ok_type = isinstance(value, numbers.Integral) and not isinstance(value, bool)
     elif elem_type is float:
-        ok_type = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok_type = isinstance(value, numbers.Real) and not isinstance(value, bool)
         ok_type = ok_type and math.isfinite(value)
     else:
         ok_type = isinstance(value, elem_type)
@@ -121,13 +123,16 @@ def _check_value(name: str, value: Any, elem_type: type, meta: dict) -> None:
 
 
 def validate(config: Any) -> Any:
-    """Checks every field of ``config`` and its cross-field rules; returns it unchanged.
+    """Checks every :func:`param` field of ``config`` and its cross-field rules; returns it
+    unchanged (other fields, such as a sharding, are not config values and go unchecked).
 
     Raises:
         ConfigError: naming the first bad field and what it allows.
     """
     hints = typing.get_type_hints(type(config))
     for field in dataclasses.fields(config):
+        if "help" not in field.metadata:  # not declared with param()
+            continue
         value = getattr(config, field.name)
         elem_type, is_list = _element_type(hints[field.name])
         if value is None:

@@ -36,7 +36,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from jaxthesis.control.suite import TaskSuite
-from jaxthesis.core.config import ConfigError, param
+from jaxthesis.core.config import ConfigError, param, validate
 from jaxthesis.core.run import make_dir
 from jaxthesis.datasets import registry, storage
 from jaxthesis.datasets.collect import CollectRequest, TaskRollouts
@@ -330,24 +330,17 @@ def _write_all(collected: Iterator[tuple[int, TaskRollouts]], write_file, write_
             raise
 
 
-def _checked_sizes(spec: registry.DatasetSuite, quality: str, trajectories_per_task: int | None,
-                   prompt_trajectories: int | None, reference_episodes: int,
-                   episode_length: int | None) -> tuple[int, int, int]:
-    """Trajectories, prompt trajectories and episode length, table B.7's where None;
-    ``ConfigError`` for an unknown quality or a size out of range."""
-    if quality not in spec.qualities:
-        raise ConfigError(f"quality: {quality!r} is not available for {spec.name!r}; expected "
-                          f"one of {', '.join(repr(q) for q in spec.qualities)}")
-    n_main = spec.trajectories_per_task if trajectories_per_task is None else trajectories_per_task
-    n_prompt = spec.prompt_trajectories if prompt_trajectories is None else prompt_trajectories
-    horizon = spec.episode_length if episode_length is None else episode_length
-    for name, value, low in (("trajectories_per_task", n_main, 1),
-                             ("prompt_trajectories", n_prompt, 0),
-                             ("reference_episodes", reference_episodes, 1),
-                             ("episode_length", horizon, 1)):
-        if value < low:
-            raise ConfigError(f"{name}: {value} is out of range; expected >= {low}")
-    return n_main, n_prompt, horizon
+def _sizes(spec: registry.DatasetSuite, config: MakeConfig) -> tuple[int, int, int]:
+    """Trajectories, prompt trajectories and episode length, table B.7's where unset;
+    ``ConfigError`` for a quality the suite lacks."""
+    if config.quality not in spec.qualities:
+        raise ConfigError(f"quality: {config.quality!r} is not available for {spec.name!r}; "
+                          f"expected one of {', '.join(repr(q) for q in spec.qualities)}")
+    return (spec.trajectories_per_task if config.trajectories_per_task is None
+            else config.trajectories_per_task,
+            spec.prompt_trajectories if config.prompt_trajectories is None
+            else config.prompt_trajectories,
+            spec.episode_length if config.episode_length is None else config.episode_length)
 
 
 def _write_manifest(manifest_path: Path, spec: registry.DatasetSuite, tasks: TaskSuite,
@@ -423,23 +416,9 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
              episode_length: int | None = None, workers: int | None = None,
              tasks_per_batch: int | None = None, only_tasks: Sequence[int] | None = None,
              references: str | Path | None = None, progress: bool = True) -> GenerationReport:
-    """Generates (or resumes) the ``quality`` dataset of ``suite`` under ``data_dir``.
-
-    Args:
-        suite: a name from :data:`jaxthesis.datasets.registry.SUITE_NAMES`.
-        quality: one of the suite's qualities.
-        trajectories_per_task: training trajectories per task (default: table B.7).
-        data_dir: the data directory; the dataset goes to ``data_dir/<suite>/<quality>``.
-        seed: generation seed.
-        prompt_trajectories: prompt trajectories per task (default: table B.7's).
-        reference_episodes: episodes of each reference policy per task.
-        episode_length: the time limit (default: the suite's).
-        workers: process suites: worker processes (default: all available cores).
-        tasks_per_batch: batched suites: tasks per jitted batch.
-        only_tasks: only these task indices in this call, in this order (default: all).
-        references: CPU suites: an earlier generation's ``dataset.json`` to take the
-            reference returns from (default: collect the reference episodes).
-        progress: show a tqdm bar.
+    """Generates (or resumes) the ``quality`` dataset of ``suite`` under ``data_dir``: the
+    keyword form of :func:`make`, whose :class:`MakeConfig` fields the arguments are
+    (``only_tasks`` is ``tasks``; a task listed twice is generated once).
 
     Raises:
         ConfigError: for an unknown suite or quality, a bad size, a task index outside the
@@ -447,28 +426,47 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
         DatasetError: if the directory holds a dataset generated with other settings, or the
             ``references`` manifest is missing or truncated.
     """
+    config = MakeConfig(
+        quality=quality, trajectories_per_task=trajectories_per_task,
+        prompt_trajectories=prompt_trajectories, reference_episodes=reference_episodes,
+        episode_length=episode_length, seed=seed, data_dir=str(data_dir), workers=workers,
+        tasks_per_batch=tasks_per_batch,
+        tasks=None if only_tasks is None else tuple(dict.fromkeys(only_tasks)),
+        references=None if references is None else str(references))
+    return make(suite, config, progress=progress)
+
+
+def make(suite: str, config: MakeConfig, *, progress: bool = True) -> GenerationReport:
+    """Generates (or resumes) ``config.quality``'s dataset of ``suite`` under
+    ``config.data_dir`` (``jaxthesis data make``); ``progress`` shows a tqdm bar.
+
+    Raises:
+        ConfigError, DatasetError: as :func:`generate`.
+    """
     spec = registry.get_suite(suite)
-    n_main, n_prompt, horizon = _checked_sizes(spec, quality, trajectories_per_task,
-                                               prompt_trajectories, reference_episodes,
-                                               episode_length)
-    workers = available_cores() if workers is None else workers
+    validate(config)
+    n_main, n_prompt, horizon = _sizes(spec, config)
+    workers = available_cores() if config.workers is None else config.workers
     tasks = spec.task_suite()
-    _check_task_indices(only_tasks, suite, tasks.num_tasks)
-    settings = _settings(spec, quality, n_main, n_prompt, reference_episodes, horizon, seed)
-    donor = None if references is None else _load_references(references, spec, settings, tasks)
-    root = storage.dataset_dir(data_dir, suite, quality)
+    _check_task_indices(config.tasks, suite, tasks.num_tasks)
+    settings = _settings(spec, config.quality, n_main, n_prompt, config.reference_episodes,
+                         horizon, config.seed)
+    donor = (None if config.references is None
+             else _load_references(config.references, spec, settings, tasks))
+    root = storage.dataset_dir(config.data_dir, suite, config.quality)
     task_dir = root / storage.TASK_DIR
     make_dir(task_dir, "--data-dir")
     manifest_path = root / storage.MANIFEST
-    done, pending, remaining = _task_plan(task_dir, settings, tasks.num_tasks, only_tasks)
+    done, pending, remaining = _task_plan(task_dir, settings, tasks.num_tasks, config.tasks)
     if (pending or remaining) and manifest_path.exists():
         manifest_path.unlink()  # stale until every task is complete again
-    request = CollectRequest(quality=quality, episodes=n_main + n_prompt,
-                             reference_episodes=reference_episodes, episode_length=horizon,
-                             seed=seed, tasks_per_batch=tasks_per_batch,
+    request = CollectRequest(quality=config.quality, episodes=n_main + n_prompt,
+                             reference_episodes=config.reference_episodes,
+                             episode_length=horizon, seed=config.seed,
+                             tasks_per_batch=config.tasks_per_batch,
                              collect_references=donor is None)
-    bar = tqdm(total=tasks.num_tasks, initial=len(done), desc=f"{suite}/{quality}", unit="task",
-               disable=not progress)
+    bar = tqdm(total=tasks.num_tasks, initial=len(done), desc=f"{suite}/{config.quality}",
+               unit="task", disable=not progress)
     generated = _generate_tasks(spec, request, tasks, pending, workers, task_dir=task_dir,
                                 settings=settings, donor=donor, bar=bar)
     if remaining:

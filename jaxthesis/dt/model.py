@@ -31,6 +31,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxthesis.core.config import param, validate
+
 METHODS = ("dt", "task", "pure-learned", "task-learned", "trajectory")
 COMPUTE_DTYPES = ("float32", "bfloat16")
 TASK_EMBEDDINGS = ("mlp", "linear")
@@ -41,31 +43,31 @@ _NEG = -1e30  # added to the logits of masked keys (finite: no NaN in fully mask
 class ModelConfig:
     """Static sizes of one decision transformer (table B.9 defaults)."""
 
-    state_dim: int  # observation size of the suite
-    act_dim: int  # action size (actions live in [-1, 1]: the tanh head)
-    task_dim: int = 0  # length of the task parameter c; 0 when no member uses it
-    max_timestep: int = 1000  # rows of the timestep embedding: the suite's episode length
-    context: int = 20  # K, steps per segment (table B.9)
-    layers: int = 3  # GPT-2 blocks (table B.9)
-    heads: int = 1  # attention heads (table B.9)
-    width: int = 128  # embedding size (table B.9)
-    inner: int = 512  # MLP hidden size: 4 x width (GPT-2's n_inner)
-    dropout: float = 0.1  # embedding, attention and residual dropout (table B.9)
-    task_tokens: bool = False  # build the task-parameter embedding (task, task-learned)
-    learned_tokens: int = 0  # n, learned tokens per token type (pure-learned, task-learned)
-    trajectory_steps: int = 0  # J x H prompt steps (trajectory); 0: no trajectory prompt
-    task_embedding: str = "mlp"  # c -> token: "mlp" (d -> 512 -> 512 -> width) or "linear"
-    compute_dtype: str = "float32"  # activations: "float32" or "bfloat16" (mixed precision)
+    state_dim: int = param(dataclasses.MISSING, "observation size of the suite", low=1)
+    act_dim: int = param(dataclasses.MISSING, "action size (actions live in [-1, 1]: the tanh "
+                         "head)", low=1)
+    task_dim: int = param(0, "length of the task parameter c; 0 when no member uses it", low=0)
+    max_timestep: int = param(1000, "rows of the timestep embedding: the suite's episode length",
+                              low=1)
+    context: int = param(20, "K, steps per segment (table B.9)", low=1)
+    layers: int = param(3, "GPT-2 blocks (table B.9)", low=1)
+    heads: int = param(1, "attention heads (table B.9)", low=1)
+    width: int = param(128, "embedding size (table B.9)", low=1)
+    inner: int = param(512, "MLP hidden size: 4 x width (GPT-2's n_inner)", low=1)
+    dropout: float = param(0.1, "embedding, attention and residual dropout (table B.9)", low=0,
+                           high=1, high_inclusive=False)
+    task_tokens: bool = param(False, "build the task-parameter embedding (task, task-learned)")
+    learned_tokens: int = param(0, "n, learned tokens per token type (pure-learned, "
+                                "task-learned)", low=0)
+    trajectory_steps: int = param(0, "J x H prompt steps (trajectory); 0: no trajectory prompt",
+                                  low=0)
+    task_embedding: str = param("mlp", "c -> token: mlp (d -> 512 -> 512 -> width) or linear",
+                                choices=TASK_EMBEDDINGS)
+    compute_dtype: str = param("float32", "activations: float32 or bfloat16 (mixed precision)",
+                               choices=COMPUTE_DTYPES)
 
     def __post_init__(self):
-        if self.compute_dtype not in COMPUTE_DTYPES:
-            raise ValueError(f"compute_dtype: {self.compute_dtype!r}; expected one of "
-                             f"{COMPUTE_DTYPES}")
-        if self.layers < 1:
-            raise ValueError(f"layers: {self.layers}; expected at least 1")
-        if self.task_embedding not in TASK_EMBEDDINGS:
-            raise ValueError(f"task_embedding: {self.task_embedding!r}; expected one of "
-                             f"{TASK_EMBEDDINGS}")
+        validate(self)
 
     @property
     def dtype(self) -> jnp.dtype:

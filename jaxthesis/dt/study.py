@@ -204,17 +204,27 @@ def task_scores(returns: np.ndarray, data: SuiteData, tasks: tuple[int, ...]) ->
 def training_programs(mcfg: ModelConfig, settings: TrainSettings):
     """Jitted (init, chunk) of a member stack, cached: a resumed or repeated run in the same
     process reuses the compiled programs."""
-    return (jax.jit(jax.vmap(make_init(mcfg, settings))),
-            jax.jit(jax.vmap(make_chunk(mcfg, settings), (0, None)),
-                    compiler_options=CHUNK_COMPILER_OPTIONS))
+    return member_programs(make_init(mcfg, settings), make_chunk(mcfg, settings))
+
+
+def member_programs(init, chunk):
+    """``init(keys [M], hypers [M])`` and ``chunk(state [M], data)`` of :mod:`jaxthesis.dt.train`,
+    vmapped over members and jitted."""
+    return (jax.jit(jax.vmap(init)),
+            jax.jit(jax.vmap(chunk, (0, None)), compiler_options=CHUNK_COMPILER_OPTIONS))
+
+
+def evaluation_program(evaluate):
+    """``evaluate(params [M], switch [M], tasks, key)`` of :func:`make_evaluate`, vmapped over
+    members and jitted."""
+    return jax.jit(jax.vmap(evaluate, (0, 0, None, None)))
 
 
 @functools.lru_cache(maxsize=8)
 def _evaluation_program(suite: str, mcfg: ModelConfig, settings: EvalSettings):
     from jaxthesis.control.registry import make_env
 
-    evaluate = make_evaluate(make_env(suite), mcfg, settings)
-    return jax.jit(jax.vmap(evaluate, (0, 0, None, None)))
+    return evaluation_program(make_evaluate(make_env(suite), mcfg, settings))
 
 
 def eval_waves(members: int, episodes: int, max_envs: int) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from jaxthesis.core import run as core_run
-from jaxthesis.core.config import ConfigError, validate
+from jaxthesis.core.config import ConfigError, param, validate
 from jaxthesis.core.run import (
     SAVE_FIELDS,
     RunDir,
@@ -44,6 +44,7 @@ from jaxthesis.datasets.dataset import normalized_score
 from jaxthesis.dt import paper_numbers
 from jaxthesis.dt.config import LEARNED_TOKENS, DTConfig
 from jaxthesis.dt.data import resolve_target
+from jaxthesis.dt.model import COMPUTE_DTYPES
 from jaxthesis.dt.study import aggregate, members_of, run_study
 
 FIVE = ("ml1-pick-place", "ml1-reach", "ml1-push", "ant-direction", "cheetah-velocity")
@@ -62,6 +63,48 @@ REFERENCE_WORDS = {"expert-mean": "100 at each task's mean expert return",
 # (benchmarks/dt_memory.py, RESULTS.md): ML10's Task-Learned-DT needs 166 GiB as one batch;
 # every other suite's runs fit whole.
 MICROBATCHES = {"ml10": 4}
+
+
+@dataclasses.dataclass(frozen=True)
+class TableConfig:
+    """Options of ``jaxthesis table NAME``: what every run of the table shares."""
+
+    out: str = param("runs/tables", "runs and table files go here")
+    data_dir: str = param("data", "where the datasets live")
+    iterations: int | None = param(
+        None, "training iterations of every run (unset: the paper's)", low=1)
+    eval_every: int | None = param(
+        None, "evaluate every this many iterations (unset: 500; it must divide --iterations)",
+        low=1)
+    train_eval_every: int | None = param(
+        None, "evaluate the seen training tasks only every this many iterations (unset: at "
+        "every evaluation)", low=1)
+    seeds: tuple[int, ...] | None = param(None, "seeds of every run (unset: 1 6 8)", low=0,
+                                          unique=True)
+    microbatches: int | None = param(
+        None, "gradient pieces per step of every run (unset: per suite, sized for one 80 GB "
+        "card; more pieces, less memory, same gradient)", low=1)
+    compute_dtype: str | None = param(
+        None, "activations' dtype of every run (unset: the paper's float32; bfloat16 mixed "
+        "precision is faster and not the paper's)", choices=COMPUTE_DTYPES)
+    score_reference: str = param(
+        "expert-mean", "eq. (2.2)'s 100: each task's mean expert return (the text), or its "
+        "highest dataset return (the author's code)", choices=SCORE_REFERENCES)
+    suites: tuple[str, ...] | None = param(
+        None, "train only these suites' runs (rows); the other rows come from their finished "
+        "runs as they are, as with --progress-only (unset: all of the table's suites)")
+    methods: tuple[str, ...] | None = param(
+        None, "train only these methods' runs (of --suites' rows), the others likewise (unset: "
+        "all of the table's methods)")
+    progress_only: bool = param(
+        False, "only write the table from the runs already finished, as they are (without it a "
+        "finished run that trained otherwise than the table asks is refused)")
+
+    def overrides(self) -> dict[str, Any]:
+        """The :class:`DTConfig` fields this config sets for every run."""
+        names = ("iterations", "eval_every", "train_eval_every", "microbatches",
+                 "compute_dtype", "seeds")
+        return {k: getattr(self, k) for k in names if getattr(self, k) is not None}
 
 
 @dataclasses.dataclass(frozen=True)

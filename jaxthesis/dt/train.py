@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from jaxthesis.core.config import param, validate
 from jaxthesis.core.trainer import Trainer
 from jaxthesis.dt.data import Episodes, sample_prompts, sample_segments
 from jaxthesis.dt.losses import action_loss, error_count, squared_error_sum
@@ -54,17 +55,21 @@ class TrainSettings:
             over the devices (:mod:`jaxthesis.core.sharding`); None keeps the batch whole.
     """
 
-    steps_per_chunk: int
-    num_chunks: int
-    per_task: int = 16
-    weight_decay: float = 1e-4
-    warmup_steps: int = 10_000
-    grad_clip: float = 0.25
-    prompt_episodes: int = 1
-    prompt_steps: int = 2
-    prompt_crop: str = "last"
-    microbatches: int = 1
+    steps_per_chunk: int = param(dataclasses.MISSING, "gradient steps per jitted chunk", low=1)
+    num_chunks: int = param(dataclasses.MISSING, "chunks in a whole run", low=1)
+    per_task: int = param(16, "segments per training task per step", low=1)
+    weight_decay: float = param(1e-4, "AdamW's decoupled weight decay", low=0)
+    warmup_steps: int = param(10_000, "linear learning-rate warmup steps", low=0)
+    grad_clip: float = param(0.25, "global gradient-norm clip", low=0, low_inclusive=False)
+    prompt_episodes: int = param(1, "J of the trajectory prompt", low=1)
+    prompt_steps: int = param(2, "H of the trajectory prompt", low=1)
+    prompt_crop: str = param("last", "which H steps of a prompt episode",
+                             choices=("last", "random"))
+    microbatches: int = param(1, "sequential pieces of each step's batch", low=1)
     batch_sharding: Any = None
+
+    def __post_init__(self):
+        validate(self)
 
 
 @struct.dataclass

@@ -57,6 +57,7 @@ from jaxthesis.core.sharding import (
     shard_members,
     unshard_members,
 )
+from jaxthesis.core.trainer import Trainer
 from jaxthesis.pushing import figures
 from jaxthesis.pushing.evaluate import Episodes, make_evaluate, score
 from jaxthesis.pushing.rewards import REWARD_VARIANTS
@@ -75,6 +76,18 @@ from jaxthesis.rl import ppo
 EVAL_KEY = 1_000_003  # folded into each member's seed for its evaluation episodes
 _AGGREGATED = ("success_rate", "episode_cost", "episode_steps", "alpha_mean",
                "alpha_success_mean", "heavy_boxes", "heavy_share")
+
+
+def chunk_program(trainer: Trainer, layout: NonEmptyLeaves):
+    """The jitted chunk of a member stack, on ``layout``'s packed leaves (the checkpoint
+    workaround): ``chunk(kept) -> (kept, metrics)``."""
+
+    @jax.jit
+    def chunk(kept: list) -> tuple[list, dict]:
+        state, metrics = jax.vmap(trainer.chunk)(layout.unpack(kept))
+        return layout.pack(state), metrics
+
+    return chunk
 
 
 def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: TrainingEnv,
@@ -96,12 +109,7 @@ def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: Trai
     state = jax.jit(jax.vmap(trainer.init), out_shardings=member_sharding(mesh))(
         keys, hypers, env_params)
     layout = NonEmptyLeaves.of(state)
-
-    @jax.jit
-    def chunk(kept: list) -> tuple[list, dict]:
-        state, metrics = jax.vmap(trainer.chunk)(layout.unpack(kept))
-        return layout.pack(state), metrics
-
+    chunk = chunk_program(trainer, layout)
     hook = None
     if after_chunk is not None:
         def hook(index, kept):

@@ -33,6 +33,7 @@ from jaxthesis.core.sharding import (
     shard_members,
     unshard_members,
 )
+from jaxthesis.core.trainer import Trainer
 from jaxthesis.reachability import analysis, exact, figures, gridworld
 from jaxthesis.reachability.config import ReachabilityConfig
 from jaxthesis.reachability.evaluate import Evaluation, evaluate_member, ground_truth
@@ -57,6 +58,11 @@ def layout_of(config: ReachabilityConfig) -> gridworld.Layout:
     return layout
 
 
+def chunk_program(trainer: Trainer):
+    """The jitted chunk of a member stack: ``chunk(state [M]) -> (state, metrics)``."""
+    return jax.jit(jax.vmap(trainer.chunk))
+
+
 def train_sweep(config: ReachabilityConfig, run: RunDir, *, resume: bool, after_chunk=None):
     """Trains every member as one vmapped program, chunk by chunk. Returns the final state.
 
@@ -75,7 +81,7 @@ def train_sweep(config: ReachabilityConfig, run: RunDir, *, resume: bool, after_
     keys, tasks, hyper = shard_members((keys, tasks, hyper), mesh)
     state = jax.jit(jax.vmap(trainer.init), out_shardings=member_sharding(mesh))(
         keys, tasks, hyper)
-    chunk = jax.jit(jax.vmap(trainer.chunk))
+    chunk = chunk_program(trainer)
     state = run_chunks(
         state=state, chunk=chunk, num_chunks=trainer.num_chunks, run=run, resume=resume,
         summarize=lambda m: jax.tree.map(lambda x: x[:count], m),

@@ -11,6 +11,7 @@ normalisation, reward scaling) is tested on the toy task in ``tests/rl/test_rl_n
 import argparse
 import json
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -173,7 +174,7 @@ def _same_results(run: RunDir, ref: RunDir) -> None:
         assert sorted(p.name for p in (run.path / folder).glob("*.npz")) == names
         for name in names:
             a, b = (expert_policy.load_expert_file(r.path / folder / name) for r in (run, ref))
-            jax.tree.map(np.testing.assert_array_equal, a.params, b.params)
+            chex.assert_trees_all_equal(a.params, b.params)
             assert ({k: v for k, v in a.meta.items() if k != "config"}
                     == {k: v for k, v in b.meta.items() if k != "config"})
 

@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -37,7 +38,7 @@ def test_segments_are_left_padded_windows_inside_one_episode():
     seg, task = jax.jit(D.sample_segments, static_argnums=(2, 3))(
         jax.tree.map(jnp.asarray, eps), jax.random.PRNGKey(0), 64, 5)
     seg, task = jax.tree.map(np.asarray, (seg, task))
-    assert seg.states.shape == (128, 5, 3) and task.shape == (128,)
+    chex.assert_shape((seg.states, task), ((128, 5, 3), (128,)))
     np.testing.assert_array_equal(task, np.repeat([0, 1], 64))  # 64 from every task
     for i in range(128):
         on = seg.mask[i]
@@ -170,8 +171,7 @@ def test_microbatches_give_the_whole_batch_gradient_in_less_memory():
     programs = [jax.jit(T.make_loss_and_grad(config, s)) for s in (whole, pieces)]
     (loss, grads), (loss4, grads4) = (p(*args) for p in programs)
     np.testing.assert_allclose(loss4, loss, rtol=1e-5)
-    for g, g4 in zip(jax.tree.leaves(grads), jax.tree.leaves(grads4)):
-        np.testing.assert_allclose(g4, g, rtol=1e-4, atol=1e-7)
+    chex.assert_trees_all_close(grads4, grads, rtol=1e-4, atol=1e-7)
     temp = [p.lower(*args).compile().memory_analysis().temp_size_in_bytes for p in programs]
     assert temp[1] < 0.5 * temp[0], temp
 
@@ -188,7 +188,7 @@ def test_a_grouped_prompt_gives_the_loss_and_gradient_of_each_sequence_alone(met
                           dropout=0.0)
     settings = T.TrainSettings(steps_per_chunk=1, num_chunks=1, per_task=3, prompt_steps=2)
     segments, prompt = T.make_batch(config, settings, data, jax.random.PRNGKey(0))
-    assert prompt.task.shape == (3, 1) and prompt.group.shape == (9,)
+    chex.assert_shape((prompt.task, prompt.group), ((3, 1), (9,)))
     params = M.init_params(config, jax.random.PRNGKey(1))
     switch, key = M.switch_for(method, 2), jax.random.PRNGKey(2)
     loss, grads = jax.jit(T.make_loss_and_grad(config, settings))(params, segments, prompt,
@@ -241,7 +241,7 @@ def test_the_study_compiles_its_chunks_with_the_chunk_compiler_options(tmp_path)
 def test_new_hyperparameters_seeds_and_chunks_reuse_the_compiled_chunk():
     """A sweep is one program: the study's chunk, run for several chunks, then for members of
     other seeds, learning rates and methods (the union model's switches), traces once."""
-    from jaxthesis.dt.study import training_programs
+    from jaxthesis.dt.study import member_programs
 
     eps = jax.tree.map(jnp.asarray, toy_episodes(n_tasks=2, n_episodes=2, horizon=8))
     data = T.TrainData(episodes=eps, task=jnp.array([[1.0], [-1.0]]), prompts=eps)
@@ -249,7 +249,9 @@ def test_new_hyperparameters_seeds_and_chunks_reuse_the_compiled_chunk():
                           act_dim=2, task_dim=1, max_timestep=8, context=2, layers=1, width=8,
                           inner=24)  # a size no other test compiles: a fresh program
     settings = T.TrainSettings(steps_per_chunk=2, num_chunks=3, per_task=2)
-    init, chunk = training_programs(config, settings)
+    chex.clear_trace_counter()  # a second trace of the chunk (a new compile) raises
+    init, chunk = member_programs(T.make_init(config, settings),
+                                  chex.assert_max_traces(T.make_chunk(config, settings), n=1))
 
     def members(rates, methods):
         return T.Hyper(learning_rate=jnp.float32(rates), switch=jax.tree.map(
@@ -261,6 +263,5 @@ def test_new_hyperparameters_seeds_and_chunks_reuse_the_compiled_chunk():
     other = init(jax.random.split(jax.random.PRNGKey(5), 2), members([3e-4, 1e-4],
                                                                      ["task", "dt"]))
     chunk(other, data)
-    assert chunk._cache_size() == 1
-    chunk(jax.tree.map(lambda x: x[:1], other), data)  # one member: another shape, a retrace
-    assert chunk._cache_size() == 2  # so the counter counts
+    with pytest.raises(AssertionError, match="traced > 1 times"):  # so the guard guards
+        chunk(jax.tree.map(lambda x: x[:1], other), data)  # one member: another shape

@@ -22,6 +22,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -381,8 +382,7 @@ def test_members_get_their_configuration_and_variant():
     np.testing.assert_allclose(state.env_state.obs[..., 6:8], light, atol=1e-5)
     np.testing.assert_allclose(state.env_state.obs[..., 12:14], heavy, atol=1e-5)
     # reset_in_direction(d) is the reset that drew d
-    for a, b in zip(jax.tree.leaves(drawn), jax.tree.leaves(forced)):
-        np.testing.assert_allclose(a, b, atol=1e-6)
+    chex.assert_trees_all_close(drawn, forced, rtol=1e-7, atol=1e-6)
 
 
 def test_variant_weights_hand_computed():

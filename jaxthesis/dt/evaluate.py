@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxthesis.core.config import param, validate
 from jaxthesis.dt.data import Episodes, sample_prompts
 from jaxthesis.dt.model import DecisionTransformer, ModelConfig, PromptInputs, Segment
 
@@ -48,13 +49,18 @@ class EvalSettings:
         prompt_episodes, prompt_steps, prompt_crop: the trajectory prompt (J, H, crop).
     """
 
-    episodes: int
-    horizon: int
-    return_scale: float
-    delayed: bool = False
-    prompt_episodes: int = 1
-    prompt_steps: int = 2
-    prompt_crop: str = "last"
+    episodes: int = param(dataclasses.MISSING, "episodes per task", low=1)
+    horizon: int = param(dataclasses.MISSING, "steps per episode T", low=1)
+    return_scale: float = param(dataclasses.MISSING, "returns-to-go are divided by this", low=0,
+                                low_inclusive=False)
+    delayed: bool = param(False, "keep the return-to-go at its target (delayed rewards)")
+    prompt_episodes: int = param(1, "J of the trajectory prompt", low=1)
+    prompt_steps: int = param(2, "H of the trajectory prompt", low=1)
+    prompt_crop: str = param("last", "which H steps of a prompt episode",
+                             choices=("last", "random"))
+
+    def __post_init__(self):
+        validate(self)
 
 
 @struct.dataclass

@@ -416,9 +416,23 @@ def generate(suite: str, quality: str, trajectories_per_task: int | None = None,
              episode_length: int | None = None, workers: int | None = None,
              tasks_per_batch: int | None = None, only_tasks: Sequence[int] | None = None,
              references: str | Path | None = None, progress: bool = True) -> GenerationReport:
-    """Generates (or resumes) the ``quality`` dataset of ``suite`` under ``data_dir``: the
-    keyword form of :func:`make`, whose :class:`MakeConfig` fields the arguments are
-    (``only_tasks`` is ``tasks``; a task listed twice is generated once).
+    """Generates (or resumes) the ``quality`` dataset of ``suite`` under ``data_dir``.
+
+    Args:
+        suite: a name from :data:`jaxthesis.datasets.registry.SUITE_NAMES`.
+        quality: one of the suite's qualities.
+        trajectories_per_task: training trajectories per task (default: table B.7).
+        data_dir: the data directory; the dataset goes to ``data_dir/<suite>/<quality>``.
+        seed: generation seed.
+        prompt_trajectories: prompt trajectories per task (default: table B.7's).
+        reference_episodes: episodes of each reference policy per task.
+        episode_length: the time limit (default: the suite's).
+        workers: process suites: worker processes (default: all available cores).
+        tasks_per_batch: batched suites: tasks per jitted batch.
+        only_tasks: only these task indices in this call, in this order (default: all).
+        references: CPU suites: an earlier generation's ``dataset.json`` to take the
+            reference returns from (default: collect the reference episodes).
+        progress: show a tqdm bar.
 
     Raises:
         ConfigError: for an unknown suite or quality, a bad size, a task index outside the

@@ -286,6 +286,22 @@ def short_origin(origin: str | None, *, width: int = 80) -> str:
     return prefix + origin.removeprefix(prefix)[-width:]
 
 
+def activation_floor_gb(config: M.ModelConfig, batch: int) -> float:
+    """GB a step must move for the activations its backward pass keeps (plain DT, no prompt):
+    each written once forward and read once backward. Kept are the inputs of the matrix products
+    (a product's gradients read them) and the attention probabilities, per token row: LayerNorm
+    outputs 2 w, q, k, v 3 w, attention output w, ReLU output ``inner``, probabilities
+    heads x L; elementwise results and dropout masks are recomputed. The last block computes
+    only the state rows (L / 3 of them), all rows still giving k and v. Parameters, gradients
+    and Adam's moments (a few MB) are left out."""
+    w, f, h, length = config.width, config.inner, config.heads, 3 * config.context
+    per_row = 6 * w + f + h * length
+    query_rows = 3 * w + f + h * length  # q, attention output, LayerNorm, ReLU, probabilities
+    elements = batch * length * (per_row * (config.layers - 1) + 3 * w) + batch * (
+        length // 3) * query_rows
+    return 2 * elements * config.dtype.itemsize / 1e9
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--suite", default="cheetah-velocity", choices=sorted(SUITE_SIZES))
@@ -341,6 +357,11 @@ def main() -> None:
             json.dump(results, fh, indent=2)
     print(f"\n### {device}, jax {jax.__version__}: {args.method} ({args.dtype}) on {args.suite}, "
           f"batch {results['batch']} x K = {args.context}, {args.chunk} steps per call\n")
+    args.compute_dtype = args.dtype
+    floor = activation_floor_gb(model_config(args, "dt", *dims), results["batch"])
+    results["activation_floor_gb"] = floor
+    print(f"activations the backward pass keeps, written and read once: {floor:.2f} GB a step "
+          "(plain DT's floor)\n")
     print("| variant | batch | ms/step | compile + first call s | GFLOP/step (XLA) | "
           "GB/step (XLA) |")
     print("| --- | --- | --- | --- | --- | --- |")

@@ -110,3 +110,19 @@ def test_busy_time_is_the_union_of_the_kernels_intervals():
               {"ts": 30, "dur": 0}]
     assert busy_time(events) == {"busy_us": 17.0, "span_us": 30.0, "events": 4}
     assert busy_time([]) == {"busy_us": 0.0, "span_us": 0.0, "events": 0}
+
+
+def test_the_activation_floor_counts_what_the_backward_pass_keeps_by_hand():
+    from dt_profile import activation_floor_gb
+
+    from jaxthesis.dt import model as M
+    # Cheetah's plain DT, batch 560 x 60 rows: two full blocks of 6 x 128 + 512 + 60 = 1,340
+    # elements a row; the last keeps ln_1, k, v (384) on every row and 384 + 512 + 60 on the
+    # 20 state rows of a segment; float32, written and read once.
+    config = M.ModelConfig(state_dim=17, act_dim=6, context=20, layers=3, width=128, inner=512)
+    rows, state_rows = 560 * 60, 560 * 20
+    elements = rows * (2 * 1340 + 384) + state_rows * 956
+    assert abs(activation_floor_gb(config, 560) - 2 * 4 * elements / 1e9) < 1e-12
+    assert abs(activation_floor_gb(config, 560) - 0.9093) < 1e-4
+    bf16 = M.ModelConfig(state_dim=17, act_dim=6, compute_dtype="bfloat16")
+    assert abs(activation_floor_gb(bf16, 560) - activation_floor_gb(config, 560) / 2) < 1e-12

@@ -77,10 +77,10 @@ def _add_cluster_options(parser: argparse.ArgumentParser) -> None:
 
 # The studies whose run directory and checkpoints are written right by several processes
 # (process 0 writes the files, every process its checkpoint shards); the others refuse them.
-MULTI_PROCESS_STUDIES = ("reachability", "pushing", "dt")
+MULTI_PROCESS_STUDIES = ("reachability", "pushing", "expert", "dt")
 
 
-def _join(name: str, args: argparse.Namespace) -> None:
+def _join(name: str, args: argparse.Namespace, config=None) -> None:
     """Joins the cluster that the flags (or the environment) name, before any device is used,
     and prints the line saying what it joined; alone, does nothing.
 
@@ -96,6 +96,12 @@ def _join(name: str, args: argparse.Namespace) -> None:
             f"--coordinator: `jaxthesis {name}` runs as one process for now (only "
             f"{', '.join(MULTI_PROCESS_STUDIES)} runs over several); leave out --coordinator, "
             "--num-processes and --process-id, and run one srun or mpirun task")
+    if name == "expert" and not config.data_parallel and (cluster.num_processes or 2) > 1:
+        # refused here, by each process alone: once joined, the first to fail would stop the
+        # others before they said why
+        raise distributed.ClusterError(
+            "--data-parallel: needed by `jaxthesis expert` over several processes: an expert "
+            "run is one member, so only its envs can span the processes")
     if not supervisor.is_worker():
         process = (f"process {cluster.process_id} of {cluster.num_processes}"
                    if cluster.explicit else "this process")
@@ -130,7 +136,7 @@ def _study_options(name: str):
 
         def handler(args: argparse.Namespace) -> None:
             config = config_lib.from_args(config_cls, args)
-            _join(name, args)  # after the config's checks, before any device is used
+            _join(name, args, config)  # after the config's checks, before any device is used
             study = importlib.import_module(study_module)
             run = study.run_study(config, out=args.out, resume=args.resume)
             if not distributed.is_main():  # process 0 reports for the whole run

@@ -44,6 +44,7 @@ from flax import struct
 
 from jaxthesis.control import expert_policy, registry
 from jaxthesis.control.locomotion import LocomotionEnv
+from jaxthesis.core import distributed
 from jaxthesis.core.checkpoint import NonEmptyLeaves
 from jaxthesis.core.config import ConfigError, param, validate
 from jaxthesis.core.run import (
@@ -57,7 +58,7 @@ from jaxthesis.core.run import (
     run_chunks,
     write_json,
 )
-from jaxthesis.core.sharding import batch_mesh
+from jaxthesis.core.sharding import batch_mesh, gather
 from jaxthesis.rl import ppo
 from jaxthesis.rl.env import Env, State
 
@@ -314,20 +315,41 @@ def _make_chunk(config: ExpertConfig, run: RunDir, trainer, layout: NonEmptyLeav
         state = layout.unpack(kept)
         done = int(state.iteration) // config.iterations_per_chunk  # chunks done
         if done % config.eval_every == 0 or done == config.num_chunks:
-            result = evaluate(_state_arrays(state), jax.random.fold_in(eval_key, done),
-                              jnp.bool_(False))
-            metrics["eval_returns"] = result.returns
-            # Written here, before run_chunks checkpoints this chunk: a run killed in between
-            # recomputes the chunk, and its snapshot, on --resume.
-            per_task = np.asarray(result.returns).mean(-1)
-            expert_policy.save_expert(
-                run.path / "snapshots" / f"chunk_{done:04d}.npz", _state_arrays(state),
-                {"suite": config.suite, "chunk": done, "env_steps": int(state.env_steps),
-                 "mean_return": float(per_task.mean()), "per_task_return": per_task.tolist(),
-                 "eval_episodes": config.eval_episodes})
+            arrays = _local_arrays(state)
+            if distributed.is_main():  # over several processes, process 0 evaluates alone
+                metrics["eval_returns"] = _snapshot(config, run, evaluate, eval_key, done,
+                                                    arrays, int(state.env_steps))
+            distributed.barrier("evaluated")  # the others wait here, not in a collective
         return kept, metrics
 
+    chunk.lower = train_chunk.lower  # run_chunks compiles it on every process before chunk 1
     return chunk
+
+
+def _snapshot(config: ExpertConfig, run: RunDir, evaluate, eval_key: jax.Array, done: int,
+              arrays: dict, env_steps: int) -> jax.Array:
+    """[n_tasks, E] the evaluation returns of the policy ``arrays`` after chunk ``done``, its
+    snapshot written."""
+    result = evaluate(arrays, jax.random.fold_in(eval_key, done), jnp.bool_(False))
+    # Written here, before run_chunks checkpoints this chunk: a run killed in between
+    # recomputes the chunk, and its snapshot, on --resume.
+    per_task = np.asarray(result.returns).mean(-1)
+    expert_policy.save_expert(
+        run.path / "snapshots" / f"chunk_{done:04d}.npz", arrays,
+        {"suite": config.suite, "chunk": done, "env_steps": env_steps,
+         "mean_return": float(per_task.mean()), "per_task_return": per_task.tolist(),
+         "eval_episodes": config.eval_episodes})
+    return result.returns
+
+
+def _local_arrays(state: ppo.TrainState) -> dict:
+    """The policy arrays of ``state``; over several processes, whole on this process's own
+    device (every process must call it: the pieces are gathered), so that process 0 evaluates
+    them alone."""
+    arrays = _state_arrays(state)
+    if not distributed.joined():
+        return arrays
+    return jax.device_put(jax.tree.map(gather, arrays), jax.local_devices()[0])
 
 
 def _placement(config: ExpertConfig, layout: NonEmptyLeaves):
@@ -343,6 +365,15 @@ def _placement(config: ExpertConfig, layout: NonEmptyLeaves):
     return lambda kept: jax.device_put(kept, jax.devices()[0])
 
 
+def _saved_and_back(place):
+    """(to_saved, from_saved) of run_chunks: host arrays, placed back on restore; over
+    several processes the state as it lies on the mesh, each process saving its own envs'
+    pieces (orbax), restored in that layout. Either restores on any process count."""
+    if distributed.joined():
+        return (lambda kept: kept), (lambda kept: kept)
+    return jax.device_get, place
+
+
 @releases_run_locks
 def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = False,
               after_chunk=None) -> RunDir:
@@ -352,6 +383,10 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
     part-way)."""
     validate(config)
     devices = jax.device_count()
+    if distributed.joined() and not config.data_parallel:
+        raise ConfigError(f"data_parallel: off, but an expert run is one member and only "
+                          f"its envs span the {jax.process_count()} processes; pass "
+                          "--data-parallel")
     if config.data_parallel and config.num_envs % devices:
         raise ConfigError(f"num_envs: {config.num_envs} does not split over the {devices} "
                           f"devices of --data-parallel; use a multiple of {devices}")
@@ -374,14 +409,20 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
             after_chunk(index, layout.unpack(kept))
 
     place = _placement(config, layout)
+    to_saved, from_saved = _saved_and_back(place)
     kept = run_chunks(state=place(layout.pack(state)), chunk=chunk,
                       num_chunks=config.num_chunks, run=run,
                       checkpoint_every=config.checkpoint_every, resume=resume,
                       summarize=summarize(suite.split_array()),
                       desc=f"expert {config.suite}", after_chunk=hook,
-                      to_saved=jax.device_get, from_saved=place,
+                      to_saved=to_saved, from_saved=from_saved,
                       finite=lambda kept: layout.unpack(kept).params)
     state = layout.unpack(kept)
+    if distributed.joined():  # process 0 reports alone, on its own device
+        state = jax.device_put(jax.tree.map(gather, state.replace(env_state=None)),
+                               jax.local_devices()[0])
+        if not distributed.is_main():
+            return run
     # last: it marks the run finished
     write_json(run.metrics, final_report(config, run, evaluate, eval_key, state))
     return run
@@ -446,7 +487,7 @@ def final_report(config: ExpertConfig, run: RunDir, evaluate, eval_key, state) -
         pick = min(earlier, key=lambda s: abs(s["score"] - config.medium_score))
         medium = expert_policy.load_expert_file(run.path / "snapshots" / pick["file"])
         # committed like the training state's arrays: the compiled evaluation is reused
-        params = jax.device_put(medium.params, jax.devices()[0])
+        params = jax.device_put(medium.params, jax.local_devices()[0])
         result = _evaluate_rounds(evaluate, params, key, False, rounds)
         report["medium"] = {**_policy_report(config.suite, result, goals, test),
                             "chunk": pick["chunk"], "env_steps": pick["env_steps"]}

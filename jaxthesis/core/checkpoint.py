@@ -21,6 +21,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 
@@ -97,7 +98,10 @@ class Checkpointer:
                 f"checkpoint {step_dir}: its files do not match the checksum written with them "
                 f"({manifest.name}; corrupt or truncated); delete it or start the run afresh"
             )
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+        # A numpy leaf restores as numpy, whatever layout wrote it (a run of several processes
+        # resumed by one); orbax would otherwise lay it out as saved, on devices not here.
+        abstract = jax.tree.map(lambda x: x if isinstance(x, np.ndarray)
+                                else ocp.utils.to_shape_dtype_struct(x), like)
         try:
             restored = self._manager.restore(step, args=ocp.args.StandardRestore(abstract))
         except Exception as err:  # orbax raises many types; all mean "does not fit"

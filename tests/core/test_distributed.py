@@ -105,8 +105,8 @@ CLUSTER = ["--coordinator", "localhost:1234", "--num-processes", "2"]
     (["reachability", "--num-processes", "2"], "--num-processes: given without --coordinator"),
     (["reachability", "--coordinator", "localhost:1234", "--process-id", "1"],
      "--num-processes: not set; --coordinator needs it"),
-    (["expert", *CLUSTER, "--process-id", "1"],
-     "--coordinator: `jaxthesis expert` runs as one process"),
+    (["expert", *CLUSTER, "--process-id", "1"],  # one member: only its envs span processes
+     "--data-parallel: needed by `jaxthesis expert` over several processes"),
 ])
 def test_bad_cluster_flags_are_one_line_and_exit_2(argv, message, tmp_path, capsys):
     from jax._src import xla_bridge

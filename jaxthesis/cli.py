@@ -77,7 +77,7 @@ def _add_cluster_options(parser: argparse.ArgumentParser) -> None:
 
 # The studies whose run directory and checkpoints are written right by several processes
 # (process 0 writes the files, every process its checkpoint shards); the others refuse them.
-MULTI_PROCESS_STUDIES = ("reachability", "pushing", "expert", "dt")
+MULTI_PROCESS_STUDIES = ("reachability", "pushing", "expert", "dt", "table")
 
 
 def _join(name: str, args: argparse.Namespace, config=None) -> None:
@@ -105,8 +105,10 @@ def _join(name: str, args: argparse.Namespace, config=None) -> None:
     if not supervisor.is_worker():
         process = (f"process {cluster.process_id} of {cluster.num_processes}"
                    if cluster.explicit else "this process")
+        again = "rerun the same command to continue" if name == "table" else None
         raise SystemExit(supervisor.supervise(args.argv, prefix=f"jaxthesis {name}",
-                                              process=process, out=args.out or "DIR"))
+                                              process=process, out=args.out or "DIR",
+                                              again=again))
     line = distributed.initialize(cluster, fault_timeout_s=fault_timeout)
     if line is not None:
         print(line, file=sys.stderr, flush=True)
@@ -160,6 +162,10 @@ def _table(args: argparse.Namespace) -> None:
                                    ("compute_dtype", args.compute_dtype),
                                    ("seeds", tuple(args.seeds) if args.seeds else None))
                  if v is not None}
+    tables.checked_configs(args.name, data_dir=args.data_dir, overrides=overrides,
+                           score_reference=args.score_reference, suites=args.suites,
+                           methods=args.methods)  # a bad option: refused before joining
+    _join("table", args)  # each run of the table spans the processes; process 0 writes it
     for path in tables.reproduce(args.name, out=args.out, data_dir=args.data_dir,
                                  overrides=overrides, progress_only=args.progress_only,
                                  score_reference=args.score_reference, suites=args.suites,
@@ -249,6 +255,7 @@ def _add_table(table: argparse.ArgumentParser) -> None:
                        help="only write the table from the runs already finished, as they "
                             "are (without it a finished run that trained otherwise than the "
                             "table asks is refused)")
+    _add_cluster_options(table)
     table.set_defaults(handler=_table)
 
 

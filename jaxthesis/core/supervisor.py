@@ -75,9 +75,11 @@ def who_stopped(log: str) -> str | None:
     return "another process"
 
 
-def stop_line(prefix: str, log: str, returncode: int, process: str, out: str) -> str:
-    """The one line for a worker that ended by JAX's abort or a signal."""
-    again = f"continue with the same command and --resume --out {out}"
+def stop_line(prefix: str, log: str, returncode: int, process: str, out: str, *,
+              again: str | None = None) -> str:
+    """The one line for a worker that ended by JAX's abort or a signal; ``again`` says how to
+    go on (default: the same command with ``--resume --out``)."""
+    again = again or f"continue with the same command and --resume --out {out}"
     who = who_stopped(log)
     if who is not None:
         return (f"{prefix}: error: {who} of the run stopped answering (it failed, died or was "
@@ -89,7 +91,8 @@ def stop_line(prefix: str, log: str, returncode: int, process: str, out: str) ->
             f"{again}")
 
 
-def supervise(argv: Sequence[str], *, prefix: str, process: str, out: str) -> int:
+def supervise(argv: Sequence[str], *, prefix: str, process: str, out: str,
+              again: str | None = None) -> int:
     """Runs ``python -m jaxthesis.cli argv`` as this process's worker and returns the exit
     code to leave with, having printed the one line if the worker did not.
 
@@ -98,6 +101,7 @@ def supervise(argv: Sequence[str], *, prefix: str, process: str, out: str) -> in
         prefix: ``jaxthesis STUDY``, the line's start.
         process: this process in words (``process 1 of 2``).
         out: the run directory, for the line's ``--resume --out``.
+        again: how to go on instead, for a command without ``--resume`` (a table).
     """
     terminal = os.dup(2)
     env = dict(os.environ, **{ENV_WORKER: "1", ENV_PYTHON_STDERR: str(terminal)})
@@ -125,7 +129,8 @@ def supervise(argv: Sequence[str], *, prefix: str, process: str, out: str) -> in
         if code == 0:
             _forward(held)
         return code
-    print(stop_line(prefix, text, code, process, out), file=sys.stderr, flush=True)
+    print(stop_line(prefix, text, code, process, out, again=again), file=sys.stderr,
+          flush=True)
     return 1
 
 

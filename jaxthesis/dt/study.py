@@ -351,10 +351,6 @@ def load_checked_data(config: DTConfig) -> SuiteData:
         raise ConfigError(f"microbatches: {config.microbatches} does not divide the batch of "
                           f"{config.batch_per_task} x {len(data.train_tasks)} training tasks = "
                           f"{batch} segments")
-    if config.data_parallel and jax.process_count() > 1:
-        raise ConfigError("data_parallel: runs on one process for now; over several processes "
-                          "leave it off, and the members are sharded over every process's "
-                          "devices")
     if config.data_parallel and (batch // config.microbatches) % jax.device_count():
         raise ConfigError(f"batch_per_task: {config.batch_per_task} x {len(data.train_tasks)} "
                           f"training tasks = {batch} segments in {config.microbatches} "
@@ -416,8 +412,8 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
     device_data = TrainData(episodes=data.train, task=jnp.asarray(data.params[train]),
                             prompts=data.prompts.take(train))
     # every process holds the whole dataset; over several, a copy on each of their devices
-    device_data = (replicate(device_data, member_mesh()) if jax.process_count() > 1
-                   else jax.device_put(device_data))
+    device_data = (replicate(device_data, batch_mesh() if config.data_parallel else member_mesh())
+                   if jax.process_count() > 1 else jax.device_put(device_data))
     keys, hypers = stack_members(config, members)
     count = len(members)
     init, train_chunk = training_programs(mcfg, settings)
@@ -436,6 +432,9 @@ def run_study(config: DTConfig, *, out: str | None = None, resume: bool = False,
         seconds = {"train_seconds": trained - start,
                    "eval_seconds": time.perf_counter() - trained, "iteration": iteration}
         return state, _row(members, losses, scores, seconds)
+
+    # run_chunks compiles it on every process before chunk 1 (alone: unused)
+    chunk.lower = lambda state: train_chunk.lower(state, device_data)
 
     desc = f"dt {config.suite} {'+'.join(config.methods)} x{count}"
     try:

@@ -23,12 +23,14 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from jaxthesis.core import distributed
 from jaxthesis.core import run as core_run
 from jaxthesis.core.config import ConfigError, validate
 from jaxthesis.core.run import (
@@ -305,6 +307,54 @@ def _check_chosen(table: str, table_cells: list, **chosen: Sequence[str] | None)
                                   f"are {', '.join(held)}")
 
 
+def checked_configs(table: str, *, data_dir: str = "data",
+                    overrides: dict[str, Any] | None = None,
+                    score_reference: str = "expert-mean", suites: Sequence[str] | None = None,
+                    methods: Sequence[str] | None = None) -> tuple[list[Cell], dict]:
+    """(the cells, every run's config) of ``table``, checked without reading ``out``: the same
+    on every process, so that the CLI refuses a bad option before it joins a cluster.
+
+    Raises:
+        ConfigError: one of ``suites`` or ``methods`` has no cell in ``table``, a config is
+            out of range, or ``score_reference`` can't score the table.
+    """
+    table_cells = cells(table)
+    _check_chosen(table, table_cells, suites=suites, methods=methods)
+    configs = run_configs(table_cells, data_dir=data_dir, overrides=overrides)
+    check_score_reference(score_reference, table, configs)
+    return table_cells, configs
+
+
+def _plan(out: Path, configs: dict[tuple, DTConfig], to_train: dict) -> list[tuple[int, bool]]:
+    """(index in ``configs``, resume) of each run to train now, in order: checked (another
+    run's settings refused) and decided by process 0, and told to the others, whose view of a
+    shared file system may lag; every process gets the same plan or the same error."""
+    def decide() -> list[tuple[int, bool]]:
+        check_existing_runs(out, to_train)
+        make_dir(out)
+        plan = []
+        for index, key in enumerate(configs):
+            run = RunDir(out / run_name(key))
+            if key in to_train and not run.metrics.exists():
+                plan.append((index, run.config.exists()))
+        return plan
+
+    if not distributed.joined():
+        return decide()
+    message, error = "", None
+    if distributed.is_main():
+        try:
+            message = json.dumps({"plan": decide()})
+        except (RunDirError, ConfigError) as err:  # the others must hear of it too
+            message, error = json.dumps({"error": str(err)[:2000]}), err
+    said = json.loads(distributed.broadcast_text(message))
+    if error is not None:
+        raise error
+    if "error" in said:
+        raise RunDirError(said["error"])
+    return [(index, resume) for index, resume in said["plan"]]
+
+
 def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
               overrides: dict[str, Any] | None = None, progress_only: bool = False,
               score_reference: str = "expert-mean", suites: Sequence[str] | None = None,
@@ -333,24 +383,25 @@ def reproduce(table: str, *, out: str | Path, data_dir: str = "data",
         RunDirError: before any work, if a run in ``out`` that this call would train or reuse
             (``suites``' runs; none with ``progress_only``) trained with other settings than the
             table's (and ``overrides``).
+
+    Over several processes every run spans them all and process 0 writes the table files;
+    the others return no file.
     """
-    table_cells = cells(table)
-    _check_chosen(table, table_cells, suites=suites, methods=methods)
-    configs = run_configs(table_cells, data_dir=data_dir, overrides=overrides)
-    check_score_reference(score_reference, table, configs)
+    table_cells, configs = checked_configs(table, data_dir=data_dir, overrides=overrides,
+                                           score_reference=score_reference, suites=suites,
+                                           methods=methods)
     out = Path(out)
     to_train = {key: config for key, config in configs.items()
                 if not progress_only and (suites is None or key[0] in suites)
                 and (methods is None or key[-1] in methods)}
-    check_existing_runs(out, to_train)
-    make_dir(out)
-    runs: dict[tuple, RunDir] = {}
-    for key, config in configs.items():
-        run = RunDir(out / run_name(key))
-        if key in to_train and not run.metrics.exists():
-            run = run_study(config, out=str(run.path), resume=run.config.exists())
-        if run.metrics.exists():
-            runs[key] = run
+    keys = list(configs)
+    for index, resume in _plan(out, configs, to_train):
+        key = keys[index]
+        run_study(configs[key], out=str(out / run_name(key)), resume=resume)
+    if not distributed.is_main():
+        return []
+    runs = {key: RunDir(out / run_name(key)) for key in configs
+            if RunDir(out / run_name(key)).metrics.exists()}
     stem = out / (f"table_{table.replace('.', '_')}"
                   + ("_dataset_max" if score_reference == "dataset-max" else ""))
     if table == "fig2.2":

@@ -1,8 +1,10 @@
 """A tiny ``jaxthesis dt`` run over two processes of two CPU devices each (issue 55): its 4
 members sharded one per device over both processes, process 0 writing the run directory, the
-same metrics as one process to float tolerance, and its checkpoint resumed by one process.
-The dataset is tests/dt/test_dt_study.py's."""
+same metrics as one process to float tolerance, and its checkpoint resumed by one process; and
+the same run with ``--data-parallel``, each step's batch split over the 4 devices of both
+processes. The dataset is tests/dt/test_dt_study.py's."""
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -69,3 +71,69 @@ def test_a_checkpoint_of_two_processes_resumes_as_one(tiny, two_processes, one_p
     assert ran == [1]
     assert_trees_close(json.loads(resumed.metrics.read_text()),
                        json.loads(one_process.metrics.read_text()), rel=1e-4, abs=1e-5)
+
+
+@pytest.fixture(scope="module")
+def parallel(tiny):
+    # 21 training tasks x 4 segments = 84 a step, 21 on each of the 4 devices
+    return validate(dataclasses.replace(tiny, data_parallel=True, batch_per_task=4))
+
+
+def test_data_parallel_over_two_processes_gives_the_metrics_of_one(
+        parallel, tmp_path, two_local_processes, assert_trees_close):
+    """Every member on every device, each step's 84 segments split 21 a device over both
+    processes: the one-process run's losses and scores (the gradient sums run in another
+    order); process 0 writes the run, its checkpoints whole (every process holds them)."""
+    out = tmp_path / "two"
+    _, procs = two_local_processes.start(["dt", *to_args(parallel), "--out", str(out)])
+    outputs = two_local_processes.finish(procs, timeout=300)
+    assert [code for code, _, _ in outputs] == [0, 0], "\n".join(e[-3000:] for *_, e in outputs)
+    for i, (_, stdout, _) in enumerate(outputs):
+        assert ("run directory:" in stdout) == (i == 0)
+    one = run_study(parallel, out=str(tmp_path / "one"), make_figures=False)
+    assert_trees_close(json.loads((out / "metrics.json").read_text()),
+                       json.loads(one.metrics.read_text()), rel=1e-4, abs=1e-5)
+    assert_trees_close(read_curves(RunDir(out)), read_curves(one), rel=1e-4, abs=1e-5)
+
+
+def test_a_table_over_two_processes_is_written_by_process_0(tiny, one_process, tmp_path,
+                                                             two_local_processes):
+    """``jaxthesis table`` as one of two processes: table B.1 from the finished tiny run
+    (as its dt and task-learned runs, ``--progress-only``: nothing trains) is process 0's
+    files, the same as one process writes; process 1 writes and prints nothing."""
+    from jaxthesis.dt import tables
+
+    root = tmp_path / "two"
+    for method in ("dt", "task-learned"):
+        shutil.copytree(one_process.path, root / f"maze2d-expert-{method}")
+    before = {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
+    argv = ["table", "B.1", "--out", str(root), "--data-dir", tiny.data_dir, "--progress-only"]
+    _, procs = two_local_processes.start(argv)
+    outputs = two_local_processes.finish(procs, timeout=120)
+    assert [code for code, _, _ in outputs] == [0, 0], "\n".join(e[-3000:] for *_, e in outputs)
+    md, csv_path = root / "table_B_1.md", root / "table_B_1.csv"
+    printed = [[line for line in stdout.splitlines() if not line.startswith("[Gloo]")]
+               for _, stdout, _ in outputs]  # gloo says when it connects, on stdout
+    assert printed == [[str(md.resolve()), str(csv_path.resolve())], []]
+    assert {p: p.stat().st_mtime_ns for p in before} == before  # the runs as they were
+    assert {p for p in root.rglob("*") if p.is_file()} - set(before) == {md, csv_path}
+    alone = tmp_path / "one"
+    shutil.copytree(root, alone, ignore=shutil.ignore_patterns("table_*"))
+    want = tables.reproduce("B.1", out=alone, data_dir=tiny.data_dir, progress_only=True)
+    assert [p.read_text() for p in (md, csv_path)] == [p.read_text() for p in want]
+
+
+def test_a_table_refused_by_process_0_is_refused_by_every_process(one_process, tiny, tmp_path,
+                                                                  two_local_processes):
+    """A finished run that trained otherwise than the table asks: process 0 refuses it before
+    any work, and the other process says the same line, rather than waiting for it."""
+    root = tmp_path / "table"
+    shutil.copytree(one_process.path, root / "maze2d-expert-dt")
+    _, procs = two_local_processes.start(["table", "B.1", "--out", str(root), "--data-dir",
+                                          tiny.data_dir, "--suites", "maze2d"])
+    outputs = two_local_processes.finish(procs, timeout=120)
+    lines = [stderr.splitlines()[-1] for _, _, stderr in outputs]
+    assert [code for code, _, _ in outputs] == [2, 2], "\n".join(lines)
+    assert lines[0] == lines[1]
+    assert lines[0].startswith("jaxthesis table: error: ") and "maze2d-expert-dt used" in lines[0]
+    assert not list(root.glob("table_*"))

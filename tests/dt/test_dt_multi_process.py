@@ -6,6 +6,7 @@ processes. The dataset is tests/dt/test_dt_study.py's."""
 
 import dataclasses
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -79,6 +80,8 @@ def parallel(tiny):
     return validate(dataclasses.replace(tiny, data_parallel=True, batch_per_task=4))
 
 
+@pytest.mark.skipif(not os.environ.get("JAXTHESIS_SLOW_TESTS"),
+                    reason="2.3 min warm, 4 min cold; JAXTHESIS_SLOW_TESTS=1 runs it")
 def test_data_parallel_over_two_processes_gives_the_metrics_of_one(
         parallel, tmp_path, two_local_processes, assert_trees_close):
     """Every member on every device, each step's 84 segments split 21 a device over both

@@ -15,11 +15,12 @@
                               [--data-dir DIR] [--seed S]
     jaxthesis data info PATH
 
-The study commands (reachability, pushing, expert, dt) also take ``--coordinator HOST:PORT
---num-processes N --process-id I`` (or ``JAXTHESIS_COORDINATOR``, ``JAXTHESIS_NUM_PROCESSES``,
-``JAXTHESIS_PROCESS_ID``; under srun or mpirun none is needed): the command then runs as one
-process of many, on one mesh of every process's devices, and process 0 writes the run
-directory (:mod:`jaxthesis.core.distributed`). When one process fails or dies, the others stop
+The study commands (reachability, pushing, expert, dt) and table also take ``--coordinator
+HOST:PORT --num-processes N --process-id I`` (or ``JAXTHESIS_COORDINATOR``,
+``JAXTHESIS_NUM_PROCESSES``, ``JAXTHESIS_PROCESS_ID``; under srun or mpirun none is needed):
+the command then runs as one process of many, on one mesh of every process's devices, and
+process 0 writes the run directory (:mod:`jaxthesis.core.distributed`); an expert run needs
+``--data-parallel`` there. When one process fails or dies, the others stop
 within ``--fault-timeout S`` (default 20) with one line naming it; each such process runs under
 a supervisor that prints it (:mod:`jaxthesis.core.supervisor`).
 

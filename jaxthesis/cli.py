@@ -15,11 +15,12 @@
                               [--data-dir DIR] [--seed S]
     jaxthesis data info PATH
 
-The study commands (reachability, pushing, expert, dt) also take ``--coordinator HOST:PORT
---num-processes N --process-id I`` (or ``JAXTHESIS_COORDINATOR``, ``JAXTHESIS_NUM_PROCESSES``,
-``JAXTHESIS_PROCESS_ID``; under srun or mpirun none is needed): the command then runs as one
-process of many, on one mesh of every process's devices, and process 0 writes the run
-directory (:mod:`jaxthesis.core.distributed`). When one process fails or dies, the others stop
+The study commands (reachability, pushing, expert, dt) and table also take ``--coordinator
+HOST:PORT --num-processes N --process-id I`` (or ``JAXTHESIS_COORDINATOR``,
+``JAXTHESIS_NUM_PROCESSES``, ``JAXTHESIS_PROCESS_ID``; under srun or mpirun none is needed):
+the command then runs as one process of many, on one mesh of every process's devices, and
+process 0 writes the run directory (:mod:`jaxthesis.core.distributed`); an expert run needs
+``--data-parallel`` there. When one process fails or dies, the others stop
 within ``--fault-timeout S`` (default 20) with one line naming it; each such process runs under
 a supervisor that prints it (:mod:`jaxthesis.core.supervisor`).
 
@@ -77,10 +78,10 @@ def _add_cluster_options(parser: argparse.ArgumentParser) -> None:
 
 # The studies whose run directory and checkpoints are written right by several processes
 # (process 0 writes the files, every process its checkpoint shards); the others refuse them.
-MULTI_PROCESS_STUDIES = ("reachability", "pushing", "dt")
+MULTI_PROCESS_STUDIES = ("reachability", "pushing", "expert", "dt", "table")
 
 
-def _join(name: str, args: argparse.Namespace) -> None:
+def _join(name: str, args: argparse.Namespace, config=None) -> None:
     """Joins the cluster that the flags (or the environment) name, before any device is used,
     and prints the line saying what it joined; alone, does nothing.
 
@@ -96,11 +97,19 @@ def _join(name: str, args: argparse.Namespace) -> None:
             f"--coordinator: `jaxthesis {name}` runs as one process for now (only "
             f"{', '.join(MULTI_PROCESS_STUDIES)} runs over several); leave out --coordinator, "
             "--num-processes and --process-id, and run one srun or mpirun task")
+    if name == "expert" and not config.data_parallel and (cluster.num_processes or 2) > 1:
+        # refused here, by each process alone: once joined, the first to fail would stop the
+        # others before they said why
+        raise distributed.ClusterError(
+            "--data-parallel: needed by `jaxthesis expert` over several processes: an expert "
+            "run is one member, so only its envs can span the processes")
     if not supervisor.is_worker():
         process = (f"process {cluster.process_id} of {cluster.num_processes}"
                    if cluster.explicit else "this process")
+        again = "rerun the same command to continue" if name == "table" else None
         raise SystemExit(supervisor.supervise(args.argv, prefix=f"jaxthesis {name}",
-                                              process=process, out=args.out or "DIR"))
+                                              process=process, out=args.out or "DIR",
+                                              again=again))
     line = distributed.initialize(cluster, fault_timeout_s=fault_timeout)
     if line is not None:
         print(line, file=sys.stderr, flush=True)
@@ -130,7 +139,7 @@ def _study_options(name: str):
 
         def handler(args: argparse.Namespace) -> None:
             config = config_lib.from_args(config_cls, args)
-            _join(name, args)  # after the config's checks, before any device is used
+            _join(name, args, config)  # after the config's checks, before any device is used
             study = importlib.import_module(study_module)
             run = study.run_study(config, out=args.out, resume=args.resume)
             if not distributed.is_main():  # process 0 reports for the whole run
@@ -148,6 +157,10 @@ def _table(args: argparse.Namespace) -> None:
     from jaxthesis.dt import tables
 
     config = config_lib.from_args(tables.TableConfig, args)
+    tables.checked_configs(args.name, data_dir=config.data_dir, overrides=config.overrides(),
+                           score_reference=config.score_reference, suites=config.suites,
+                           methods=config.methods)  # a bad option: refused before joining
+    _join("table", args)  # each run of the table spans the processes; process 0 writes it
     for path in tables.reproduce(args.name, out=config.out, data_dir=config.data_dir,
                                  overrides=config.overrides(),
                                  progress_only=config.progress_only,
@@ -198,6 +211,7 @@ def _add_table(table: argparse.ArgumentParser) -> None:
     table.add_argument("name", metavar="NAME", choices=TABLES,
                        help=f"one of {', '.join(TABLES)}")
     config_lib.add_arguments(table, TableConfig)
+    _add_cluster_options(table)
     table.set_defaults(handler=_table)
 
 

@@ -58,9 +58,11 @@ def who_stopped(log: str) -> str | None:
     return "another process"
 
 
-def stop_line(prefix: str, log: str, returncode: int, process: str, out: str) -> str:
-    """The one line for a worker that ended by JAX's abort or a signal."""
-    again = f"continue with the same command and --resume --out {out}"
+def stop_line(prefix: str, log: str, returncode: int, process: str, out: str, *,
+              again: str | None = None) -> str:
+    """The one line for a worker that ended by JAX's abort or a signal; ``again`` says how to
+    go on (default: the same command with ``--resume --out``)."""
+    again = again or f"continue with the same command and --resume --out {out}"
     who = who_stopped(log)
     if who is not None:
         return (f"{prefix}: error: {who} of the run stopped answering (it failed, died or was "
@@ -72,9 +74,11 @@ def stop_line(prefix: str, log: str, returncode: int, process: str, out: str) ->
             f"{again}")
 
 
-def supervise(argv: Sequence[str], *, prefix: str, process: str, out: str) -> int:
+def supervise(argv: Sequence[str], *, prefix: str, process: str, out: str,
+              again: str | None = None) -> int:
     """Runs ``python -m jaxthesis.cli argv`` as the worker and returns the exit code, having
-    printed the one line (``prefix``, ``process``, ``out``) if the worker did not.
+    printed the one line (``prefix``, ``process``, ``out``; ``again``: how to go on, for a
+    command without ``--resume``) if the worker did not.
     """
     terminal = os.dup(2)
     env = dict(os.environ, **{ENV_WORKER: "1", ENV_PYTHON_STDERR: str(terminal)})
@@ -102,7 +106,8 @@ def supervise(argv: Sequence[str], *, prefix: str, process: str, out: str) -> in
         if code == 0:
             _forward(held)
         return code
-    print(stop_line(prefix, text, code, process, out), file=sys.stderr, flush=True)
+    print(stop_line(prefix, text, code, process, out, again=again), file=sys.stderr,
+          flush=True)
     return 1
 
 

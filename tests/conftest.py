@@ -58,15 +58,16 @@ def assert_trees_close():
     return _assert_trees_close
 
 
-def _start_two_processes(argv: list[str]) -> tuple[int, list[subprocess.Popen]]:
-    """``jaxthesis *argv`` as processes 0 and 1 of 2 on localhost, 2 CPU devices each, sharing
-    the tests' compilation cache: the coordinator's port and the two processes (each the
-    supervisor of its worker, :mod:`jaxthesis.core.supervisor`)."""
+def _start_two_processes(argv: list[str], *, devices: int = 2
+                         ) -> tuple[int, list[subprocess.Popen]]:
+    """``jaxthesis *argv`` as processes 0 and 1 of 2 on localhost, ``devices`` CPU devices
+    each, sharing the tests' compilation cache: the coordinator's port and the two processes
+    (each the supervisor of its worker, :mod:`jaxthesis.core.supervisor`)."""
     with socket.socket() as s:
         s.bind(("localhost", 0))
         port = s.getsockname()[1]
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(Path(__file__).parents[1]),
-               XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
                JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
     return port, [subprocess.Popen(
@@ -93,8 +94,8 @@ def _finish_processes(procs: list, timeout: float = 240) -> list[tuple[int, str,
 
 @pytest.fixture(scope="session")
 def two_local_processes():
-    """``start(argv) -> (port, procs)`` and ``finish(procs, timeout) -> outputs``: a command
-    run as two processes on localhost (issue 55's tests)."""
+    """``start(argv, devices=2) -> (port, procs)`` and ``finish(procs, timeout) -> outputs``: a
+    command run as two processes on localhost (issue 55's tests)."""
     return types.SimpleNamespace(start=_start_two_processes, finish=_finish_processes)
 
 

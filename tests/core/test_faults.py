@@ -487,10 +487,13 @@ def test_sigkill_at_a_chunk_then_resume_is_byte_identical(reach_ref, tmp_path, c
 
 
 @pytest.fixture(scope="module")
-def pushing_ref(tmp_path_factory):
+def pushing_ref(tmp_path_factory, fresh_lowering):
+    """TINY's run, lowered as in a fresh process (after this module's reachability runs it
+    would lower to other program text): tests/pushing's programs, from the persistent cache."""
     from jaxthesis.pushing import study as pushing_study
 
     out = tmp_path_factory.mktemp("pushing") / "ref"
+    fresh_lowering()
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(pushing_study, "draw_figures", lambda *args, **kwargs: None)
         assert cli.main([*PUSHING, "--out", str(out)]) == 0
@@ -498,7 +501,7 @@ def pushing_ref(tmp_path_factory):
 
 
 def test_mjx_run_killed_mid_save_resumes_byte_identical(pushing_ref, tmp_path, capsys,
-                                                        monkeypatch):
+                                                        monkeypatch, fresh_lowering):
     from jaxthesis.pushing import study as pushing_study
 
     out = tmp_path / "run"
@@ -506,6 +509,7 @@ def test_mjx_run_killed_mid_save_resumes_byte_identical(pushing_ref, tmp_path, c
     assert done.returncode == -signal.SIGKILL, done.stderr[-3000:]
     assert Checkpointer(out / "checkpoints").latest_step() == 1
     monkeypatch.setattr(pushing_study, "draw_figures", lambda *args, **kwargs: None)
+    fresh_lowering()  # the resumed chunk of tests/pushing's test_resume_ends_where_the_run_did
     assert _main([*PUSHING, "--out", out, "--resume"], capsys)[0] == 0
     _same_files(out, pushing_ref)
 
@@ -516,10 +520,11 @@ def _task_files(root: Path) -> dict[str, bytes]:
 
 
 @pytest.fixture(scope="module")
-def data_ref(tmp_path_factory):
-    root = tmp_path_factory.mktemp("data")
-    assert cli.main([*MAKE, "--data-dir", str(root)]) == 0
-    return root
+def data_ref(maze2d_expert_data):
+    """The data dir of MAKE's dataset, generated uninterrupted: tests/conftest.py's one tiny
+    Maze2D generation of the run (MAKE's options, ``generate`` called as ``data make`` calls
+    it), read-only."""
+    return maze2d_expert_data.path.parents[1]
 
 
 def test_data_make_killed_mid_generation_then_rerun_makes_the_same_files(data_ref, tmp_path,

@@ -1,7 +1,10 @@
-"""A tiny ``jaxthesis dt`` run over two processes of two CPU devices each (issue 55): its 4
+"""A tiny ``jaxthesis dt`` run over two processes of three CPU devices each (issue 55): its 6
 members sharded one per device over both processes, process 0 writing the run directory, the
 same metrics as one process to float tolerance, and its checkpoint resumed by one process.
-The dataset is tests/dt/test_dt_study.py's."""
+
+The run is tests/dt/test_dt_study.py's tiny run (its dataset, its config), so that the
+one-process reference, lowered as in a fresh process, runs that module's compiled programs
+(through the persistent compilation cache) instead of compiling its own."""
 
 import json
 import shutil
@@ -20,8 +23,9 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def tiny(maze2d_expert_data):
     root = maze2d_expert_data.path.parents[1]  # the data dir of tests/dt/test_dt_study.py's
-    return validate(DTConfig(  # 2 methods x 2 seeds: 4 members, one per device of the 2 x 2
-        suite="maze2d", methods=("dt", "task-learned"), prompt_length=2, seeds=(1, 2),
+    return validate(DTConfig(  # test_dt_study.py's: 6 members, one per device of 2 x 3
+        suite="maze2d", methods=("dt", "task-learned", "trajectory"), prompt_length=2,
+        seeds=(1, 2),
         data_dir=str(root), iterations=4, steps_per_iteration=5, eval_every=2,
         batch_per_task=2, context=4, layers=1, width=16, learning_rate=1e-3, warmup_steps=1,
         eval_episodes=1, eval_horizon=60))
@@ -30,14 +34,15 @@ def tiny(maze2d_expert_data):
 @pytest.fixture(scope="module")
 def two_processes(tiny, tmp_path_factory, two_local_processes):
     out = tmp_path_factory.mktemp("two") / "run"
-    _, procs = two_local_processes.start(["dt", *to_args(tiny), "--out", str(out)])
+    _, procs = two_local_processes.start(["dt", *to_args(tiny), "--out", str(out)], devices=3)
     outputs = two_local_processes.finish(procs, timeout=300)
     assert [code for code, _, _ in outputs] == [0, 0], "\n".join(e[-3000:] for *_, e in outputs)
     return out, outputs
 
 
 @pytest.fixture(scope="module")
-def one_process(tiny, tmp_path_factory):
+def one_process(tiny, tmp_path_factory, fresh_lowering):
+    fresh_lowering()  # as test_dt_study.py's finished run: its programs
     return run_study(tiny, out=str(tmp_path_factory.mktemp("one") / "run"), make_figures=False)
 
 
@@ -45,7 +50,7 @@ def test_two_processes_give_the_metrics_of_one(two_processes, one_process,
                                                 assert_trees_close):
     out, outputs = two_processes
     for i, (_, stdout, stderr) in enumerate(outputs):
-        assert f"process {i} of 2: 2 local of 4 devices (cpu)" in stderr
+        assert f"process {i} of 2: 3 local of 6 devices (cpu)" in stderr
         assert ("run directory:" in stdout) == (i == 0)
     assert_trees_close(json.loads((out / "metrics.json").read_text()),
                        json.loads(one_process.metrics.read_text()), rel=1e-4, abs=1e-5)

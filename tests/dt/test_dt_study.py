@@ -34,7 +34,10 @@ def tiny(data_dir):
 
 
 @pytest.fixture(scope="module")
-def finished(tiny, tmp_path_factory):
+def finished(tiny, tmp_path_factory, fresh_lowering):
+    """The tiny run, lowered as in a fresh process: tests/dt/test_dt_multi_process.py's
+    one-process reference (the same config) finds its programs in the persistent cache."""
+    fresh_lowering()
     return run_study(tiny, out=str(tmp_path_factory.mktemp("dt") / "run"))
 
 

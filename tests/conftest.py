@@ -20,6 +20,30 @@ jax.config.update("jax_compilation_cache_dir",
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
+# The slowest files first (cold, 2 cores, 2026-12-25): xdist's loadfile hands whole files out in
+# this order, and a long file started last keeps one worker busy while the other has finished
+# (the longest-first schedule). Files not named here follow, in xdist's own order.
+SLOW_FILES = (
+    "tests/core/test_faults.py",
+    "tests/dt/test_dt_study.py",
+    "tests/control/test_experts.py",
+    "tests/pushing/test_pushing_train.py",
+    "tests/dt/test_dt_multi_process.py",
+    "notebooks/pushing.ipynb",
+    "tests/reachability/test_multi_process.py",
+    "tests/dt/test_dt_model.py",
+    "tests/reachability/test_multi_device.py",
+    "tests/reachability/test_study.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Puts :data:`SLOW_FILES`' tests first, in that order (a stable sort: each file's own
+    order is kept)."""
+    rank = {name: i for i, name in enumerate(SLOW_FILES)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))
+
+
 @pytest.fixture(scope="session")
 def fresh_lowering():
     """Call it before a run whose compiled programs another test, module or subprocess shares

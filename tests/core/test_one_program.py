@@ -55,17 +55,19 @@ def test_reachability_chunks_trace_once(tmp_path):
     assert len(seen) == 3 and seen[2] == seen[0], seen
 
 
-def test_pushing_chunks_trace_once(tmp_path):
+def test_pushing_chunks_trace_once(tmp_path, fresh_lowering):
     from jaxthesis.core import config as config_lib
     from jaxthesis.pushing.study import run_study
     from jaxthesis.pushing.train import PushingConfig
 
-    # tests/pushing/test_pushing_train.py's TINY: two agents, two chunks
+    # tests/pushing/test_pushing_train.py's TINY: two agents, two chunks (its compiled programs
+    # come from the cache)
     argv = ["pushing", "--task", "friction", "--reward", "basic", "physics", "--seeds", "1",
             "--num-envs", "2", "--unroll-length", "8", "--minibatch-size", "8", "--num-epochs",
             "2", "--num-iterations", "2", "--iterations-per-chunk", "1", "--episode-length",
             "6", "--hidden-size", "16", "--eval-episodes", "2", "--checkpoint-every", "1"]
     config = config_lib.from_args(PushingConfig, cli.build_parser(argv).parse_args(argv))
+    fresh_lowering()  # lowered as there, so that they are its programs
     seen = traces_after_each_chunk(lambda after: run_study(
         config, out=str(tmp_path / "run"), make_figures=False, after_chunk=after))
     assert len(seen) == 2 and seen[1] == seen[0], seen

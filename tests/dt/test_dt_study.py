@@ -279,7 +279,9 @@ def test_table_microbatches_divide_their_suites_batches():
     from jaxthesis.metaworld import tasks
 
     for suite, pieces in tables.MICROBATCHES.items():
-        split = (tasks.task_suite(suite) if suite.startswith("ml") else task_suite(suite)).train
+        # a Meta-World suite's split needs no Meta-World (task_suite's train is split's, but it
+        # builds every task's env for the targets: a minute for ML10 on 2 cores)
+        split = tasks.split(suite)[0] if suite.startswith("ml") else task_suite(suite).train
         assert (16 * len(split)) % pieces == 0, suite
 
 

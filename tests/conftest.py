@@ -22,7 +22,8 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 # The slowest files first (cold, 2 cores, 2026-12-25): xdist's loadfile hands whole files out in
 # this order, and a long file started last keeps one worker busy while the other has finished
-# (the longest-first schedule). Files not named here follow, in xdist's own order.
+# (the longest-first schedule; pyproject.toml turns off xdist's own reordering, by test count).
+# Files not named here follow, in collection order.
 SLOW_FILES = (
     "tests/core/test_faults.py",
     "tests/dt/test_dt_study.py",

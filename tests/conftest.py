@@ -20,6 +20,31 @@ jax.config.update("jax_compilation_cache_dir",
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
+# The slowest files first (cold, 2 cores, 2026-12-25): xdist's loadfile hands whole files out in
+# this order, and a long file started last keeps one worker busy while the other has finished
+# (the longest-first schedule; pyproject.toml turns off xdist's own reordering, by test count).
+# Files not named here follow, in collection order.
+SLOW_FILES = (
+    "tests/core/test_faults.py",
+    "tests/dt/test_dt_study.py",
+    "tests/control/test_experts.py",
+    "tests/pushing/test_pushing_train.py",
+    "tests/dt/test_dt_multi_process.py",
+    "notebooks/pushing.ipynb",
+    "tests/reachability/test_multi_process.py",
+    "tests/dt/test_dt_model.py",
+    "tests/reachability/test_multi_device.py",
+    "tests/reachability/test_study.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Puts :data:`SLOW_FILES`' tests first, in that order (a stable sort: each file's own
+    order is kept)."""
+    rank = {name: i for i, name in enumerate(SLOW_FILES)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))
+
+
 @pytest.fixture(scope="session")
 def fresh_lowering():
     """Call it before a run whose compiled programs another test, module or subprocess shares
@@ -58,15 +83,16 @@ def assert_trees_close():
     return _assert_trees_close
 
 
-def _start_two_processes(argv: list[str]) -> tuple[int, list[subprocess.Popen]]:
-    """``jaxthesis *argv`` as processes 0 and 1 of 2 on localhost, 2 CPU devices each, sharing
-    the tests' compilation cache: the coordinator's port and the two processes (each the
-    supervisor of its worker, :mod:`jaxthesis.core.supervisor`)."""
+def _start_two_processes(argv: list[str], *, devices: int = 2
+                         ) -> tuple[int, list[subprocess.Popen]]:
+    """``jaxthesis *argv`` as processes 0 and 1 of 2 on localhost, ``devices`` CPU devices
+    each, sharing the tests' compilation cache: the coordinator's port and the two processes
+    (each the supervisor of its worker, :mod:`jaxthesis.core.supervisor`)."""
     with socket.socket() as s:
         s.bind(("localhost", 0))
         port = s.getsockname()[1]
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(Path(__file__).parents[1]),
-               XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1",
                JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
     return port, [subprocess.Popen(
@@ -93,8 +119,8 @@ def _finish_processes(procs: list, timeout: float = 240) -> list[tuple[int, str,
 
 @pytest.fixture(scope="session")
 def two_local_processes():
-    """``start(argv) -> (port, procs)`` and ``finish(procs, timeout) -> outputs``: a command
-    run as two processes on localhost (issue 55's tests)."""
+    """``start(argv, devices=2) -> (port, procs)`` and ``finish(procs, timeout) -> outputs``: a
+    command run as two processes on localhost (issue 55's tests)."""
     return types.SimpleNamespace(start=_start_two_processes, finish=_finish_processes)
 
 

@@ -34,7 +34,10 @@ def tiny(data_dir):
 
 
 @pytest.fixture(scope="module")
-def finished(tiny, tmp_path_factory):
+def finished(tiny, tmp_path_factory, fresh_lowering):
+    """The tiny run, lowered as in a fresh process: tests/dt/test_dt_multi_process.py's
+    one-process reference (the same config) finds its programs in the persistent cache."""
+    fresh_lowering()
     return run_study(tiny, out=str(tmp_path_factory.mktemp("dt") / "run"))
 
 
@@ -276,7 +279,9 @@ def test_table_microbatches_divide_their_suites_batches():
     from jaxthesis.metaworld import tasks
 
     for suite, pieces in tables.MICROBATCHES.items():
-        split = (tasks.task_suite(suite) if suite.startswith("ml") else task_suite(suite)).train
+        # a Meta-World suite's split needs no Meta-World (task_suite's train is split's, but it
+        # builds every task's env for the targets: a minute for ML10 on 2 cores)
+        split = tasks.split(suite)[0] if suite.startswith("ml") else task_suite(suite).train
         assert (16 * len(split)) % pieces == 0, suite
 
 

@@ -296,32 +296,23 @@ def _block(tree):
     return jax.block_until_ready(tree)
 
 
-def chunk_program(trainer: Trainer, layout: NonEmptyLeaves):
-    """The jitted training chunk on ``layout``'s packed leaves: ``chunk(kept) -> (kept,
-    metrics)``."""
-
-    @jax.jit
-    def train_chunk(kept: list) -> tuple[list, dict]:
-        state, metrics = trainer.chunk(layout.unpack(kept))
-        return layout.pack(state), metrics
-
-    return train_chunk
+def chunk_program(trainer: Trainer):
+    """The jitted training chunk: ``chunk(state) -> (state, metrics)``."""
+    return jax.jit(trainer.chunk)
 
 
-def _make_chunk(config: ExpertConfig, run: RunDir, trainer, layout: NonEmptyLeaves,
-                evaluate, eval_key: jax.Array):
-    """``kept -> (kept, metrics)``: a timed training chunk and, on evaluation chunks, the
+def _make_chunk(config: ExpertConfig, run: RunDir, trainer, evaluate, eval_key: jax.Array):
+    """``state -> (state, metrics)``: a timed training chunk and, on evaluation chunks, the
     evaluation and its snapshot in ``snapshots/``."""
 
-    train_chunk = chunk_program(trainer, layout)
+    train_chunk = chunk_program(trainer)
     batch = config.ppo_config().train_batch_size * config.iterations_per_chunk
 
-    def chunk(kept: list) -> tuple[list, dict]:
+    def chunk(state: ppo.TrainState) -> tuple[ppo.TrainState, dict]:
         start = time.perf_counter()
-        kept, metrics = _block(train_chunk(kept))
+        state, metrics = _block(train_chunk(state))
         seconds = time.perf_counter() - start
         metrics = {**metrics, "seconds": seconds, "env_steps_per_second": batch / seconds}
-        state = layout.unpack(kept)
         done = int(state.iteration) // config.iterations_per_chunk  # chunks done
         if done % config.eval_every == 0 or done == config.num_chunks:
             arrays = _local_arrays(state)
@@ -329,7 +320,7 @@ def _make_chunk(config: ExpertConfig, run: RunDir, trainer, layout: NonEmptyLeav
                 metrics["eval_returns"] = _snapshot(config, run, evaluate, eval_key, done,
                                                     arrays, int(state.env_steps))
             distributed.barrier("evaluated")  # the others wait here, not in a collective
-        return kept, metrics
+        return state, metrics
 
     chunk.lower = train_chunk.lower  # run_chunks compiles it on every process before chunk 1
     return chunk
@@ -361,26 +352,26 @@ def _local_arrays(state: ppo.TrainState) -> dict:
     return jax.device_put(jax.tree.map(gather, arrays), jax.local_devices()[0])
 
 
-def _placement(config: ExpertConfig, layout: NonEmptyLeaves):
-    """``kept -> kept`` on the devices: the envs sharded (``data_parallel`` over several
+def _placement(config: ExpertConfig):
+    """``state -> state`` on the devices: the envs sharded (``data_parallel`` over several
     devices; one splits nothing and runs the plain programs), from the host as a restored
     checkpoint is (device_put slices numpy arrays, where device arrays would compile a slicing
     program per leaf shape); else committed to the device, as a restored checkpoint is, so
     that a resumed run reuses the compiled chunk."""
     if config.data_parallel and jax.device_count() > 1:
         mesh = batch_mesh()
-        return lambda kept: layout.pack(ppo.shard_envs(layout.unpack(jax.device_get(kept)),
-                                                       mesh))
-    return lambda kept: jax.device_put(kept, jax.devices()[0])
+        return lambda state: ppo.shard_envs(jax.device_get(state), mesh)
+    return lambda state: jax.device_put(state, jax.devices()[0])
 
 
-def _saved_and_back(place):
-    """(to_saved, from_saved) of run_chunks: host arrays, placed back on restore; over
-    several processes the state as it lies on the mesh, each process saving its own envs'
-    pieces (orbax), restored in that layout. Either restores on any process count."""
+def _saved_and_back(place, layout: NonEmptyLeaves):
+    """(to_saved, from_saved) of run_chunks: ``layout``'s non-empty leaves on the host, placed
+    back on restore; over several processes as they lie on the mesh, each process saving its
+    own envs' pieces (orbax), restored in that layout. Either restores on any process count."""
     if distributed.joined():
-        return (lambda kept: kept), (lambda kept: kept)
-    return jax.device_get, place
+        return layout.pack, layout.unpack
+    return (lambda state: jax.device_get(layout.pack(state))), (
+        lambda kept: place(layout.unpack(kept)))
 
 
 @releases_run_locks
@@ -407,26 +398,17 @@ def run_study(config: ExpertConfig, *, out: str | None = None, resume: bool = Fa
     goals = suite.params
     train_env = GoalConditioned(env, training_tasks(config))
     trainer = ppo.make_train(config.ppo_config(), train_env)
-    state = jax.jit(trainer.init)(jax.random.PRNGKey(config.seed))
-    layout = NonEmptyLeaves.of(state)
+    place = _placement(config)
+    state = place(jax.jit(trainer.init)(jax.random.PRNGKey(config.seed)))
     evaluate = jax.jit(make_evaluate(env, config.suite, goals, episodes=config.eval_episodes))
     eval_key = jax.random.fold_in(jax.random.PRNGKey(config.seed), EVAL_KEY)
-    chunk = _make_chunk(config, run, trainer, layout, evaluate, eval_key)
-
-    def hook(index: int, kept: list) -> None:
-        if after_chunk is not None:
-            after_chunk(index, layout.unpack(kept))
-
-    place = _placement(config, layout)
-    to_saved, from_saved = _saved_and_back(place)
-    kept = run_chunks(state=place(layout.pack(state)), chunk=chunk,
-                      num_chunks=config.num_chunks, run=run,
-                      checkpoint_every=config.checkpoint_every, resume=resume,
-                      summarize=summarize(suite.split_array()),
-                      desc=f"expert {config.suite}", after_chunk=hook,
-                      to_saved=to_saved, from_saved=from_saved,
-                      finite=lambda kept: layout.unpack(kept).params)
-    state = layout.unpack(kept)
+    to_saved, from_saved = _saved_and_back(place, NonEmptyLeaves.of(state))
+    state = run_chunks(state=state, chunk=_make_chunk(config, run, trainer, evaluate, eval_key),
+                       num_chunks=config.num_chunks, run=run,
+                       checkpoint_every=config.checkpoint_every, resume=resume,
+                       summarize=summarize(suite.split_array()),
+                       desc=f"expert {config.suite}", after_chunk=after_chunk,
+                       to_saved=to_saved, from_saved=from_saved, finite=lambda s: s.params)
     if distributed.joined():  # process 0 reports alone, on its own device
         state = jax.device_put(jax.tree.map(gather, state.replace(env_state=None)),
                                jax.local_devices()[0])

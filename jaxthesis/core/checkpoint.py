@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
@@ -101,26 +100,24 @@ class Checkpointer:
 
 @dataclasses.dataclass(frozen=True)
 class NonEmptyLeaves:
-    """A pytree's structure and its zero-size leaves (``empty``: index, shape, dtype), so the
-    state travels as its other leaves: orbax refuses zero-size arrays, and ``mjx.Data`` has some.
+    """A pytree's structure and its zero-size leaves (``empty``: index -> leaf), so that a
+    checkpoint holds the others: orbax refuses zero-size arrays, and ``mjx.Data`` has some.
+    ``unpack`` puts the same empty leaves back, laid out on the devices as they were.
     """
 
     treedef: Any
-    empty: tuple[tuple[int, tuple[int, ...], Any], ...]
+    empty: dict[int, Any]
 
     @classmethod
     def of(cls, tree: Any) -> NonEmptyLeaves:
         leaves, treedef = jax.tree.flatten(tree)
-        return cls(treedef, tuple((i, tuple(x.shape), x.dtype) for i, x in enumerate(leaves)
-                                  if x.size == 0))
+        return cls(treedef, {i: x for i, x in enumerate(leaves) if x.size == 0})
 
     def pack(self, tree: Any) -> list:
-        skip = {i for i, _, _ in self.empty}
-        return [x for i, x in enumerate(jax.tree.leaves(tree)) if i not in skip]
+        return [x for i, x in enumerate(jax.tree.leaves(tree)) if i not in self.empty]
 
     def unpack(self, kept: list) -> Any:
-        leaves, rest = [], iter(kept)
-        empty = {i: (shape, dtype) for i, shape, dtype in self.empty}
-        for i in range(self.treedef.num_leaves):
-            leaves.append(jnp.zeros(*empty[i]) if i in empty else next(rest))
+        rest = iter(kept)
+        leaves = [self.empty[i] if i in self.empty else next(rest)
+                  for i in range(self.treedef.num_leaves)]
         return jax.tree.unflatten(self.treedef, leaves)

@@ -421,7 +421,7 @@ def run_chunks(*, state: Any, chunk: Callable[[Any], tuple[Any, Any]], num_chunk
     try:
         with run.curves.open("a") if main else contextlib.nullcontext() as curves:
             for index in range(start, num_chunks):
-                state, metrics = chunk(state)
+                state, metrics = _empty_leaves_kept(state, *chunk(state))
                 done = index + 1
                 if finite is not None:
                     _check_finite(finite(state), members, done, num_chunks, checkpointer, run)
@@ -439,6 +439,12 @@ def run_chunks(*, state: Any, chunk: Callable[[Any], tuple[Any, Any]], num_chunk
         bar.close()
         checkpointer.close()
     return state
+
+
+def _empty_leaves_kept(before: Any, state: Any, metrics: Any) -> tuple[Any, Any]:
+    """A chunk's result, its zero-size leaves ``before``'s: XLA lays a jitted chunk's empty
+    outputs out as it likes (replicated), which would compile the next chunk anew."""
+    return jax.tree.map(lambda b, x: b if np.size(x) == 0 else x, before, state), metrics
 
 
 def _restored(checkpointer: Checkpointer, state: Any, resume: bool, to_saved: Callable,

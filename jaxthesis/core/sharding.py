@@ -51,6 +51,8 @@ def gather(x: jax.Array) -> np.ndarray:
     """The whole of ``x`` on the host, also when its pieces live in other processes."""
     if getattr(x, "is_fully_addressable", True):
         return jax.device_get(x)
+    if x.size == 0:  # no piece to gather (mjx.Data's empty leaves)
+        return np.zeros(x.shape, x.dtype)
     return np.asarray(multihost_utils.process_allgather(x, tiled=True))
 
 

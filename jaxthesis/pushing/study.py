@@ -63,16 +63,9 @@ _AGGREGATED = ("success_rate", "episode_cost", "episode_steps", "alpha_mean",
                "alpha_success_mean", "heavy_boxes", "heavy_share")
 
 
-def chunk_program(trainer: Trainer, layout: NonEmptyLeaves):
-    """The jitted chunk of a member stack, on ``layout``'s packed leaves (the checkpoint
-    workaround): ``chunk(kept) -> (kept, metrics)``."""
-
-    @jax.jit
-    def chunk(kept: list) -> tuple[list, dict]:
-        state, metrics = jax.vmap(trainer.chunk)(layout.unpack(kept))
-        return layout.pack(state), metrics
-
-    return chunk
+def chunk_program(trainer: Trainer):
+    """The jitted chunk of a member stack: ``chunk(state [M]) -> (state, metrics)``."""
+    return jax.jit(jax.vmap(trainer.chunk))
 
 
 def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: TrainingEnv,
@@ -90,23 +83,16 @@ def train_members(config: PushingConfig, run: RunDir, *, resume: bool, env: Trai
     # laid out as a restored checkpoint is, so that a resumed run reuses the compiled chunk
     state = jax.jit(jax.vmap(trainer.init), out_shardings=member_sharding(mesh))(
         keys, hypers, env_params)
-    layout = NonEmptyLeaves.of(state)
-    chunk = chunk_program(trainer, layout)
-    hook = None
-    if after_chunk is not None:
-        def hook(index, kept):
-            after_chunk(index, layout.unpack(kept))
-
+    layout = NonEmptyLeaves.of(state)  # what a checkpoint holds: the non-empty leaves
     batch = config.ppo_config().train_batch_size
-    kept = run_chunks(state=layout.pack(state), chunk=chunk, num_chunks=trainer.num_chunks,
-                      run=run, checkpoint_every=config.checkpoint_every, resume=resume,
-                      summarize=lambda m: summarize_chunk(unshard_members(m, count), batch),
-                      desc=f"pushing {config.task} x{count}", after_chunk=hook,
-                      to_saved=lambda kept: real_members(kept, count, mesh),
-                      from_saved=lambda kept: shard_members(kept, mesh),
-                      finite=lambda kept: layout.unpack(kept).params,
-                      members=[m.label for m in members])
-    return unshard_members(layout.unpack(kept), count)
+    state = run_chunks(state=state, chunk=chunk_program(trainer), num_chunks=trainer.num_chunks,
+                       run=run, checkpoint_every=config.checkpoint_every, resume=resume,
+                       summarize=lambda m: summarize_chunk(unshard_members(m, count), batch),
+                       desc=f"pushing {config.task} x{count}", after_chunk=after_chunk,
+                       to_saved=lambda s: real_members(layout.pack(s), count, mesh),
+                       from_saved=lambda kept: layout.unpack(shard_members(kept, mesh)),
+                       finite=lambda s: s.params, members=[m.label for m in members])
+    return unshard_members(state, count)
 
 
 def evaluate_members(config: PushingConfig, env: TrainingEnv, state,

@@ -134,7 +134,6 @@ PUSHING_TINY = [  # tests/pushing/test_pushing_train.py's TINY: two agents
 
 
 def test_pushing_chunk_serves_new_seeds_and_hyperparameters(fresh_lowering):
-    from jaxthesis.core.checkpoint import NonEmptyLeaves
     from jaxthesis.core.sharding import member_mesh, member_sharding, shard_members
     from jaxthesis.pushing import study
     from jaxthesis.pushing.train import PushingConfig, make_env, stack_members, sweep_members
@@ -152,16 +151,13 @@ def test_pushing_chunk_serves_new_seeds_and_hyperparameters(fresh_lowering):
     def members(cfg):
         return init(*shard_members(stack_members(cfg, env, sweep_members(cfg)), mesh))
 
-    state = members(config)
-    layout = NonEmptyLeaves.of(state)
-    chunk = study.chunk_program(guarded(trainer), layout)
-    chunk(chunk(layout.pack(state))[0])
-    jax.block_until_ready(chunk(layout.pack(members(other))))
+    chunk = study.chunk_program(guarded(trainer))
+    chunk(chunk(members(config))[0])
+    jax.block_until_ready(chunk(members(other)))
 
 
 def test_expert_chunk_serves_a_new_seed(fresh_lowering):
     from jaxthesis.control import experts
-    from jaxthesis.core.checkpoint import NonEmptyLeaves
     from jaxthesis.rl import ppo
 
     # tests/control/test_experts.py's TINY
@@ -173,12 +169,10 @@ def test_expert_chunk_serves_a_new_seed(fresh_lowering):
     env = experts.GoalConditioned(experts.make_env(config), experts.training_tasks(config))
     trainer = ppo.make_train(config.ppo_config(), env)
     init = jax.jit(trainer.init)
-    state = init(jax.random.PRNGKey(config.seed))
-    layout = NonEmptyLeaves.of(state)
-    place = experts._placement(config, layout)
-    chunk = experts.chunk_program(guarded(trainer), layout)
-    chunk(chunk(place(layout.pack(state)))[0])
-    jax.block_until_ready(chunk(place(layout.pack(init(jax.random.PRNGKey(config.seed + 1))))))
+    place = experts._placement(config)
+    chunk = experts.chunk_program(guarded(trainer))
+    chunk(chunk(place(init(jax.random.PRNGKey(config.seed))))[0])
+    jax.block_until_ready(chunk(place(init(jax.random.PRNGKey(config.seed + 1)))))
 
 
 def test_dt_evaluation_serves_new_parameters_and_methods():

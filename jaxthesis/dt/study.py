@@ -204,6 +204,7 @@ def training_programs(mcfg: ModelConfig, settings: TrainSettings):
 def member_programs(init, chunk):
     """``init(keys [M], hypers [M])`` and ``chunk(state [M], data)`` of :mod:`jaxthesis.dt.train`,
     vmapped over members and jitted."""
+    # The exception to core.trainer's chunk(state): the dataset is an argument, not a constant.
     return (jax.jit(jax.vmap(init)),
             jax.jit(jax.vmap(chunk, (0, None)), compiler_options=CHUNK_COMPILER_OPTIONS))
 

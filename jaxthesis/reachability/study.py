@@ -59,8 +59,15 @@ def layout_of(config: ReachabilityConfig) -> gridworld.Layout:
 
 
 def chunk_program(trainer: Trainer):
-    """The jitted chunk of a member stack: ``chunk(state [M]) -> (state, metrics)``."""
-    return jax.jit(jax.vmap(trainer.chunk))
+    """The jitted chunk of a member stack: ``chunk(state [M]) -> (state, metrics [M])``, the
+    metrics averaged over the chunk's steps (a curve point per chunk)."""
+
+    @jax.jit
+    def chunk(state):
+        state, metrics = jax.vmap(trainer.chunk)(state)
+        return state, jax.tree.map(lambda x: jnp.mean(x, axis=1), metrics)
+
+    return chunk
 
 
 def train_sweep(config: ReachabilityConfig, run: RunDir, *, resume: bool, after_chunk=None):

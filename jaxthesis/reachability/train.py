@@ -201,13 +201,8 @@ def make_train(config: ReachabilityConfig) -> Trainer:
         return state, {"loss": loss, "accuracy": accuracy,
                        "temperature": jnp.exp(-params["log_scale"])}
 
-    chunk = scan_steps(step, config.steps_per_chunk)
-
-    def chunk_mean(state):
-        state, metrics = chunk(state)
-        return state, jax.tree.map(jnp.mean, metrics)
-
-    return Trainer(init=init, chunk=chunk_mean, num_chunks=config.steps // config.steps_per_chunk)
+    return Trainer(init=init, chunk=scan_steps(step, config.steps_per_chunk),
+                   num_chunks=config.steps // config.steps_per_chunk)
 
 
 def embed(config: ReachabilityConfig, params: dict, task: Task) -> tuple[np.ndarray, np.ndarray]:

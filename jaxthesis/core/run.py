@@ -270,11 +270,19 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
     """
     if jax.process_count() == 1:
         return _prepare_run_dir(out, study, config, resume=resume)
+    return RunDir(decided_by_process_0(
+        lambda: str(_prepare_run_dir(out, study, config, resume=resume).path)))
+
+
+def decided_by_process_0(decide: Callable[[], Any]) -> Any:
+    """``decide()``'s JSON value, computed on process 0 and told to every process; its error is
+    raised there, and on the others as :class:`RunDirError` with its message."""
+    if jax.process_count() == 1:
+        return decide()
     message, error = "", None
     if distributed.is_main():
         try:
-            message = json.dumps({"path": str(_prepare_run_dir(out, study, config,
-                                                               resume=resume).path)})
+            message = json.dumps({"value": decide()})
         except Exception as err:  # the others must hear of it, or they wait for process 0
             message, error = json.dumps({"error": str(err)[:2000]}), err
     said = json.loads(distributed.broadcast_text(message))
@@ -282,7 +290,7 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
         raise error
     if "error" in said:
         raise RunDirError(said["error"])
-    return RunDir(said["path"])
+    return said["value"]
 
 
 def _prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -> RunDir:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -363,20 +362,7 @@ def _plan(out: Path, configs: dict[tuple, DTConfig], to_train: dict) -> list[tup
                 plan.append((index, run.config.exists()))
         return plan
 
-    if not distributed.joined():
-        return decide()
-    message, error = "", None
-    if distributed.is_main():
-        try:
-            message = json.dumps({"plan": decide()})
-        except (RunDirError, ConfigError) as err:  # the others must hear of it too
-            message, error = json.dumps({"error": str(err)[:2000]}), err
-    said = json.loads(distributed.broadcast_text(message))
-    if error is not None:
-        raise error
-    if "error" in said:
-        raise RunDirError(said["error"])
-    return [(index, resume) for index, resume in said["plan"]]
+    return [(index, resume) for index, resume in core_run.decided_by_process_0(decide)]
 
 
 def reproduce(table: str, *, out: str | Path, data_dir: str = "data",

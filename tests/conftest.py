@@ -4,6 +4,7 @@ import dataclasses
 import fcntl
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -115,6 +116,23 @@ def _finish_processes(procs: list, timeout: float = 240) -> list[tuple[int, str,
                 p.kill()
                 p.wait()
     return outputs
+
+
+def _killed_after_chunk_1(run: Path, out: Path, final: tuple[str, ...]) -> Path:
+    """A copy of the finished 2-chunk ``run`` at ``out`` as if killed after chunk 1: chunk 2's
+    checkpoint and the files (or folders) ``final`` that only a finished run has, removed."""
+    shutil.copytree(run, out)
+    shutil.rmtree(out / "checkpoints" / "2")
+    (out / "checkpoints" / "2.sha256").unlink()
+    for name in final:
+        path = out / name
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    return out
+
+
+@pytest.fixture(scope="session")
+def killed_after_chunk_1():
+    return _killed_after_chunk_1
 
 
 @pytest.fixture(scope="session")

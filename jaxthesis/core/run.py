@@ -268,8 +268,6 @@ def prepare_run_dir(out: str | None, study: str, config: Any, *, resume: bool) -
     run there (config equal but for :data:`SAVE_FIELDS`); writes ``config.json``. Every process gets
     the path or the same :class:`RunDirError`.
     """
-    if jax.process_count() == 1:
-        return _prepare_run_dir(out, study, config, resume=resume)
     return RunDir(decided_by_process_0(
         lambda: str(_prepare_run_dir(out, study, config, resume=resume).path)))
 

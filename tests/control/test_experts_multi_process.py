@@ -14,7 +14,6 @@ hand, session 47); only the evaluation, there replicated over the 4 devices, rou
 
 import json
 import os
-import shutil
 from pathlib import Path
 
 import pytest
@@ -28,6 +27,7 @@ TINY = experts.ExpertConfig(suite="cheetah-velocity", num_envs=8, unroll_length=
                             minibatch_size=32, num_epochs=1, hidden_size=16, num_iterations=4,
                             iterations_per_chunk=2, checkpoint_every=1, eval_every=1,
                             eval_episodes=1, final_eval_rounds=1, data_parallel=True)
+FINAL = ("metrics.json", "expert_params", "snapshots/chunk_0002.npz")  # of a finished run
 
 # Two processes of MJX compiles, process 1's never from the cache (JAX writes only process 0's):
 # about 2.3 min each launch warm, 5 min cold, on 2 shared cores (session 47).
@@ -91,20 +91,10 @@ def test_two_processes_give_the_figures_of_one(two_processes, one_process, asser
         assert {"ocdbt.process_0", "ocdbt.process_1"} <= written
 
 
-def _killed_after_chunk_1(run: Path, out: Path) -> Path:
-    """A copy of the finished ``run`` at ``out`` as if killed after chunk 1 of 2."""
-    shutil.copytree(run, out)
-    shutil.rmtree(out / "checkpoints" / "2")
-    (out / "checkpoints" / "2.sha256").unlink()
-    (out / "metrics.json").unlink()
-    shutil.rmtree(out / "expert_params")
-    (out / "snapshots" / "chunk_0002.npz").unlink()
-    return out
-
-
 def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process, tmp_path,
+                                                      killed_after_chunk_1,
                                                       fresh_lowering, assert_trees_close):
-    out = _killed_after_chunk_1(two_processes[0], tmp_path / "moved")
+    out = killed_after_chunk_1(two_processes[0], tmp_path / "moved", FINAL)
     ran = []
     fresh_lowering()
     experts.run_study(TINY, out=str(out), resume=True,
@@ -116,8 +106,9 @@ def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process
 
 
 def test_a_checkpoint_of_one_process_resumes_as_two(one_process, tmp_path, two_local_processes,
+                                                    killed_after_chunk_1,
                                                     assert_trees_close):
-    out = _killed_after_chunk_1(one_process.path, tmp_path / "moved")
+    out = killed_after_chunk_1(one_process.path, tmp_path / "moved", FINAL)
     _assert_ok(_launch(two_local_processes, out, "--resume"))
     _assert_same_figures(out, one_process.path, assert_trees_close)
     # Chunk 1 is the one process's checkpoint; only chunk 2 was trained, by the two.

@@ -13,7 +13,6 @@ embeddings, 3e-7 in a Spearman score).
 import dataclasses
 import json
 import os
-import shutil
 import signal
 import threading
 import time
@@ -110,14 +109,7 @@ def test_two_processes_give_the_metrics_of_one(two_processes, one_process,
         assert {"ocdbt.process_0", "ocdbt.process_1"} <= written
 
 
-def _killed_after_chunk_1(run: Path, out: Path) -> Path:
-    """A copy of the finished ``run`` at ``out`` as if killed after chunk 1 of 2."""
-    shutil.copytree(run, out)
-    shutil.rmtree(out / "checkpoints" / "2")
-    (out / "checkpoints" / "2.sha256").unlink()
-    for name in ("metrics.json", "embeddings.npz", "subgoals.json", "cells.npy"):
-        (out / name).unlink()
-    return out
+FINAL = ("metrics.json", "embeddings.npz", "subgoals.json", "cells.npy")  # of a finished run
 
 
 def _assert_results_close(got: Path, want: Path, assert_trees_close) -> None:
@@ -129,9 +121,9 @@ def _assert_results_close(got: Path, want: Path, assert_trees_close) -> None:
 
 
 def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process, tmp_path,
-                                                      assert_trees_close):
+                                                      killed_after_chunk_1, assert_trees_close):
     """The two-process run as if killed after chunk 1, continued by one process."""
-    out = _killed_after_chunk_1(two_processes[0], tmp_path / "moved")
+    out = killed_after_chunk_1(two_processes[0], tmp_path / "moved", FINAL)
     ran = []
     resumed = run_study(TINY, out=str(out), resume=True, make_figures=False,
                         after_chunk=lambda index, state: ran.append(index))
@@ -140,10 +132,10 @@ def test_a_checkpoint_of_two_processes_resumes_as_one(two_processes, one_process
 
 
 def test_a_checkpoint_of_one_process_resumes_as_two(one_process, tmp_path, two_local_processes,
-                                                    assert_trees_close):
+                                                    killed_after_chunk_1, assert_trees_close):
     """The one-process run (one device) as if killed after chunk 1, continued by two processes
     of two devices: each restores its devices' members of the one-process checkpoint."""
-    out = _killed_after_chunk_1(one_process.path, tmp_path / "moved")
+    out = killed_after_chunk_1(one_process.path, tmp_path / "moved", FINAL)
     _, outputs, _ = _launch(two_local_processes, out, "--resume")
     for code, _, stderr in outputs:
         assert code == 0, stderr[-3000:]
